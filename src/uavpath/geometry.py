@@ -1,0 +1,155 @@
+"""Exact line–solid intersection intervals for vertical cylinders and axis-aligned boxes.
+
+Every obstacle of the world is a convex solid, so a line ``p(t) = o + t·d`` meets it on a
+single interval ``[t_in, t_out]`` (empty when ``t_in > t_out``). Both consumers read their
+answer off that interval:
+
+* the LIDAR (:mod:`uavpath.lidar`) casts rays, ``t ≥ 0`` with a unit ``d``: the hit distance is
+  ``max(t_in, 0)`` when the interval is non-empty and ``t_out ≥ 0``;
+* the swept collision test (:mod:`uavpath.env`) checks the segment ``t ∈ [0, 1]`` with
+  ``d = p1 − p0``: it hits when the interval meets ``[0, 1]``.
+
+All functions broadcast over leading axes (rays × obstacles, environments, ...), take and
+return float32 arrays, and never produce NaN: a zero direction component is handled
+explicitly rather than through ``1/0``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+Array = jnp.ndarray
+
+_INF = jnp.inf
+
+
+def _axis_interval(o: Array, d: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
+    """Interval of ``t`` with ``lo <= o + t·d <= hi`` along one axis (elementwise)."""
+    parallel = d == 0
+    safe_d = jnp.where(parallel, 1.0, d)
+    t1 = (lo - o) / safe_d
+    t2 = (hi - o) / safe_d
+    inside = (o >= lo) & (o <= hi)
+    t_in = jnp.where(parallel, jnp.where(inside, -_INF, _INF), jnp.minimum(t1, t2))
+    t_out = jnp.where(parallel, jnp.where(inside, _INF, -_INF), jnp.maximum(t1, t2))
+    return t_in, t_out
+
+
+def box_interval(o: Array, d: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
+    """Slab-method interval of the line ``o + t·d`` inside the box ``[lo, hi]``.
+
+    Args:
+      o, d: ``(..., 3)`` line origin and direction (``d`` need not be unit).
+      lo, hi: ``(..., 3)`` box corners, broadcastable against ``o``.
+
+    Returns:
+      ``(t_in, t_out)``, each of shape ``(...)``; empty when ``t_in > t_out``.
+    """
+    t_in, t_out = _axis_interval(o, d, lo, hi)
+    return jnp.max(t_in, axis=-1), jnp.min(t_out, axis=-1)
+
+
+def cylinder_interval(
+    o: Array, d: Array, center_xy: Array, radius: Array, z_lo: Array, z_hi: Array
+) -> tuple[Array, Array]:
+    """Interval of the line ``o + t·d`` inside a vertical solid cylinder, caps included.
+
+    The cylinder is ``{|p_xy − center_xy| <= radius, z_lo <= p_z <= z_hi}``. The radial
+    condition is a quadratic in ``t``; the cap condition is a slab; the solid is their
+    intersection.
+
+    Args:
+      o, d: ``(..., 3)`` line origin and direction.
+      center_xy: ``(..., 2)``; radius, z_lo, z_hi: ``(...)``, all broadcastable.
+
+    Returns:
+      ``(t_in, t_out)`` of shape ``(...)``.
+    """
+    rel = o[..., :2] - center_xy
+    dxy = d[..., :2]
+    a = jnp.sum(dxy * dxy, axis=-1)
+    half_b = jnp.sum(rel * dxy, axis=-1)
+    c = jnp.sum(rel * rel, axis=-1) - radius * radius
+    disc = half_b * half_b - a * c
+    vertical = a == 0
+    safe_a = jnp.where(vertical, 1.0, a)
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    r_in = (-half_b - root) / safe_a
+    r_out = (-half_b + root) / safe_a
+    # A vertical line is inside the disc for all t or for none.
+    r_in = jnp.where(vertical, jnp.where(c <= 0, -_INF, _INF), jnp.where(disc >= 0, r_in, _INF))
+    r_out = jnp.where(vertical, jnp.where(c <= 0, _INF, -_INF), jnp.where(disc >= 0, r_out, -_INF))
+    z_in, z_out = _axis_interval(o[..., 2], d[..., 2], z_lo, z_hi)
+    return jnp.maximum(r_in, z_in), jnp.minimum(r_out, z_out)
+
+
+def ray_distance(t_in: Array, t_out: Array, max_range: float) -> Array:
+    """Distance along a unit ray to the first surface, or ``max_range`` when nothing is hit.
+
+    A ray starting inside the solid reports 0.
+    """
+    hit = (t_in <= t_out) & (t_out >= 0) & (t_in <= max_range)
+    return jnp.where(hit, jnp.maximum(t_in, 0.0), max_range)
+
+
+def segment_entry(t_in: Array, t_out: Array) -> Array:
+    """Fraction ``t ∈ [0, 1]`` at which a segment enters the solid, or ``inf`` if it never does."""
+    hit = (t_in <= t_out) & (t_in <= 1.0) & (t_out >= 0.0)
+    return jnp.where(hit, jnp.maximum(t_in, 0.0), _INF)
+
+
+def sphere_entry(p0: Array, p1: Array, center: Array, radius: Array) -> Array:
+    """Fraction ``t ∈ [0, 1]`` at which the segment ``p0 → p1`` enters a ball, else ``inf``."""
+    d = p1 - p0
+    rel = p0 - center
+    a = jnp.sum(d * d, axis=-1)
+    half_b = jnp.sum(rel * d, axis=-1)
+    c = jnp.sum(rel * rel, axis=-1) - radius * radius
+    disc = half_b * half_b - a * c
+    safe_a = jnp.where(a == 0, 1.0, a)
+    t = (-half_b - jnp.sqrt(jnp.maximum(disc, 0.0))) / safe_a
+    inside_now = c <= 0
+    crosses = (a > 0) & (disc >= 0) & (t >= 0) & (t <= 1)
+    return jnp.where(inside_now, 0.0, jnp.where(crosses, t, _INF))
+
+
+def footprint_gap(
+    center_a: Array, half_a: Array, radius_a: Array, center_b: Array, half_b: Array, radius_b: Array
+) -> Array:
+    """Horizontal clearance between two rounded rectangles (negative when they overlap).
+
+    A footprint is the set of points within ``radius`` of the rectangle ``center ± half``: a
+    circle has ``half = 0``, an axis-aligned rectangle has ``radius = 0``. The clearance is the
+    distance between the core rectangles minus both radii, which is exact for circle–circle,
+    circle–rectangle and rectangle–rectangle pairs.
+    """
+    excess = jnp.abs(center_a - center_b) - (half_a + half_b)
+    sep = jnp.maximum(excess, 0.0)
+    # Overlapping cores: minus the smallest penetration depth, so the sign stays meaningful.
+    core = jnp.where(
+        jnp.all(excess < 0, axis=-1), jnp.max(excess, axis=-1), jnp.sqrt(jnp.sum(sep * sep, axis=-1))
+    )
+    return core - radius_a - radius_b
+
+
+def point_box_distance(p: Array, lo: Array, hi: Array) -> Array:
+    """Euclidean distance from ``p`` to the box ``[lo, hi]`` (0 inside)."""
+    gap = jnp.maximum(jnp.maximum(lo - p, p - hi), 0.0)
+    return jnp.sqrt(jnp.sum(gap * gap, axis=-1))
+
+
+def point_cylinder_distance(
+    p: Array, center_xy: Array, radius: Array, z_lo: Array, z_hi: Array
+) -> Array:
+    """Euclidean distance from ``p`` to a vertical solid cylinder (0 inside)."""
+    radial = jnp.maximum(jnp.linalg.norm(p[..., :2] - center_xy, axis=-1) - radius, 0.0)
+    vertical = jnp.maximum(jnp.maximum(z_lo - p[..., 2], p[..., 2] - z_hi), 0.0)
+    return jnp.sqrt(radial * radial + vertical * vertical)
+
+
+def box_bounds(center_xy: Array, half: Array, base: Array) -> tuple[Array, Array]:
+    """Corners ``(lo, hi)`` (N, 3) of boxes with horizontal centres (N, 2), half extents
+    (N, 3) and bottom heights (N,)."""
+    lo = jnp.concatenate([center_xy - half[..., :2], base[..., None]], axis=-1)
+    hi = jnp.concatenate([center_xy + half[..., :2], (base + 2 * half[..., 2])[..., None]], axis=-1)
+    return lo, hi
