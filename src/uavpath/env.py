@@ -30,7 +30,7 @@ Array = jax.Array
 OBS_SIZE = 36
 ACTION_SIZE = 4
 _PARK = -1.0e4  # where an obstacle that could not be placed is put: far outside the world
-_CANDIDATES = 64  # placement tries per obstacle
+_CANDIDATES = 32  # placement tries per obstacle (no failure in 20k E4 layouts)
 
 
 def _static(default: Any = dataclasses.MISSING) -> Any:
@@ -329,83 +329,133 @@ def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------------
 # Step
 # ---------------------------------------------------------------------------------------
-def _move_obstacles(xy: Array, vel: Array, dt: Array, params: EnvParams):
-    """Advance obstacles by ``dt``, reflecting off the world boundary along the motion axis.
+def obstacle_track(xy: Array, vel: Array, times: Array, params: EnvParams):
+    """Closed-form obstacle positions ``times`` seconds ahead, bouncing off the world boundary.
 
-    Returns ``(xy_new, vel_new, s, xy_bounce)``: ``s ∈ (0, 1]`` is the fraction of the substep
-    at which an obstacle touched the boundary (1 when it did not), ``xy_bounce`` its position
-    then. Motion is piecewise linear, so the swept test splits the substep at ``s``.
+    Motion along ``move_axis`` between the footprint-touching walls ``lo`` and ``lo + L`` is
+    free motion on a circle of length 2L folded in half, so no bounce is ever missed or
+    accumulates error. Works in the unfolded coordinate ``w``, which grows at ``|v|``.
+
+    Args:
+      xy, vel: (N, 2) current positions and velocities.
+      times: (T,) non-negative offsets in seconds.
+
+    Returns:
+      ``(xy (T, N, 2), vel (T, N, 2), w (T, N), length L (N,))``.
     """
     ax = params.move_axis
     ext = obstacle_extent(params)[:, ax]
     lo, hi = ext, params.world[ax] - ext
+    length = jnp.maximum(hi - lo, 1e-6)
     x, v = xy[:, ax], vel[:, ax]
-    x_free = x + v * dt
-    below, above = x_free < lo, x_free > hi
-    wall = jnp.where(below, lo, hi)
-    bounced = below | above
-    travel = jnp.where(v == 0, 1.0, v * dt)
-    s = jnp.where(bounced, jnp.clip((wall - x) / travel, 0.0, 1.0), 1.0)
-    x_new = jnp.where(bounced, 2 * wall - x_free, x_free)
-    v_new = jnp.where(bounced, -v, v)
-    return (
-        xy.at[:, ax].set(x_new),
-        vel.at[:, ax].set(v_new),
-        s,
-        xy.at[:, ax].set(jnp.where(bounced, wall, x_free)),
-    )
+    forward = v >= 0
+    w = jnp.where(forward, x - lo, hi - x) + jnp.abs(v) * times[:, None]
+    u = jnp.mod(w, 2 * length)
+    fold = length - jnp.abs(u - length)  # distance from the start wall, in [0, L]
+    x_t = jnp.where(forward, lo + fold, hi - fold)
+    v_t = jnp.where(u < length, v, -v)
+    xy_t = jnp.broadcast_to(xy, (times.shape[0],) + xy.shape).at[..., ax].set(x_t)
+    vel_t = jnp.broadcast_to(vel, (times.shape[0],) + vel.shape).at[..., ax].set(v_t)
+    return xy_t, vel_t, w, length
+
+
+def _lift(xy: Array) -> Array:
+    """Horizontal centres (..., N, 2) as 3-D points on the ground (..., N, 3)."""
+    return jnp.concatenate([xy, jnp.zeros(xy.shape[:-1] + (1,))], axis=-1)
 
 
 def _segment_hits(q0: Array, q1: Array, box_base: Array, params: EnvParams) -> Array:
-    """Entry fraction (N,) of the relative segment ``q0 → q1`` into each obstacle centred at 0.
+    """Entry fractions (..., N) of relative segments ``q0 → q1`` into obstacles centred at 0.
 
-    ``q`` are UAV positions relative to the obstacle centre in the horizontal plane (each
-    ``(N, 3)``); obstacles are inflated by the UAV radius.
+    ``q`` (..., N, 3) are UAV positions relative to each obstacle's horizontal centre,
+    cylinders first; obstacles are inflated by the UAV radius.
     """
     r = params.uav_radius
     nc = params.n_cylinders
     d = q1 - q0
     c_in, c_out = geometry.cylinder_interval(
-        q0[:nc], d[:nc], 0.0, params.cyl_radius + r, -r, params.cyl_height + r
+        q0[..., :nc, :], d[..., :nc, :], 0.0, params.cyl_radius + r, -r, params.cyl_height + r
     )
-    lo = jnp.concatenate([-params.box_half[:, :2] - r, (box_base - r)[:, None]], axis=1)
-    hi = jnp.concatenate(
-        [params.box_half[:, :2] + r, (box_base + 2 * params.box_half[:, 2] + r)[:, None]], axis=1
-    )
-    b_in, b_out = geometry.box_interval(q0[nc:], d[nc:], lo, hi)
+    lo, hi = geometry.box_bounds(jnp.zeros_like(params.box_half[:, :2]), params.box_half, box_base)
+    b_in, b_out = geometry.box_interval(q0[..., nc:, :], d[..., nc:, :], lo - r, hi + r)
     return jnp.concatenate(
-        [geometry.segment_entry(c_in, c_out), geometry.segment_entry(b_in, b_out)]
+        [geometry.segment_entry(c_in, c_out), geometry.segment_entry(b_in, b_out)], axis=-1
     )
 
 
-def _relative(p: Array, xy: Array) -> Array:
-    """UAV position relative to every obstacle's horizontal centre: (N, 3)."""
-    return p[None, :] - jnp.concatenate([xy, jnp.zeros((xy.shape[0], 1))], axis=1)
+def _collision_times(p: Array, state: EnvState, times: Array, params: EnvParams):
+    """Earliest entry fraction of each substep segment into any obstacle.
 
+    Args:
+      p: (K + 1, 3) UAV positions at the substep boundaries ``times`` (K + 1,).
 
-def _collision_time(p0, p1, xy0, xy1, s, xy_b, box_base, params: EnvParams) -> Array:
-    """Earliest fraction of the substep at which the UAV touches any obstacle (inf if none)."""
-    if params.n_obstacles == 0:
-        return jnp.asarray(jnp.inf)
-    q0 = _relative(p0, xy0)
+    Returns:
+      ``(t (K,), xy (N, 2), vel (N, 2))``: entry fractions (inf for none) and the obstacles'
+      positions and velocities at the end of the control period.
+    """
     if params.n_moving == 0:
-        return jnp.min(_segment_hits(q0, _relative(p1, xy0), box_base, params))
-    # Two linear pieces, split where an obstacle bounced off the boundary (s = 1: no bounce).
-    p_s = p0[None] + s[:, None] * (p1 - p0)[None]
-    q_s = p_s - jnp.concatenate([xy_b, jnp.zeros((xy_b.shape[0], 1))], axis=1)
-    q1 = _relative(p1, xy1)
-    u1 = _segment_hits(q0, q_s, box_base, params)
-    u2 = _segment_hits(q_s, q1, box_base, params)
-    return jnp.minimum(jnp.min(u1 * s), jnp.min(s + u2 * (1 - s)))
+        xy = state.obstacle_xy
+        q = p[:, None, :] - _lift(xy)[None]  # (K + 1, N, 3)
+        t = _segment_hits(q[:-1], q[1:], state.box_base, params)
+        return jnp.min(t, axis=-1, initial=jnp.inf), xy, state.obstacle_vel
+    xy_t, vel_t, w, length = obstacle_track(state.obstacle_xy, state.obstacle_vel, times, params)
+    # A bounce inside substep k splits the relative motion into two straight pieces at s.
+    n0, n1 = jnp.floor(w[:-1] / length), jnp.floor(w[1:] / length)
+    bounced = n1 > n0
+    span = jnp.where(bounced, w[1:] - w[:-1], 1.0)
+    s = jnp.where(bounced, (n1 * length - w[:-1]) / span, 1.0)  # (K, N)
+    ax = params.move_axis
+    ext = obstacle_extent(params)[:, ax]
+    wall = jnp.where(jnp.mod(n1, 2) == 1, params.world[ax] - ext, ext)
+    forward = state.obstacle_vel[:, ax] >= 0
+    wall = jnp.where(forward, wall, params.world[ax] - wall)
+    xy_b = xy_t[1:].at[..., ax].set(jnp.where(bounced, wall, xy_t[1:, :, ax]))
+    p_s = p[:-1, None] + s[..., None] * (p[1:] - p[:-1])[:, None]  # (K, N, 3)
+    q0 = p[:-1, None] - _lift(xy_t[:-1])
+    q_s = p_s - _lift(xy_b)
+    q1 = p[1:, None] - _lift(xy_t[1:])
+    u1 = _segment_hits(q0, q_s, state.box_base, params)
+    u2 = _segment_hits(q_s, q1, state.box_base, params)
+    # Map piece fractions back to the substep; `where`, since inf · 0 would give NaN.
+    t = jnp.minimum(
+        jnp.where(jnp.isfinite(u1), u1 * s, jnp.inf),
+        jnp.where(jnp.isfinite(u2), s + u2 * (1 - s), jnp.inf),
+    )
+    return jnp.min(t, axis=-1, initial=jnp.inf), xy_t[-1], vel_t[-1]
 
 
-def _exit_time(p0: Array, p1: Array, params: EnvParams) -> Array:
-    """Fraction at which the segment leaves the world box and flight band (inf if it stays)."""
+def _exit_times(p0: Array, p1: Array, params: EnvParams) -> Array:
+    """Fraction (K,) at which each segment leaves the world box and flight band (inf if never)."""
     lo = jnp.stack([0.0, 0.0, params.band[0]])
     hi = jnp.stack([params.world[0], params.world[1], params.band[1]])
-    t_in, t_out = geometry.box_interval(p0, p1 - p0, lo, hi)
-    inside0 = jnp.all((p0 >= lo) & (p0 <= hi))
+    _, t_out = geometry.box_interval(p0, p1 - p0, lo, hi)
+    inside0 = jnp.all((p0 >= lo) & (p0 <= hi), axis=-1)
     return jnp.where(~inside0, 0.0, jnp.where(t_out < 1.0, jnp.maximum(t_out, 0.0), jnp.inf))
+
+
+def _integrate(state: EnvState, a: Array, params: EnvParams) -> tuple[Array, Array, Array]:
+    """Semi-implicit Euler over the control period: positions (K + 1, 3), velocities (K, 3)
+    and headings (K,) of the K substeps. Force = body-frame thrust rotated by the heading,
+    minus linear drag; the speed is clipped to ``max_speed`` after each substep."""
+    n_sub = params.substeps
+    dt = params.control_dt / n_sub
+    # α ← α − 2·a_rotation per control step (eq. 21), spread evenly over the substeps.
+    yaws = state.yaw - params.yaw_gain * a[3] * jnp.arange(1, n_sub + 1) / n_sub
+    fwd, right = heading(yaws)  # (2, K) each
+    thrust = params.force_scale * a[:3]  # (forward, right, up)
+    force = jnp.stack(
+        [thrust[0] * fwd[0] + thrust[1] * right[0], thrust[0] * fwd[1] + thrust[1] * right[1],
+         jnp.broadcast_to(thrust[2], yaws.shape)], axis=-1
+    )  # (K, 3)
+    v = state.vel
+    vels = []
+    for k in range(n_sub):  # sequential because of the speed clip
+        v = v + (force[k] - params.drag * v) / params.mass * dt
+        v = v * jnp.minimum(1.0, params.max_speed / jnp.maximum(jnp.linalg.norm(v), 1e-12))
+        vels.append(v)
+    vels = jnp.stack(vels)
+    pos = jnp.concatenate([state.pos[None], state.pos + jnp.cumsum(vels * dt, axis=0)])
+    return pos, vels, yaws
 
 
 def step(
@@ -414,10 +464,10 @@ def step(
     """Advance one control period.
 
     ``action = (a_forward, a_right, a_up, a_rotation)`` (eq. 21) is clipped to [−1, 1].
-    The period is integrated in ``substeps`` semi-implicit Euler steps whose straight
-    segments are each swept against every obstacle (moving ones in their own frame), the goal
-    sphere and the world box; the first event ends the episode at the point where it
-    happened.
+    The period is integrated in ``substeps`` semi-implicit Euler steps; each straight substep
+    segment is swept against every obstacle (moving ones in their own frame), the goal
+    sphere and the world box, all substeps at once. The first event ends the episode at the
+    point where it happened.
 
     Returns ``(obs, state, reward, terminated, truncated, info)``; ``info`` holds the
     outcome flags ``success``, ``collision``, ``out_of_bounds``, ``timeout`` (mutually
@@ -427,54 +477,46 @@ def step(
     del key  # the dynamics are deterministic; kept for the gymnax signature
     a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
     n_sub = params.substeps
-    dt = params.control_dt / n_sub
-    yaw_rate = -params.yaw_gain * a[3] / params.control_dt  # α ← α − 2·a_rotation per step
-    thrust = params.force_scale * a[:3]  # (forward, right, up), eq. 21
-
-    pos, vel, yaw = state.pos, state.vel, state.yaw
-    xy, ovel = state.obstacle_xy, state.obstacle_vel
-    d_before = jnp.linalg.norm(state.goal - pos)
-    alive = jnp.asarray(True)
-    outcome = jnp.asarray(-1)  # 0 collision, 1 out of bounds, 2 success
-    travelled = jnp.asarray(0.0)
-    for _ in range(n_sub):
-        yaw_new = yaw + yaw_rate * dt
-        fwd, right = heading(yaw_new)
-        force = jnp.concatenate([thrust[0] * fwd + thrust[1] * right, thrust[2:3]])
-        v_new = vel + (force - params.drag * vel) / params.mass * dt
-        speed = jnp.linalg.norm(v_new)
-        v_new = v_new * jnp.minimum(1.0, params.max_speed / jnp.maximum(speed, 1e-12))
-        p_new = pos + v_new * dt
-        xy_new, ovel_new, s, xy_b = _move_obstacles(xy, ovel, dt, params)
-        times = jnp.stack(
-            [
-                _collision_time(pos, p_new, xy, xy_new, s, xy_b, state.box_base, params),
-                _exit_time(pos, p_new, params),
-                geometry.sphere_entry(pos, p_new, state.goal, params.goal_radius),
-            ]
-        )
-        first = jnp.argmin(times)
-        t_event = times[first]
-        event = alive & (t_event <= 1.0)
-        t_move = jnp.where(event, t_event, 1.0)
-        p_end = pos + t_move * (p_new - pos)
-        travelled = travelled + jnp.where(alive, jnp.linalg.norm(p_end - pos), 0.0)
-        pos = jnp.where(alive, p_end, pos)
-        vel = jnp.where(alive, jnp.where(event, 0.0 * v_new, v_new), vel)
-        yaw = jnp.where(alive, yaw_new, yaw)
-        outcome = jnp.where(event, first, outcome)
-        alive = alive & ~event
-        xy, ovel = xy_new, ovel_new
+    pos, vels, yaws = _integrate(state, a, params)
+    times = params.control_dt * jnp.arange(n_sub + 1) / n_sub
+    t_coll, xy, ovel = _collision_times(pos, state, times, params)
+    events = jnp.stack(
+        [
+            t_coll,
+            _exit_times(pos[:-1], pos[1:], params),
+            geometry.sphere_entry(pos[:-1], pos[1:], state.goal, params.goal_radius),
+        ],
+        axis=-1,
+    )  # (K, 3): collision, out of bounds, success
+    # Earliest event over substeps; ties go to the lower index (collision before success).
+    clock = jnp.arange(n_sub)[:, None] + events
+    first = jnp.argmin(clock.reshape(-1))
+    k, kind = first // 3, first % 3
+    happened = jnp.isfinite(clock.reshape(-1)[first])
+    t_k = jnp.where(happened, events[k, kind], 1.0)
+    last = jnp.where(happened, k, n_sub - 1)
+    seg = jnp.linalg.norm(pos[1:] - pos[:-1], axis=-1)
+    travelled = jnp.sum(jnp.where(jnp.arange(n_sub) < last, seg, 0.0)) + t_k * seg[last]
+    end = pos[last] + t_k * (pos[last + 1] - pos[last])
 
     time = state.time + 1
     new_state = dataclasses.replace(
-        state, pos=pos, vel=vel, yaw=yaw, obstacle_xy=xy, obstacle_vel=ovel, time=time
+        state,
+        pos=end,
+        vel=jnp.where(happened, 0.0, vels[-1]),
+        yaw=jnp.where(happened, yaws[last], yaws[-1]),
+        obstacle_xy=xy,
+        obstacle_vel=ovel,
+        time=time,
     )
     obs, dist = observe(new_state, params)
-    collision, out_of_bounds, success = outcome == 0, outcome == 1, outcome == 2
-    terminated = collision | out_of_bounds | success
+    collision = happened & (kind == 0)
+    out_of_bounds = happened & (kind == 1)
+    success = happened & (kind == 2)
+    terminated = happened
     truncated = (time >= params.max_steps) & ~terminated
-    d_after = jnp.linalg.norm(new_state.goal - pos)
+    d_before = jnp.linalg.norm(state.goal - state.pos)
+    d_after = jnp.linalg.norm(new_state.goal - end)
     terms = reward_terms(new_state, params, dist, d_before, d_after, collision | out_of_bounds, success)
     reward = terms["step"] + terms["angle"] + terms["obstacle"] + terms["distance"]
     info = {
@@ -547,7 +589,9 @@ def autoreset_step(key: Array, state: EnvState, action: Array, params: EnvParams
     """:func:`step`, then a fresh :func:`reset` where the episode ended (same-step autoreset).
 
     The returned obs/state are the reset ones for finished episodes; the true last
-    observation is ``info["final_obs"]`` (needed to bootstrap truncated episodes).
+    observation is ``info["final_obs"]`` (needed to bootstrap truncated episodes). Under
+    ``vmap`` the reset is computed for every environment; for batches prefer
+    :func:`vector_autoreset_step`, which resets only the finished ones.
     """
     k_step, k_reset = jax.random.split(key)
     obs, next_state, reward, terminated, truncated, info = step(k_step, state, action, params)
@@ -557,3 +601,38 @@ def autoreset_step(key: Array, state: EnvState, action: Array, params: EnvParams
     out_state = jax.tree.map(pick, state_reset, next_state)
     info = dict(info, final_obs=obs)
     return pick(obs_reset, obs), out_state, reward, terminated, truncated, info
+
+
+def vector_autoreset_step(
+    keys: Array, states: EnvState, actions: Array, params: EnvParams, reset_chunk: int = 0
+):
+    """Batched :func:`autoreset_step` over N environments that resets only finished ones.
+
+    Gives exactly ``vmap(autoreset_step)(keys, states, actions, params)`` but samples new
+    layouts only for the environments whose episode ended, ``reset_chunk`` at a time in a
+    ``while_loop`` (0: N // 32, at least 16), since a reset costs far more than a step.
+
+    Args:
+      keys: (N, 2) one PRNG key per environment; states, actions: batched over N.
+    """
+    n = actions.shape[0]
+    chunk = min(n, reset_chunk or max(16, n // 32))
+    k_step, k_reset = jax.vmap(jax.random.split, out_axes=1)(keys)
+    obs, next_states, reward, terminated, truncated, info = jax.vmap(
+        step, in_axes=(0, 0, 0, None)
+    )(k_step, states, actions, params)
+    info = dict(info, final_obs=obs)
+
+    def pending(carry):
+        return jnp.any(carry[2])
+
+    def reset_some(carry):
+        obs, st, todo = carry
+        idx = jnp.nonzero(todo, size=chunk, fill_value=n)[0]
+        obs_r, st_r = jax.vmap(reset, in_axes=(0, None))(k_reset[jnp.minimum(idx, n - 1)], params)
+        put = lambda a, b: a.at[idx].set(b, mode="drop")  # noqa: E731
+        return put(obs, obs_r), jax.tree.map(put, st, st_r), todo.at[idx].set(False, mode="drop")
+
+    done = terminated | truncated
+    obs, next_states, _ = jax.lax.while_loop(pending, reset_some, (obs, next_states, done))
+    return obs, next_states, reward, terminated, truncated, info

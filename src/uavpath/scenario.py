@@ -252,7 +252,25 @@ def load(path: str | Path) -> Scenario:
         raise ConfigError("<file>", "no such file", source) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("<file>", f"not valid TOML: {exc}", source) from None
-    return from_dict(data, source=source, default_name=path.stem)
+    scenario = from_dict(data, source=source, default_name=path.stem)
+    _check_sampled_layouts(scenario, source)
+    return scenario
+
+
+def _check_sampled_layouts(scenario: Scenario, source: str | None, trials: int = 64) -> None:
+    """Refuse a scenario whose obstacles the layout sampler cannot always place."""
+    if scenario.n_obstacles == 0:
+        return
+    from uavpath.env import check_placeable, make_params  # env imports this module
+
+    placed = check_placeable(make_params(scenario), trials=trials)
+    if placed < 1.0:
+        raise ConfigError(
+            "obstacles",
+            f"could be placed without overlap in only {placed:.0%} of {trials} sampled layouts; "
+            "use fewer or smaller obstacles, or a smaller env.obstacle_gap",
+            source,
+        )
 
 
 def from_dict(data: dict[str, Any], source: str | None = None, default_name: str = "custom") -> Scenario:

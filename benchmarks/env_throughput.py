@@ -1,0 +1,105 @@
+"""Env-steps per second of the jitted core inside ``lax.scan``, and µs per Gymnasium step.
+
+    python benchmarks/env_throughput.py [--scenarios E4,E8] [--envs 1,64,1024,8192] [--repeats 5]
+
+For each scenario and batch size N, a jitted ``lax.scan`` of ``--steps`` autoreset steps with
+uniform random actions runs ``--repeats`` times after a warm-up; the median is reported.
+The Gymnasium adapter is timed the same way with a fixed action (one env, numpy in and out).
+Prints a Markdown table; quote the machine beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavpath import env as core
+from uavpath.gym_env import UAVPathEnv
+
+
+def scan_rollout(params: core.EnvParams, n_envs: int, n_steps: int):
+    """A jitted function ``key -> final states`` running ``n_steps`` steps of ``n_envs`` envs."""
+    v_reset = jax.vmap(core.reset, in_axes=(0, None))
+
+    def run(key):
+        k_reset, k_run = jax.random.split(key)
+        _, states = v_reset(jax.random.split(k_reset, n_envs), params)
+
+        def body(carry, key):
+            states, done_count = carry
+            k_act, k_step = jax.random.split(key)
+            actions = jax.random.uniform(k_act, (n_envs, core.ACTION_SIZE), minval=-1, maxval=1)
+            _, states, _, term, trunc, _ = core.vector_autoreset_step(
+                jax.random.split(k_step, n_envs), states, actions, params
+            )
+            return (states, done_count + jnp.sum(term | trunc)), None
+
+        (states, done), _ = jax.lax.scan(body, (states, 0), jax.random.split(k_run, n_steps))
+        return states.pos, done
+
+    return jax.jit(run)
+
+
+def time_scan(params, n_envs: int, n_steps: int, repeats: int) -> float:
+    run = scan_rollout(params, n_envs, n_steps)
+    jax.block_until_ready(run(jax.random.PRNGKey(0)))  # compile and warm up
+    rates = []
+    for r in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(run(jax.random.PRNGKey(r + 1)))
+        rates.append(n_envs * n_steps / (time.perf_counter() - t))
+    return statistics.median(rates)
+
+
+def time_gym(scenario: str, n_steps: int, repeats: int) -> float:
+    env = UAVPathEnv(scenario)
+    env.reset(seed=0)
+    action = np.array([0.3, 0.0, 0.0, 0.1], np.float32)  # a slow drift: few episode ends
+    for _ in range(10):
+        env.step(action)
+    times = []
+    for _ in range(repeats):
+        env.reset(seed=0)
+        t = time.perf_counter()
+        for _ in range(n_steps):
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        times.append((time.perf_counter() - t) / n_steps * 1e6)
+    return statistics.median(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", default="E1,E4,E8")
+    ap.add_argument("--envs", default="1,64,1024,8192")
+    ap.add_argument("--steps", type=int, default=0, help="scan length (default: ~2M env-steps)")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--gym-steps", type=int, default=2000)
+    args = ap.parse_args()
+    print(
+        f"# env throughput — {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores, jax {jax.__version__}, backend {jax.default_backend()}\n"
+    )
+    sizes = [int(n) for n in args.envs.split(",")]
+    print("| scenario | " + " | ".join(f"N={n} (steps/s)" for n in sizes) + " | gym adapter (µs/step) |")
+    print("|---|" + "---:|" * (len(sizes) + 1))
+    for name in args.scenarios.split(","):
+        params = core.make_params(name)
+        row = []
+        for n in sizes:
+            n_steps = args.steps or max(50, min(2000, 2_000_000 // n))
+            row.append(f"{time_scan(params, n, n_steps, args.repeats):,.0f}")
+        gym_us = time_gym(name, args.gym_steps, args.repeats)
+        print(f"| {name} | " + " | ".join(row) + f" | {gym_us:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,213 @@
+"""The ``uavpath`` command line: pictures and GIFs of scenarios, the list of presets.
+
+::
+
+    uavpath scenarios
+    uavpath show E5 --seed 0 --out world.png [--no-lidar] [--steps K --policy goal]
+    uavpath render E5 --policy random --gif episode.gif [--max-steps N] [--fps 10] [--every K]
+
+Scenario arguments are preset names (``E0`` … ``E8``) or paths to scenario TOML files. Each
+subcommand is a :class:`Command` in :data:`COMMANDS`; add one there to extend the CLI.
+Errors the user can fix (unknown scenario, invalid TOML) print one line and exit with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import jax
+
+from uavpath import env, render
+from uavpath.config import ConfigError
+from uavpath.scenario import PRESETS, Scenario, get
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A problem with the command's arguments or inputs, reported as one line."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: its one-line help, how to add its arguments, and what it runs."""
+
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+# ---------------------------------------------------------------------------------------
+# Shared helpers
+# ---------------------------------------------------------------------------------------
+def load_scenario(name_or_path: str) -> Scenario:
+    """A preset or TOML scenario; any problem becomes a :class:`UsageError`."""
+    try:
+        return get(name_or_path)
+    except (ConfigError, ValueError) as exc:  # ConfigError is a ValueError; named for clarity
+        raise UsageError(str(exc)) from None
+
+
+def _size(text: str) -> tuple[int, int]:
+    """Parse ``WIDTHxHEIGHT`` (pixels)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+    if w < 64 or h < 64:
+        raise argparse.ArgumentTypeError(f"a picture needs at least 64x64 pixels, got {text!r}")
+    return w, h
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
+    """Arguments every picture-making subcommand takes."""
+    parser.add_argument("scenario", help="preset name (E0 … E8) or path to a scenario .toml")
+    parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    parser.add_argument("--policy", choices=render.POLICIES, default="goal",
+                        help="who flies the UAV (default goal: turn toward it and fly)")
+    parser.add_argument("--no-lidar", dest="lidar", action="store_false",
+                        help="do not draw the LIDAR rays")
+    parser.add_argument("--size", type=_size, default=_size(size),
+                        help=f"picture size in pixels, WIDTHxHEIGHT (default {size})")
+    parser.add_argument("--elev", type=float, default=28.0, help="camera elevation (degrees)")
+    parser.add_argument("--azim", type=float, default=-50.0, help="camera azimuth (degrees)")
+
+
+def _run_episode(args: argparse.Namespace, max_steps: int):
+    """Scenario, params and the rollout the arguments ask for."""
+    scenario = load_scenario(args.scenario)
+    params = env.make_params(scenario)
+    policy = render.make_policy(args.policy, params)
+    episode = render.rollout(params, jax.random.PRNGKey(args.seed), policy, max_steps)
+    return scenario, params, episode
+
+
+def _title(scenario: Scenario, seed: int, step: int, outcome: str | None) -> str:
+    parts = [f"{scenario.name}", f"seed {seed}", f"step {step}"]
+    if outcome and outcome != "running":
+        parts.append(outcome.replace("_", " "))
+    return "  ·  ".join(parts)
+
+
+# ---------------------------------------------------------------------------------------
+# Subcommands
+# ---------------------------------------------------------------------------------------
+def _show_arguments(parser: argparse.ArgumentParser) -> None:
+    _add_common(parser, size="800x600")
+    parser.add_argument("--out", default="world.png", help="PNG to write (default world.png)")
+    parser.add_argument("--steps", type=int, default=0,
+                        help="fly this many steps of --policy first (default 0: the reset state)")
+
+
+def _show(args: argparse.Namespace) -> int:
+    """Picture of the reset state, or of the state after ``--steps`` steps with its trail."""
+    if args.steps < 0:
+        raise UsageError(f"--steps must be >= 0, got {args.steps}")
+    scenario, params, episode = _run_episode(args, args.steps)
+    step = len(episode.infos)
+    outcome = render.outcome(episode)
+    render.save_picture(
+        args.out, params, episode.states[-1], trail=episode.trail if step else None,
+        lidar=args.lidar, size=args.size, elev=args.elev, azim=args.azim,
+        title=_title(scenario, args.seed, step, outcome),
+    )
+    ended = "" if outcome == "running" else f", {outcome}"
+    print(f"wrote {args.out} ({scenario.name}, step {step}{ended})")
+    return 0
+
+
+def _render_arguments(parser: argparse.ArgumentParser) -> None:
+    _add_common(parser, size="560x420")
+    parser.add_argument("--gif", default="episode.gif", help="GIF to write (default episode.gif)")
+    parser.add_argument("--max-steps", type=_positive, default=200,
+                        help="stop the episode after this many steps (default 200)")
+    parser.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
+    parser.add_argument("--every", type=_positive, default=1,
+                        help="draw every K-th step as a frame (default 1)")
+
+
+def frame_indices(n_states: int, every: int) -> list[int]:
+    """States 0, K, 2K, … drawn as frames, plus the last state so the ending is shown."""
+    picks = list(range(0, n_states, every))
+    if picks[-1] != n_states - 1:
+        picks.append(n_states - 1)
+    return picks
+
+
+def _render(args: argparse.Namespace) -> int:
+    """GIF of one episode; prints its outcome, length and return."""
+    if args.fps <= 0:
+        raise UsageError(f"--fps must be > 0, got {args.fps}")
+    scenario, params, episode = _run_episode(args, args.max_steps)
+    outcome = render.outcome(episode)
+    frames = []
+    for i in frame_indices(len(episode.states), args.every):
+        last = i == len(episode.states) - 1
+        frames.append(
+            render.render_frame(
+                params, episode.states[i], trail=episode.trail[: i + 1], lidar=args.lidar,
+                size=args.size, elev=args.elev, azim=args.azim,
+                title=_title(scenario, args.seed, i, outcome if last else None),
+            )
+        )
+    render.save_gif(args.gif, frames, fps=args.fps)
+    print(
+        f"{scenario.name} seed {args.seed} policy {args.policy}: {outcome}, "
+        f"{len(episode.infos)} steps, return {render.episode_return(episode):.2f}"
+    )
+    print(f"wrote {args.gif} ({len(frames)} frames)")
+    return 0
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    """Print every preset with its description."""
+    for name in sorted(PRESETS):
+        print(f"{name:4} {PRESETS[name].description}")
+    return 0
+
+
+COMMANDS: dict[str, Command] = {
+    "scenarios": Command("list the preset scenarios", lambda parser: None, _scenarios),
+    "show": Command("draw a picture of a scenario", _show_arguments, _show),
+    "render": Command("make a GIF of one episode", _render_arguments, _render),
+}
+
+
+# ---------------------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with one subparser per entry of :data:`COMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog="uavpath", description="UAV path planning in 3-D worlds with moving obstacles."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, command in COMMANDS.items():
+        p = sub.add_parser(name, help=command.help, description=command.help)
+        command.add_arguments(p)
+        p.set_defaults(run=command.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 for usage errors)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except UsageError as exc:
+        print(f"uavpath {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,313 @@
+"""The functional core: observations, determinism, vmap/jit behaviour, reward terms, outcomes."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavpath import env
+from uavpath.scenario import ObstacleGroup, Scenario
+
+KEY = jax.random.PRNGKey(0)
+HOVER = jnp.zeros(4)
+
+
+def hand_state(params, pos, yaw=0.0, goal=(380.0, 380.0, 50.0), vel=(0.0, 0.0, 0.0), **changes):
+    """A reset state moved to a chosen pose (obstacles keep their sampled places unless given)."""
+    _, state = env.reset(KEY, params)
+    return dataclasses.replace(
+        state,
+        pos=jnp.asarray(pos, jnp.float32),
+        vel=jnp.asarray(vel, jnp.float32),
+        yaw=jnp.asarray(yaw, jnp.float32),
+        goal=jnp.asarray(goal, jnp.float32),
+        **changes,
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _rollout(params, n_envs: int, n_steps: int, key):
+    def body(states, key):
+        k_act, k_step = jax.random.split(key)
+        actions = jax.random.uniform(k_act, (n_envs, 4), minval=-1.5, maxval=1.5)
+        obs, states, reward, term, trunc, info = env.vector_autoreset_step(
+            jax.random.split(k_step, n_envs), states, actions, params
+        )
+        flags = jnp.stack([info[k] for k in ("success", "collision", "out_of_bounds", "timeout")])
+        return states, (obs, info["final_obs"], reward, term, trunc, flags)
+
+    k_reset, k_run = jax.random.split(key)
+    obs0, states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n_envs), params)
+    _, out = jax.lax.scan(body, states, jax.random.split(k_run, n_steps))
+    return obs0, out
+
+
+def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
+    """Observations, rewards and outcome flags of a batched random-action rollout."""
+    return _rollout(params, n_envs, n_steps, jax.random.PRNGKey(seed))
+
+
+# --- observations ------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "name, frame", [("E0", "body"), ("E4", "world"), ("E6", "body"), ("E8", "world")]
+)
+def test_observations_stay_in_declared_space(name, frame):
+    params = env.make_params(name, obs_frame=frame, max_steps=40)
+    low, high = env.observation_bounds(params)
+    obs0, (obs, final_obs, reward, *_rest) = random_rollout(params, n_envs=32, n_steps=120)
+    for o in (np.asarray(obs0), np.asarray(obs), np.asarray(final_obs)):
+        assert o.dtype == np.float32 and o.shape[-1] == env.OBS_SIZE
+        assert np.all(o >= low - 1e-6) and np.all(o <= high + 1e-6)
+        flags = o[..., :14]
+        assert set(np.unique(flags)) <= {0.0, 1.0}
+    assert np.all(np.isfinite(np.asarray(reward)))
+
+
+def test_observation_components_by_hand():
+    params = env.make_params("E0", obs_frame="world", lidar_sees_ground=False)
+    state = hand_state(params, pos=(100.0, 50.0, 40.0), yaw=math.pi / 2, goal=(300.0, 50.0, 60.0),
+                       vel=(0.0, 10.0, -4.0))
+    obs, dist = env.observe(state, params)
+    obs = np.asarray(obs)
+    assert np.all(obs[:14] == 0) and np.allclose(obs[14:28], 1.0)  # nothing in range
+    np.testing.assert_allclose(obs[28:31], [200 / 400, 0.0, 20 / 100], atol=1e-6)  # eq. 27
+    np.testing.assert_allclose(obs[31:34], [0.0, 0.5, -0.2], atol=1e-6)  # eq. 28
+    np.testing.assert_allclose(obs[34], 0.5, atol=1e-6)  # goal on the right: β = π/2 (eq. 29)
+    diag = math.sqrt(400**2 + 400**2 + 100**2)
+    np.testing.assert_allclose(obs[35], math.hypot(200, 20) / diag, atol=1e-6)  # eq. 30
+    # In the body frame the goal straight to the right is (+right, 0 forward).
+    body = env.make_params("E0", obs_frame="body", lidar_sees_ground=False)
+    obs_b, _ = env.observe(state, body)
+    np.testing.assert_allclose(np.asarray(obs_b)[28:34], [0.5, 0.0, 0.2, 0.0, 0.5, -0.2], atol=1e-6)
+
+
+def test_goal_angle_is_unsigned_and_in_range():
+    params = env.make_params("E0")
+    for yaw, expect in [(0.0, 0.0), (math.pi / 2, math.pi / 2), (-math.pi / 2, math.pi / 2),
+                        (math.pi, math.pi), (math.pi / 4, math.pi / 4)]:
+        state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=yaw, goal=(200.0, 100.0, 50.0))
+        assert float(env.goal_angle(state)) == pytest.approx(expect, abs=1e-5)
+
+
+# --- determinism, vmap, jit -----------------------------------------------------------------
+def test_same_key_same_trajectory():
+    params = env.make_params("E8", max_steps=30)
+    a = random_rollout(params, n_envs=4, n_steps=60, seed=3)
+    b = random_rollout(params, n_envs=4, n_steps=60, seed=3)
+    c = random_rollout(params, n_envs=4, n_steps=60, seed=4)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert not np.array_equal(np.asarray(a[1][0]), np.asarray(c[1][0]))
+
+
+def test_layout_resampled_each_episode_unless_pinned():
+    params = env.make_params("E4")
+    _, s1 = env.reset(jax.random.PRNGKey(1), params)
+    _, s2 = env.reset(jax.random.PRNGKey(2), params)
+    assert not np.allclose(s1.obstacle_xy, s2.obstacle_xy)
+    pinned = env.make_params(Scenario.pinned(env.get("E4"), 7))
+    _, p1 = env.reset(jax.random.PRNGKey(1), pinned)
+    _, p2 = env.reset(jax.random.PRNGKey(2), pinned)
+    np.testing.assert_array_equal(p1.obstacle_xy, p2.obstacle_xy)
+    np.testing.assert_array_equal(p1.box_base, p2.box_base)
+    assert not np.allclose(p1.pos, p2.pos)  # start and goal are still sampled
+
+
+def test_vmap_equals_single_runs():
+    params = env.make_params("E6", max_steps=15)
+    n = 5
+    keys = jax.random.split(jax.random.PRNGKey(9), n)
+    actions = jax.random.uniform(jax.random.PRNGKey(10), (25, n, 4), minval=-1, maxval=1)
+    v_reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    v_step = jax.jit(jax.vmap(env.autoreset_step, in_axes=(0, 0, 0, None)))
+    s_reset, s_step = jax.jit(env.reset), jax.jit(env.autoreset_step)
+    obs_v, st_v = v_reset(keys, params)
+    singles = [s_reset(k, params) for k in keys]
+    for t in range(actions.shape[0]):
+        step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+        obs_v, st_v, r_v, te_v, tr_v, _ = v_step(step_keys, st_v, actions[t], params)
+        for i in range(n):
+            o, s, r, te, tr, _ = s_step(step_keys[i], singles[i][1], actions[t, i], params)
+            singles[i] = (o, s)
+            np.testing.assert_allclose(obs_v[i], o, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(r_v[i], r, rtol=1e-5, atol=1e-5)
+            assert bool(te_v[i]) == bool(te) and bool(tr_v[i]) == bool(tr)
+
+
+def test_vector_autoreset_equals_vmapped_autoreset():
+    params = env.make_params("E5", max_steps=10)
+    n = 40
+    keys = jax.random.split(jax.random.PRNGKey(5), n)
+    _, states_a = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    states_b = states_a
+    vec = jax.jit(lambda k, s, a: env.vector_autoreset_step(k, s, a, params, reset_chunk=3))
+    ref = jax.jit(jax.vmap(env.autoreset_step, in_axes=(0, 0, 0, None)))
+    resets = 0
+    for t in range(30):
+        step_keys = jax.random.split(jax.random.PRNGKey(100 + t), n)
+        actions = jax.random.uniform(jax.random.PRNGKey(200 + t), (n, 4), minval=-1, maxval=1)
+        oa, states_a, ra, tea, tra, ia = vec(step_keys, states_a, actions)
+        ob, states_b, rb, teb, trb, ib = ref(step_keys, states_b, actions, params)
+        resets += int(np.sum(np.asarray(tea | tra)))
+        # Same values; the two programs may round the last float bit differently.
+        for x, y in zip(jax.tree.leaves((oa, states_a, ra, ia)), jax.tree.leaves((ob, states_b, rb, ib)),
+                        strict=True):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-5)
+    assert resets > 3 * 10  # several while-loop rounds of 3 were needed
+
+
+def test_jit_does_not_retrace_across_steps():
+    params = env.make_params("E5")
+    traces = []
+
+    def counted_step(key, state, action):
+        traces.append(1)
+        return env.step(key, state, action, params)
+
+    step = jax.jit(counted_step)
+    _, state = env.reset(KEY, params)
+    for t in range(20):
+        _, state, *_ = step(jax.random.PRNGKey(t), state, jnp.asarray([0.5, 0.1, 0.0, 0.2]))
+    assert len(traces) == 1
+
+
+# --- reward terms (eq. 22–26) -----------------------------------------------------------
+def one_pillar(distance_right: float):
+    """E0-like world with one cylinder whose surface is ``distance_right`` m right of the UAV."""
+    sc = Scenario("pillar", (ObstacleGroup("cylinder", 1, (5.0, 100.0)),))
+    params = env.make_params(sc, lidar_sees_ground=False)
+    pos = (200.0, 200.0, 50.0)
+    # Heading +x: right is −y. The pillar centre is distance_right + radius to the right.
+    xy = jnp.asarray([[200.0, 200.0 - distance_right - 5.0]], jnp.float32)
+    return params, hand_state(params, pos=pos, yaw=0.0, goal=(380.0, 200.0, 50.0), obstacle_xy=xy,
+                              obstacle_vel=jnp.zeros((1, 2)))
+
+
+def test_paper_reward_terms_by_hand():
+    params, state = one_pillar(distance_right=6.0)
+    _, new, reward, term, trunc, info = env.step(KEY, state, HOVER, params)
+    terms = {k: float(v) for k, v in info["reward_terms"].items()}
+    diag = math.sqrt(400**2 + 400**2 + 100**2)
+    assert terms["step"] == pytest.approx(-0.01)  # eq. 23
+    assert terms["angle"] == 1.0  # facing the goal: β = 0 < π/2 (eq. 24)
+    assert terms["obstacle"] == pytest.approx(-0.1 * (10 - 6), abs=1e-4)  # eq. 25
+    assert terms["distance"] == pytest.approx(-0.1 * 180 / diag, abs=1e-6)  # eq. 26
+    assert float(reward) == pytest.approx(sum(terms.values()), abs=1e-6)
+    assert not bool(term) and not bool(trunc)
+
+
+def test_angle_term_signs():
+    params = env.make_params("E0")
+    # Heading +x from (100, 100): goal ahead, exactly abeam (β = π/2), behind, ahead-left.
+    for goal_xy, expect in [((300, 100), 1.0), ((100, 300), 0.0), ((20, 150), -1.0), ((150, 300), 1.0)]:
+        state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(*goal_xy, 50.0))
+        terms = env.step(KEY, state, HOVER, params)[5]["reward_terms"]
+        assert float(terms["angle"]) == expect, goal_xy
+
+
+def test_no_safety_penalty_beyond_d_safe():
+    params, state = one_pillar(distance_right=12.0)
+    terms = env.step(KEY, state, HOVER, params)[5]["reward_terms"]
+    assert float(terms["obstacle"]) == 0.0
+
+
+def test_collision_and_out_of_bounds_cost_five():
+    params, state = one_pillar(distance_right=1.0)
+    # Full right thrust from 0.5 m of clearance (1.0 − uav radius) hits the pillar.
+    _, _, _, term, _, info = env.step(KEY, state, jnp.asarray([0.0, 1.0, 0.0, 0.0]), params)
+    assert bool(term) and bool(info["collision"]) and float(info["reward_terms"]["obstacle"]) == -5.0
+    low = hand_state(params, pos=(100.0, 100.0, 20.5), vel=(0.0, 0.0, -5.0))
+    _, _, _, term, _, info = env.step(KEY, low, HOVER, params)
+    assert bool(term) and bool(info["out_of_bounds"]) and not bool(info["collision"])
+    assert float(info["reward_terms"]["obstacle"]) == -5.0
+
+
+def test_success_bonus_and_sphere_of_diameter_20():
+    params = env.make_params("E0")
+    goal = (300.0, 300.0, 50.0)
+    outside = hand_state(params, pos=(300.0, 289.0, 50.0), yaw=math.pi / 2, goal=goal)
+    _, _, _, term, _, info = env.step(KEY, outside, HOVER, params)
+    assert not bool(term)  # 11 m from the centre: outside the 20 m sphere
+    arriving = hand_state(params, pos=(300.0, 285.0, 50.0), yaw=math.pi / 2, goal=goal,
+                          vel=(0.0, 20.0, 0.0))
+    _, new, _, term, _, info = env.step(KEY, arriving, jnp.asarray([1.0, 0, 0, 0]), params)
+    assert bool(term) and bool(info["success"])
+    assert float(info["reward_terms"]["distance"]) == 5.0
+    # The episode ends where the path entered the sphere.
+    assert float(jnp.linalg.norm(new.pos - jnp.asarray(goal))) == pytest.approx(10.0, abs=1e-3)
+
+
+def test_progress_reward_pays_distance_closed():
+    params = env.make_params("E0", reward="progress")
+    state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0),
+                       vel=(10.0, 0.0, 0.0))
+    _, new, reward, _, _, info = env.step(KEY, state, jnp.asarray([1.0, 0, 0, 0]), params)
+    closed = 200.0 - float(jnp.linalg.norm(new.goal - new.pos))
+    terms = info["reward_terms"]
+    assert closed > 4.0
+    assert float(terms["distance"]) == pytest.approx(0.1 * closed, rel=1e-4)
+    assert float(terms["angle"]) == 0.0
+    # Hovering earns nothing but the step penalty: no reward to farm by waiting.
+    hover = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0))
+    assert float(env.step(KEY, hover, HOVER, params)[2]) == pytest.approx(-0.01, abs=1e-6)
+
+
+def test_paper_reward_pays_hovering_towards_the_goal():
+    """The exploit the progress preset exists for: hovering while facing the goal pays +0.9/step."""
+    params = env.make_params("E0")
+    hover = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0))
+    assert float(env.step(KEY, hover, HOVER, params)[2]) > 0.9
+
+
+def test_timeout_truncates_and_never_terminates():
+    params = env.make_params("E0", max_steps=3)
+    state = hand_state(params, pos=(200.0, 200.0, 50.0))
+    flags = []
+    for _ in range(3):
+        _, state, _, term, trunc, info = env.step(KEY, state, HOVER, params)
+        flags.append((bool(term), bool(trunc), bool(info["timeout"])))
+    assert flags == [(False, False, False), (False, False, False), (False, True, True)]
+
+
+@pytest.mark.parametrize("name", ["E2", "E7"])
+def test_outcome_flags_mutually_exclusive(name):
+    params = env.make_params(name, max_steps=25)
+    _, (_, _, _, term, trunc, flags) = random_rollout(params, n_envs=64, n_steps=80, seed=1)
+    flags = np.asarray(flags)  # (T, 4, N)
+    assert np.all(flags.sum(axis=1) <= 1)
+    np.testing.assert_array_equal(flags[:, :3].any(axis=1), np.asarray(term))
+    np.testing.assert_array_equal(flags[:, 3], np.asarray(trunc))
+    assert flags[:, 1].any() or flags[:, 2].any()  # random flight does end in crashes
+
+
+def test_action_out_of_range_is_clipped():
+    params = env.make_params("E0")
+    state = hand_state(params, pos=(200.0, 200.0, 50.0))
+    big = env.step(KEY, state, jnp.asarray([5.0, -7.0, 3.0, 9.0]), params)[1]
+    one = env.step(KEY, state, jnp.asarray([1.0, -1.0, 1.0, 1.0]), params)[1]
+    np.testing.assert_allclose(big.pos, one.pos)
+    np.testing.assert_allclose(big.yaw, one.yaw)
+
+
+def test_top_speed_is_20():
+    params = env.make_params("E0", max_steps=100)
+    state = hand_state(params, pos=(50.0, 50.0, 50.0), yaw=math.pi / 4)
+    speeds = []
+    for _ in range(12):
+        _, state, *_ = env.step(KEY, state, jnp.asarray([1.0, 1.0, 0.0, 0.0]), params)
+        speeds.append(float(jnp.linalg.norm(state.vel)))
+    assert max(speeds) == pytest.approx(20.0, abs=1e-3)
+    assert speeds[-1] == pytest.approx(20.0, abs=1e-3)
+
+
+def test_yaw_changes_by_two_rad_per_step_at_full_rotation():
+    params = env.make_params("E0")
+    state = hand_state(params, pos=(200.0, 200.0, 50.0), yaw=0.5)
+    new = env.step(KEY, state, jnp.asarray([0.0, 0.0, 0.0, 1.0]), params)[1]
+    assert float(new.yaw) == pytest.approx(0.5 - 2.0, abs=1e-5)  # α ← α − 2·a_rotation
