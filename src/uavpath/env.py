@@ -374,7 +374,7 @@ def _segment_hits(q0: Array, q1: Array, box_base: Array, params: EnvParams) -> A
     nc = params.n_cylinders
     d = q1 - q0
     c_in, c_out = geometry.cylinder_interval(
-        q0[..., :nc, :], d[..., :nc, :], 0.0, params.cyl_radius + r, -r, params.cyl_height + r
+        q0[..., :nc, :], d[..., :nc, :], jnp.zeros(2), params.cyl_radius + r, -r, params.cyl_height + r
     )
     lo, hi = geometry.box_bounds(jnp.zeros_like(params.box_half[:, :2]), params.box_half, box_base)
     b_in, b_out = geometry.box_interval(q0[..., nc:, :], d[..., nc:, :], lo - r, hi + r)

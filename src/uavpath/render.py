@@ -308,6 +308,25 @@ def render_frame(
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
+def show_human(params: env.EnvParams, state: env.EnvState, trail: np.ndarray | None = None,
+               figure=None, lidar: bool = True):
+    """Draw ``state`` in an interactive matplotlib window (``render_mode="human"``).
+
+    Reuses ``figure`` when given (one window per environment) and returns it.
+    """
+    import matplotlib.pyplot as plt
+
+    if figure is None or not plt.fignum_exists(figure.number):
+        figure = plt.figure(figsize=(8, 6))
+    figure.clear()
+    ax = figure.add_subplot(projection="3d")
+    ax.view_init(elev=28.0, azim=-50.0)
+    draw(ax, params, state, trail=trail, lidar=lidar)
+    figure.canvas.draw_idle()
+    plt.pause(0.001)
+    return figure
+
+
 # ---------------------------------------------------------------------------------------
 # Files
 # ---------------------------------------------------------------------------------------
