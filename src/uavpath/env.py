@@ -352,7 +352,7 @@ def obstacle_track(xy: Array, vel: Array, times: Array, params: EnvParams):
     w = jnp.where(forward, x - lo, hi - x) + jnp.abs(v) * times[:, None]
     u = jnp.mod(w, 2 * length)
     fold = length - jnp.abs(u - length)  # distance from the start wall, in [0, L]
-    x_t = jnp.where(forward, lo + fold, hi - fold)
+    x_t = jnp.where(v == 0, x, jnp.where(forward, lo + fold, hi - fold))  # exact when still
     v_t = jnp.where(u < length, v, -v)
     xy_t = jnp.broadcast_to(xy, (times.shape[0],) + xy.shape).at[..., ax].set(x_t)
     vel_t = jnp.broadcast_to(vel, (times.shape[0],) + vel.shape).at[..., ax].set(v_t)

@@ -53,15 +53,11 @@ def cast_rays(
     d = dirs[:, None, :]
     c_in, c_out = geometry.cylinder_interval(o, d, cyl_xy[None], cyl_radius[None], 0.0, cyl_height[None])
     b_in, b_out = geometry.box_interval(o, d, box_lo[None], box_hi[None])
-    t = jnp.concatenate(
-        [
-            geometry.ray_distance(c_in, c_out, max_range),
-            geometry.ray_distance(b_in, b_out, max_range),
-            jnp.full((dirs.shape[0], 1), max_range),
-        ],
-        axis=1,
+    # Separate minima (no concatenation) keep each obstacle kind in one fused loop.
+    dist = jnp.minimum(
+        jnp.min(geometry.ray_distance(c_in, c_out, max_range), axis=1, initial=max_range),
+        jnp.min(geometry.ray_distance(b_in, b_out, max_range), axis=1, initial=max_range),
     )
-    dist = jnp.min(t, axis=1)
     if sees_ground:
         down = dirs[:, 2] < 0
         t_ground = jnp.where(down, origin[2] / jnp.where(down, -dirs[:, 2], 1.0), max_range)
