@@ -130,7 +130,7 @@ def test_vmap_equals_single_runs():
     obs_v, st_v = v_reset(keys, params)
     singles = [s_reset(k, params) for k in keys]
     for t in range(actions.shape[0]):
-        step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+        step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, t)
         obs_v, st_v, r_v, te_v, tr_v, _ = v_step(step_keys, st_v, actions[t], params)
         for i in range(n):
             o, s, r, te, tr, _ = s_step(step_keys[i], singles[i][1], actions[t, i], params)

@@ -176,10 +176,84 @@ def _scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_arguments(parser: argparse.ArgumentParser) -> None:
+    from uavpath.agents import PRESETS as ALGOS
+
+    parser.add_argument("--algo", choices=sorted(ALGOS), help="learner preset (default itd3)")
+    parser.add_argument("--scenario", help="training scenario: preset or TOML (default E1)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--episodes", type=_positive, help="stop after this many episodes (2000)")
+    budget.add_argument("--steps", type=_positive, help="stop after this many environment steps")
+    parser.add_argument("--seed", type=int, help="seed of networks, exploration and worlds (0)")
+    parser.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
+    parser.add_argument("--out", help="run folder (default runs/<algo>-<scenario>-<time>)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
+    parser.add_argument("--n-envs", type=_positive, help="environments stepped together (1)")
+    parser.add_argument("--chunk", type=_positive, help="env steps per jitted chunk (1000)")
+    parser.add_argument("--checkpoint-every", type=_positive, help="chunks between checkpoints")
+    parser.add_argument("--snapshot-every", type=int, metavar="K",
+                        help="save a 3-D picture of one greedy episode every K episodes")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _train(args: argparse.Namespace) -> int:
+    """Train one agent; the run folder gets logs, checkpoints and run.json."""
+    from uavpath import checkpoint, train
+
+    overrides = {
+        "algo": args.algo, "scenario": args.scenario, "seed": args.seed,
+        "n_envs": args.n_envs, "chunk": args.chunk, "checkpoint_every": args.checkpoint_every,
+        "snapshot_every": args.snapshot_every, "progress": False if args.no_progress else None,
+    }
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.steps is not None:
+        overrides.update(steps=args.steps, episodes=None)
+    elif args.episodes is not None:
+        overrides.update(episodes=args.episodes, steps=None)
+    try:
+        if args.resume:
+            cfg = train.RunConfig(**{**train.manifest_config(args.resume).to_dict(), **overrides})
+        elif args.config:
+            cfg = train.RunConfig.from_toml(args.config, **overrides)
+        else:
+            cfg = train.RunConfig(**overrides)
+        if not args.resume:
+            load_scenario(cfg.scenario)
+        run_dir = train.run(cfg, out=args.out, resume=args.resume, command=sys.argv)
+    except (ConfigError, checkpoint.CheckpointError, FileExistsError, FileNotFoundError) as exc:
+        raise UsageError(str(exc)) from None
+    except train.TrainingDiverged as exc:
+        print(f"uavpath train: {exc}", file=sys.stderr)
+        return 1
+    s = train.summary(run_dir)
+    print(f"{run_dir}: {s['episodes']} episodes, {s['env_steps']} env steps, "
+          f"success rate of the last 100: {100 * s['success_rate_last_100']:.1f} %")
+    return 0
+
+
+def _plot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", help="a run folder written by `uavpath train`")
+    parser.add_argument("--out", help="PNG to write (default RUN_DIR/training.png)")
+
+
+def _plot(args: argparse.Namespace) -> int:
+    """Reward curve and success rate per 100 episodes of a run."""
+    from uavpath import plot
+
+    try:
+        out = plot.plot_run(args.run_dir, args.out)
+    except (FileNotFoundError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    print(f"wrote {out}")
+    return 0
+
+
 COMMANDS: dict[str, Command] = {
     "scenarios": Command("list the preset scenarios", lambda parser: None, _scenarios),
     "show": Command("draw a picture of a scenario", _show_arguments, _show),
     "render": Command("make a GIF of one episode", _render_arguments, _render),
+    "train": Command("train an agent (I-TD3, TD3, DDPG, SAC, ...)", _train_arguments, _train),
+    "plot": Command("plot the training curves of a run", _plot_arguments, _plot),
 }
 
 

@@ -1,0 +1,95 @@
+"""A minimal functional-environment description the learners train on.
+
+:class:`FunctionalEnv` bundles pure ``reset`` and auto-resetting ``step`` with their params.
+Actions are always in ``[−1, 1]^action_size``; ``step`` returns
+``(obs, state, reward, terminated, truncated, info)`` where, for a finished episode, ``obs``
+and ``state`` already belong to the next episode and ``info["final_obs"]`` is the true last
+observation (needed to bootstrap truncated episodes).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavpath import env as uav_env
+
+Array = jax.Array
+
+
+def _static() -> Any:
+    return field(metadata={"static": True})
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class FunctionalEnv:
+    """A pytree whose only leaves are ``params``; the functions and sizes are static.
+
+    So a jitted function taking a ``FunctionalEnv`` compiles once per env *kind* and can be
+    called again with other params (or vmapped over them).
+    """
+
+    params: Any
+    reset: Callable[[Array, Any], tuple[Array, Any]] = _static()  # (key, params) -> (obs, state)
+    step: Callable[..., tuple] = _static()  # (key, state, action, params) -> 6-tuple, autoreset
+    obs_size: int = _static()
+    action_size: int = _static()
+
+
+def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
+    """The UAV world of :mod:`uavpath.env` for a scenario name/path, with EnvConfig overrides."""
+    return FunctionalEnv(
+        reset=uav_env.reset,
+        step=uav_env.autoreset_step,
+        params=uav_env.make_params(scenario, **env_changes),
+        obs_size=uav_env.OBS_SIZE,
+        action_size=uav_env.ACTION_SIZE,
+    )
+
+
+def from_gymnasium_funcenv(funcenv: Any, max_episode_steps: int = 200, params: Any = None) -> FunctionalEnv:
+    """Wrap a Gymnasium ``FuncEnv`` (e.g. ``PendulumFunctional()``) with a time limit and autoreset.
+
+    The state becomes ``(inner_state, t)``; ``t >= max_episode_steps`` without a terminal state
+    is a truncation. Actions in ``[−1, 1]`` are mapped affinely onto the env's Box bounds.
+    ``params`` defaults to ``funcenv.default_params``.
+    """
+    space = funcenv.action_space
+    low, high = np.asarray(space.low, np.float32), np.asarray(space.high, np.float32)
+    scale, offset = (high - low) / 2.0, (high + low) / 2.0
+
+    def reset(key: Array, params: Any) -> tuple[Array, tuple[Any, Array]]:
+        k_init, k_obs = jax.random.split(key)
+        inner = funcenv.initial(k_init, params)
+        obs = jnp.asarray(funcenv.observation(inner, k_obs, params), jnp.float32)
+        return obs, (inner, jnp.zeros((), jnp.int32))
+
+    def step(key: Array, state: tuple[Any, Array], action: Array, params: Any):
+        inner, t = state
+        k_step, k_reward, k_obs, k_reset = jax.random.split(key, 4)
+        a = offset + scale * jnp.clip(action, -1.0, 1.0)
+        next_inner = funcenv.transition(inner, a, k_step, params)
+        reward = jnp.asarray(funcenv.reward(inner, a, next_inner, k_reward, params), jnp.float32)
+        terminated = jnp.asarray(funcenv.terminal(next_inner, k_obs, params), bool)
+        t = t + 1
+        truncated = (t >= max_episode_steps) & ~terminated
+        obs = jnp.asarray(funcenv.observation(next_inner, k_obs, params), jnp.float32)
+        obs_reset, state_reset = reset(k_reset, params)
+        done = terminated | truncated
+        next_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state_reset, (next_inner, t))
+        info = {"final_obs": obs}
+        return jnp.where(done, obs_reset, obs), next_state, reward, terminated, truncated, info
+
+    return FunctionalEnv(
+        reset=reset,
+        step=step,
+        params=funcenv.default_params if params is None else params,
+        obs_size=int(np.prod(funcenv.observation_space.shape)),
+        action_size=int(np.prod(space.shape)),
+    )

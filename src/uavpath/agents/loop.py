@@ -1,0 +1,206 @@
+"""Training driver: a jitted ``lax.scan`` over environment steps with the env inside.
+
+Per step (all ``n_envs`` environments advance together under ``vmap``):
+
+1. act: uniform random in ``[−1, 1]`` for the first ``config.learning_starts`` environment
+   steps, the exploring policy after;
+2. auto-resetting env step;
+3. store ``(obs, action, reward, obs, terminated)``: truncation bootstraps from
+   the true last observation, termination does not;
+4. from the step the policy takes over: one sample → update → priority write-back (one
+   gradient update per vectorised step).
+
+The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
+replay data with priorities, env states, keys, counters), ready to checkpoint.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavpath.agents import replay as replay_lib
+from uavpath.agents import sac, td3
+from uavpath.agents.functional import FunctionalEnv
+
+Array = jax.Array
+Config = td3.TD3Config | sac.SACConfig
+_STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
+
+
+class Carry(NamedTuple):
+    agent: Any  # td3.TrainState | sac.TrainState
+    replay: replay_lib.ReplayState
+    env_state: Any  # leaves (n_envs, ...)
+    obs: Array  # (n_envs, obs_size)
+    key: Array
+    t: Array  # () int32: environment steps taken, summed over environments
+    episode_return: Array  # (n_envs,) running return of the current episodes
+    episode_length: Array  # (n_envs,) int32
+
+
+def algorithm(config: Config):
+    """The learner module (:mod:`td3` or :mod:`sac`) a config belongs to."""
+    if isinstance(config, td3.TD3Config):
+        return td3
+    if isinstance(config, sac.SACConfig):
+        return sac
+    raise TypeError(f"not a learner config: {type(config).__name__}")
+
+
+def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Carry:
+    """Fresh agent, empty replay and ``n_envs`` freshly reset environments."""
+    k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
+    agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
+    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n_envs), env.params)
+    example = replay_lib.Transition(
+        obs=obs[0],
+        action=jnp.zeros(env.action_size, jnp.float32),
+        reward=jnp.zeros((), jnp.float32),
+        next_obs=obs[0],
+        terminated=jnp.zeros((), bool),
+    )
+    return Carry(
+        agent=agent,
+        replay=replay_lib.make(config.replay).init(example),
+        env_state=env_state,
+        obs=obs,
+        key=k_loop,
+        t=jnp.zeros((), jnp.int32),
+        episode_return=jnp.zeros(n_envs, jnp.float32),
+        episode_length=jnp.zeros(n_envs, jnp.int32),
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
+def train_chunk(
+    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
+) -> tuple[Carry, dict[str, Array]]:
+    """``steps`` vectorised environment steps with learning, as one jitted ``lax.scan``.
+
+    ``config``, ``steps`` and ``info_keys`` are static; ``env.params`` is traced.
+
+    Returns the new carry and per-step records, leading axis ``steps``:
+    ``reward, terminated, truncated (steps, n_envs)``; ``episode_return`` (NaN unless an
+    episode ended at that step) and ``episode_length`` (0 unless it ended) ``(steps, n_envs)``;
+    the ``info_keys`` entries of the env's info ``(steps, n_envs)``; the learner's metrics
+    ``(steps,)`` (NaN before learning starts).
+    """
+    algo = algorithm(config)
+    rb = replay_lib.make(config.replay)
+    n_envs = carry.obs.shape[0]
+    env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def learn(agent, buffer, key):
+        batch, idx, weights = rb.sample(buffer, key, config.batch_size)
+        agent, metrics, td_abs = algo.update(agent, batch, weights)
+        return agent, rb.update(buffer, idx, td_abs), metrics
+
+    metric_shapes = jax.eval_shape(learn, carry.agent, carry.replay, carry.key)[2]
+
+    def wait(agent, buffer, key):
+        del key
+        return (
+            agent,
+            buffer,
+            jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), metric_shapes),
+        )
+
+    def one_step(c: Carry, _):
+        key, k_rand, k_act, k_env, k_learn = jax.random.split(c.key, 5)
+        random_action = jax.random.uniform(k_rand, (n_envs, env.action_size), minval=-1.0, maxval=1.0)
+        action = jnp.where(
+            c.t < config.learning_starts,
+            random_action,
+            algo.act(c.agent, c.obs, k_act, explore=True),
+        )
+        obs, env_state, reward, terminated, truncated, info = env_step(
+            jax.random.split(k_env, n_envs), c.env_state, action, env.params
+        )
+        buffer = rb.add(
+            c.replay,
+            replay_lib.Transition(c.obs, action, reward, info["final_obs"], terminated),
+        )
+        agent, buffer, metrics = jax.lax.cond(
+            c.t >= config.learning_starts, learn, wait, c.agent, buffer, k_learn
+        )
+        done = terminated | truncated
+        ep_return = c.episode_return + reward
+        ep_length = c.episode_length + 1
+        record = {
+            "reward": reward,
+            "terminated": terminated,
+            "truncated": truncated,
+            "episode_return": jnp.where(done, ep_return, jnp.nan),
+            "episode_length": jnp.where(done, ep_length, 0),
+            **{k: info[k] for k in info_keys},
+            **metrics,
+        }
+        c = Carry(
+            agent=agent,
+            replay=buffer,
+            env_state=env_state,
+            obs=obs,
+            key=key,
+            t=c.t + n_envs,
+            episode_return=jnp.where(done, 0.0, ep_return),
+            episode_length=jnp.where(done, 0, ep_length),
+        )
+        return c, record
+
+    return jax.lax.scan(one_step, carry, length=steps)
+
+
+def train(
+    env: FunctionalEnv,
+    config: Config,
+    total_steps: int,
+    seed: int = 0,
+    chunk: int = 1000,
+    n_envs: int = 1,
+    info_keys: Sequence[str] = (),
+    carry: Carry | None = None,
+    callback: Callable[[Carry, dict[str, np.ndarray]], None] | None = None,
+) -> tuple[Carry, dict[str, np.ndarray]]:
+    """Run ``ceil(total_steps / (chunk · n_envs))`` jitted chunks and collect finished episodes.
+
+    ``carry`` resumes a run (``seed`` is then ignored); ``callback(carry, records)`` is called
+    after every chunk with that chunk's records as numpy arrays. Returns the final carry and
+    a history: for every finished episode, in order, ``episode_return``, ``episode_length``,
+    ``episode_end`` (the environment step count at which it ended) and each ``info_keys``
+    value at its last step; plus ``metrics_step`` and the per-chunk NaN-mean of every
+    learner metric (``critic_loss``, …), one value per chunk.
+    """
+    if carry is None:
+        carry = init_carry(env, config, seed, n_envs)
+    n_envs = carry.obs.shape[0]
+    episodes: dict[str, list[np.ndarray]] = {}
+    metrics: dict[str, list[float]] = {}
+    for _ in range(math.ceil(total_steps / (chunk * n_envs))):
+        t0 = int(carry.t)
+        carry, records = train_chunk(env, config, carry, chunk, tuple(info_keys))
+        records = jax.tree.map(np.asarray, records)
+        if callback is not None:
+            callback(carry, records)
+        step_idx, env_idx = np.nonzero(records["terminated"] | records["truncated"])
+        ended = {
+            "episode_return": records["episode_return"][step_idx, env_idx],
+            "episode_length": records["episode_length"][step_idx, env_idx],
+            "episode_end": t0 + (step_idx + 1) * n_envs,
+            **{k: records[k][step_idx, env_idx] for k in info_keys},
+        }
+        for k, v in ended.items():
+            episodes.setdefault(k, []).append(v)
+        metrics.setdefault("metrics_step", []).append(int(carry.t))
+        for k in records.keys() - {*_STEP_RECORDS, *info_keys}:
+            col = records[k]
+            metrics.setdefault(k, []).append(float(np.nanmean(col)) if np.isfinite(col).any() else np.nan)
+    history = {k: np.concatenate(v) for k, v in episodes.items()}
+    history.update({k: np.asarray(v) for k, v in metrics.items()})
+    return carry, history

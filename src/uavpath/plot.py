@@ -1,0 +1,60 @@
+"""Training curves of a run folder: the paper's Fig. 9 (average reward) and Fig. 10 (success
+rate per 100 episodes), from ``episodes.csv``. Matplotlib, numpy side only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from uavpath import render
+from uavpath.train import read_episodes
+
+
+def moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean over up to ``window`` values (shorter at the start), same length as ``x``."""
+    c = np.cumsum(np.insert(np.asarray(x, np.float64), 0, 0.0))
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(n - window, 0)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def success_per_block(outcomes: np.ndarray, block: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Success rate of consecutive blocks of ``block`` episodes: (block end episode, rate)."""
+    n = len(outcomes) // block
+    wins = (np.asarray(outcomes[: n * block]) == "success").reshape(n, block).mean(axis=1)
+    return (np.arange(1, n + 1) * block), wins
+
+
+def plot_run(run_dir: str | Path, out: str | Path | None = None, window: int = 100) -> Path:
+    """Write ``training.png`` (reward curve and success rate per 100 episodes) for a run."""
+    run_dir = Path(run_dir)
+    ep = read_episodes(run_dir)
+    if len(ep["episode"]) == 0:
+        raise ValueError(f"{run_dir}: no finished episodes to plot yet")
+    fig = Figure(figsize=(10, 4), dpi=110)
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
+    x = ep["episode"] + 1
+    ax1.plot(x, ep["return"], color="#9bb4d6", lw=0.6, label="episode return")
+    ax1.plot(x, moving_average(ep["return"], window), color="#1f5fd6", lw=1.8,
+             label=f"mean of last {window}")
+    ax1.set_xlabel("episode")
+    ax1.set_ylabel("return")
+    ax1.set_title("average reward (Fig. 9)")
+    ax1.legend(fontsize=8)
+    ends, rates = success_per_block(ep["outcome"])
+    if len(ends):
+        ax2.bar(ends - 50, 100 * rates, width=90, color="#1e9e3a")
+    ax2.set_xlabel("episode")
+    ax2.set_ylabel("success rate (%)")
+    ax2.set_ylim(0, 100)
+    ax2.set_title("success rate per 100 episodes (Fig. 10)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    out = Path(out) if out else run_dir / "training.png"
+    render._atomic_write(out, ".png", lambda tmp: fig.savefig(tmp, format="png"))
+    return out

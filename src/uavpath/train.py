@@ -1,0 +1,415 @@
+"""One training run, end to end: jitted chunks, logs, checkpoints, resume.
+
+``uavpath train --algo itd3 --scenario E1 --episodes 2000 --seed 0 --out runs/itd3-e1`` runs
+:func:`run`. The learning itself is :func:`uavpath.agents.loop.train_chunk`, a jitted
+``lax.scan`` of ``chunk`` environment steps with the environment inside; between chunks this
+module returns to Python only to
+
+* append finished episodes to ``episodes.csv`` (return, length, outcome) and the learner's
+  chunk means to ``metrics.jsonl`` (and TensorBoard events when ``tensorboardX`` is installed),
+* show progress (episodes, success rate of the last 100, return, env-steps/s, ETA),
+* stop on a non-finite loss or parameter, naming the step and keeping the last good checkpoint,
+* write a checkpoint every ``checkpoint_every`` chunks, at the end, and on SIGINT/SIGTERM.
+
+A checkpoint holds the whole :class:`~uavpath.agents.loop.Carry` (networks, optimiser states,
+replay with priorities, environment states, keys, counters) and how many log rows existed
+when it was written; ``--resume`` truncates the logs back to that point, so a run killed at
+any moment resumes exactly where its last checkpoint left it: N steps, stop, N more gives
+the same parameters as 2N straight.
+
+The run folder holds ``run.json`` (resolved config, seed, command, versions), the logs,
+``checkpoint.npz`` and, with ``--snapshot-every K``, a 3-D picture of one greedy episode every
+K episodes in ``snapshots/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import time
+import tomllib
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from uavpath import checkpoint, rundir
+from uavpath.agents import PRESETS, functional, loop, sac, td3
+from uavpath.config import ConfigError, EnvConfig
+
+OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
+EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
+# May differ between the first run and a resume: how long to train, how often to write.
+RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss or a parameter became NaN or infinite."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What one run trains, on what, for how long. ``agent`` and ``env`` override the
+    algorithm preset's and the scenario's defaults field by field."""
+
+    algo: str = "itd3"
+    scenario: str = "E1"
+    seed: int = 0
+    episodes: int | None = 2000  # stop after this many finished episodes ...
+    steps: int | None = None  # ... or after this many environment steps (wins if set)
+    n_envs: int = 1
+    chunk: int = 1000  # vectorised environment steps per jitted chunk
+    checkpoint_every: int = 10  # chunks
+    snapshot_every: int = 0  # episodes; 0: none
+    progress: bool = True
+    agent: dict[str, Any] = field(default_factory=dict)
+    env: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo not in PRESETS:
+            raise ConfigError("algo", f"must be one of {', '.join(PRESETS)}, got {self.algo!r}")
+        for name in ("seed",):
+            _check_int(getattr(self, name), name, 0)
+        for name in ("n_envs", "chunk", "checkpoint_every"):
+            _check_int(getattr(self, name), name, 1)
+        _check_int(self.snapshot_every, "snapshot_every", 0)
+        if self.episodes is None and self.steps is None:
+            raise ConfigError("episodes", "set episodes or steps")
+        if self.episodes is not None:
+            _check_int(self.episodes, "episodes", 1)
+        if self.steps is not None:
+            _check_int(self.steps, "steps", 1)
+        self.agent_config()  # validates the overrides
+        EnvConfig.from_dict(self.env)
+
+    def agent_config(self) -> td3.TD3Config | sac.SACConfig:
+        base = PRESETS[self.algo]
+        known = {f.name for f in dataclasses.fields(base)}
+        for key in self.agent:
+            if key not in known:
+                raise ConfigError(f"agent.{key}", f"unknown key (known: {', '.join(sorted(known))})")
+        changes = dict(self.agent)
+        if isinstance(changes.get("replay"), dict):
+            changes["replay"] = dataclasses.replace(base.replay, **changes["replay"])
+        try:
+            return dataclasses.replace(base, **changes)
+        except ConfigError as exc:
+            raise ConfigError(f"agent.{exc.field}", exc.message) from None
+        except TypeError as exc:
+            raise ConfigError("agent", str(exc)) from None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, **overrides: Any) -> RunConfig:
+        """Read ``[run]``, ``[agent]`` and ``[env]`` tables; keyword ``overrides`` win."""
+        source = str(path)
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError("<file>", "no such file", source) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError("<file>", f"not valid TOML: {exc}", source) from None
+        unknown = set(data) - {"run", "agent", "env"}
+        if unknown:
+            raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env)", source)
+        kwargs = dict(data.get("run", {}), agent=data.get("agent", {}), env=data.get("env", {}))
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in kwargs:
+            if key not in known:
+                raise ConfigError(f"run.{key}", "unknown key", source)
+        kwargs.update(overrides)
+        try:
+            return cls(**kwargs)
+        except ConfigError as exc:
+            raise ConfigError(exc.field, exc.message, source) from None
+
+
+def _check_int(value: Any, name: str, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
+
+
+# ---------------------------------------------------------------------------------------
+# Logs
+# ---------------------------------------------------------------------------------------
+def _outcome(flags: dict[str, np.ndarray], i: int) -> str:
+    for name in ("success", "collision", "out_of_bounds"):
+        if flags[name][i]:
+            return name
+    return "timeout"
+
+
+def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``episodes.csv`` of a run as columns (``return``, ``length``, ``outcome``, ...)."""
+    path = Path(run_dir) / "episodes.csv"
+    rows = list(csv.DictReader(io.StringIO(path.read_text())))
+    return {
+        "episode": np.array([int(r["episode"]) for r in rows], np.int64),
+        "env_step": np.array([int(r["env_step"]) for r in rows], np.int64),
+        "return": np.array([float(r["return"]) for r in rows], np.float64),
+        "length": np.array([int(r["length"]) for r in rows], np.int64),
+        "outcome": np.array([r["outcome"] for r in rows]),
+    }
+
+
+def _truncate_lines(path: Path, keep: int) -> None:
+    """Keep the first ``keep`` lines of ``path`` (rewritten atomically)."""
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    if len(lines) > keep:
+        rundir.atomic_write_text(path, "".join(lines[:keep]))
+
+
+class _Logs:
+    """episodes.csv, metrics.jsonl and (optionally) TensorBoard events of one run."""
+
+    def __init__(self, run_dir: Path, episodes_logged: int, metrics_logged: int):
+        self.dir = run_dir
+        self.episodes_csv = run_dir / "episodes.csv"
+        self.metrics_jsonl = run_dir / "metrics.jsonl"
+        # Rows written after the checkpoint we resume from are replayed, so drop them.
+        _truncate_lines(self.episodes_csv, episodes_logged + 1)  # + header
+        _truncate_lines(self.metrics_jsonl, metrics_logged)
+        if not self.episodes_csv.exists():
+            rundir.atomic_write_text(self.episodes_csv, ",".join(EPISODE_FIELDS) + "\n")
+        self.episodes = episodes_logged
+        self.metrics = metrics_logged
+        self.tb = _tensorboard(run_dir / "tb")
+
+    def add_episodes(self, rows: list[tuple]) -> None:
+        if not rows:
+            return
+        with open(self.episodes_csv, "a", newline="") as f:
+            csv.writer(f).writerows(rows)
+            f.flush()
+        self.episodes += len(rows)
+        if self.tb is not None:
+            for ep, step, ret, length, outcome in rows:
+                self.tb.add_scalar("episode/return", ret, step)
+                self.tb.add_scalar("episode/length", length, step)
+                self.tb.add_scalar("episode/success", float(outcome == "success"), step)
+
+    def add_metrics(self, record: dict[str, Any]) -> None:
+        rundir.append_jsonl(self.metrics_jsonl, record)
+        self.metrics += 1
+        if self.tb is not None:
+            for k, v in record.items():
+                if k != "env_step" and isinstance(v, float) and math.isfinite(v):
+                    self.tb.add_scalar(f"train/{k}", v, record["env_step"])
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _tensorboard(path: Path):
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(path))
+
+
+# ---------------------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------------------
+def _finite(tree: Any) -> bool:
+    return all(bool(np.all(np.isfinite(x))) for x in jax.tree.leaves(tree) if np.issubdtype(x.dtype, np.floating))
+
+
+def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
+    return functional.uavpath_env(cfg.scenario, **cfg.env)
+
+
+def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None = None,
+        command: list[str] | None = None) -> Path:
+    """Train as ``cfg`` says into a new run folder ``out`` (or continue ``resume``).
+
+    Returns the run folder. Raises :class:`TrainingDiverged` on NaN/inf, ConfigError on a bad
+    config or a resume whose config differs, ``checkpoint.CheckpointError`` on a corrupt or
+    mismatched checkpoint (never a silent fresh start).
+    """
+    agent_cfg = cfg.agent_config()
+    env = make_env(cfg)
+    template = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)
+    if resume is not None:
+        run_dir = Path(resume)
+        rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE)
+        path = checkpoint.latest(run_dir)
+        if path is None:
+            raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to resume from")
+        carry, meta = checkpoint.load(path, like=template)
+        episodes_logged, metrics_logged = meta["episodes_logged"], meta["metrics_logged"]
+        recent = deque(meta["recent_outcomes"], maxlen=100)
+    else:
+        run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario}")
+        rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
+        carry, episodes_logged, metrics_logged = template, 0, 0
+        recent = deque(maxlen=100)
+    del template
+    logs = _Logs(run_dir, episodes_logged, metrics_logged)
+    info_keys = ("success", "collision", "out_of_bounds")
+
+    def save() -> None:
+        checkpoint.save(
+            run_dir / checkpoint.CHECKPOINT_FILE,
+            carry,
+            {
+                "env_step": int(carry.t),
+                "episodes_logged": logs.episodes,
+                "metrics_logged": logs.metrics,
+                "recent_outcomes": list(recent),
+                "config": cfg.to_dict(),
+            },
+        )
+
+    def done() -> bool:
+        if cfg.steps is not None:
+            return int(carry.t) >= cfg.steps
+        return logs.episodes >= cfg.episodes
+
+    bar = _progress(cfg, logs.episodes, int(carry.t))
+    chunks = 0
+    try:
+        with checkpoint.GracefulInterrupt() as interrupt:
+            while not done() and not interrupt.requested:
+                t0, wall = int(carry.t), time.perf_counter()
+                new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
+                records = jax.device_get(records)
+                metrics = {k: records[k] for k in records if k not in (*loop._STEP_RECORDS, *info_keys)}
+                # NaN marks "no update this step" in the records; a diverged update shows
+                # up as inf there or as NaN in the parameters.
+                bad = [k for k, v in metrics.items() if np.any(np.isinf(v))]
+                if bad or not _finite(new_carry.agent):
+                    what = bad[0] if bad else "a network parameter"
+                    saved = checkpoint.latest(run_dir)
+                    kept = f"the last good checkpoint {saved} is kept" if saved else "no checkpoint yet"
+                    raise TrainingDiverged(
+                        f"{what} became non-finite between env steps {t0} and {int(new_carry.t)}; "
+                        f"stopped, {kept}"
+                    )
+                carry = new_carry
+                rows = _episode_rows(records, t0, cfg.n_envs, logs.episodes)
+                logs.add_episodes(rows)
+                recent.extend(r[4] == "success" for r in rows)
+                rate = cfg.chunk * cfg.n_envs / (time.perf_counter() - wall)
+                logs.add_metrics(
+                    {"env_step": int(carry.t), "env_steps_per_s": rate,
+                     **{k: _nanmean(v) for k, v in metrics.items()}}
+                )
+                chunks += 1
+                if cfg.snapshot_every:
+                    _snapshots(run_dir, cfg, env, carry, agent_cfg, rows)
+                if chunks % cfg.checkpoint_every == 0:
+                    save()
+                _update_progress(bar, cfg, rows, recent, int(carry.t), rate)
+            save()
+            if interrupt.requested:
+                print(f"\ninterrupted: checkpoint written at env step {int(carry.t)}; "
+                      f"continue with: uavpath train --resume {run_dir}")
+    finally:
+        logs.close()
+        if bar is not None:
+            bar.close()
+    return run_dir
+
+
+def _nanmean(v: np.ndarray) -> float | None:
+    v = np.asarray(v, np.float64)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else None
+
+
+def _episode_rows(records: dict[str, np.ndarray], t0: int, n_envs: int, first: int) -> list[tuple]:
+    steps, envs = np.nonzero(records["terminated"] | records["truncated"])
+    rows = []
+    for j, (s, e) in enumerate(zip(steps, envs, strict=True)):
+        flags = {k: records[k][:, e] for k in ("success", "collision", "out_of_bounds")}
+        rows.append((
+            first + j,
+            t0 + (int(s) + 1) * n_envs,
+            round(float(records["episode_return"][s, e]), 6),
+            int(records["episode_length"][s, e]),
+            _outcome(flags, int(s)),
+        ))
+    return rows
+
+
+def _progress(cfg: RunConfig, episodes: int, steps: int):
+    if not cfg.progress:
+        return None
+    from tqdm.auto import tqdm
+
+    if cfg.steps is not None:
+        return tqdm(total=cfg.steps, initial=steps, unit="step", dynamic_ncols=True)
+    return tqdm(total=cfg.episodes, initial=episodes, unit="ep", dynamic_ncols=True)
+
+
+def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float) -> None:
+    if bar is None:
+        return
+    bar.update(cfg.chunk * cfg.n_envs if cfg.steps is not None else len(rows))
+    postfix = {"SR100": f"{100 * np.mean(recent):.0f}%" if recent else "-", "steps/s": f"{rate:,.0f}"}
+    if rows:
+        postfix["return"] = f"{np.mean([r[2] for r in rows]):.1f}"
+    bar.set_postfix(postfix, refresh=False)
+
+
+def greedy_episode(env: functional.FunctionalEnv, agent_cfg, agent, key: jax.Array, max_steps: int):
+    """States of one deterministic-policy episode (for pictures)."""
+    from uavpath import env as core
+
+    algo = loop.algorithm(agent_cfg)
+    params = env.params
+    act = jax.jit(lambda obs: algo.act(agent, obs[None], key, explore=False)[0])
+    step = jax.jit(core.step)
+    obs, state = jax.jit(core.reset)(key, params)
+    states, trail = [state], [np.asarray(state.pos)]
+    for _ in range(max_steps):
+        obs, state, _, terminated, truncated, _ = step(key, state, act(obs), params)
+        states.append(state)
+        trail.append(np.asarray(state.pos))
+        if bool(terminated) or bool(truncated):
+            break
+    return states, np.stack(trail)
+
+
+def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> None:
+    """A picture of one greedy episode each time the episode count passes a multiple of K."""
+    from uavpath import render
+
+    for ep, *_ in rows:
+        if (ep + 1) % cfg.snapshot_every:
+            continue
+        key = jax.random.PRNGKey(cfg.seed * 1_000_003 + ep)
+        states, trail = greedy_episode(env, agent_cfg, carry.agent, key, int(env.params.max_steps))
+        path = run_dir / "snapshots" / f"episode_{ep + 1:06d}.png"
+        path.parent.mkdir(exist_ok=True)
+        render.save_picture(path, env.params, states[-1], trail=trail,
+                            title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes")
+
+
+def summary(run_dir: str | Path) -> dict[str, Any]:
+    """Episodes, success rate of the last 100 and mean return of a run, for printing."""
+    ep = read_episodes(run_dir)
+    last = ep["outcome"][-100:]
+    return {
+        "episodes": int(len(ep["episode"])),
+        "env_steps": int(ep["env_step"][-1]) if len(ep["env_step"]) else 0,
+        "success_rate_last_100": float(np.mean(last == "success")) if len(last) else 0.0,
+        "mean_return_last_100": float(np.mean(ep["return"][-100:])) if len(last) else 0.0,
+        **{f"{o}_last_100": float(np.mean(last == o)) if len(last) else 0.0 for o in OUTCOMES},
+    }
+
+
+def manifest_config(run_dir: str | Path) -> RunConfig:
+    """The RunConfig a run folder was started with."""
+    data = rundir.read_manifest(run_dir)["config"]
+    return RunConfig(**data)

@@ -1,0 +1,190 @@
+"""Replay buffers: circular storage, PER sampling law (chi-square), weights, priorities, β."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uavpath.agents import replay
+from uavpath.config import ConfigError
+
+OBS, ACT = 3, 2
+
+
+def transitions(values):
+    """A batch of transitions whose every field encodes ``values`` (n,)."""
+    v = jnp.asarray(values, jnp.float32)
+    return replay.Transition(
+        obs=jnp.repeat(v[:, None], OBS, 1),
+        action=jnp.repeat(v[:, None], ACT, 1),
+        reward=v,
+        next_obs=jnp.repeat(v[:, None], OBS, 1) + 0.5,
+        terminated=v > 100,
+    )
+
+
+EXAMPLE = jax.tree.map(lambda x: x[0], transitions([0.0]))
+
+
+def jitted(rb):
+    """The buffer's functions compiled (eager dispatch of the tree updates is slow)."""
+    return replay.Replay(rb.init, jax.jit(rb.add), jax.jit(rb.sample, static_argnums=2), jax.jit(rb.update))
+
+
+def filled(rb, n):
+    return rb.add(rb.init(EXAMPLE), transitions(np.arange(n)))
+
+
+def draw(rb, state, n_batches=400, batch=500, seed=0):
+    """``n_batches × batch`` sampled indices and weights."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), n_batches)
+    _, idx, w = jax.jit(jax.vmap(lambda k: rb.sample(state, k, batch)))(keys)
+    return np.asarray(idx).ravel(), np.asarray(w)
+
+
+def chi2_critical(df, z=3.090232):
+    """Upper 0.999 quantile of χ²(df) by the Wilson–Hilferty cube approximation."""
+    return df * (1 - 2 / (9 * df) + z * math.sqrt(2 / (9 * df))) ** 3
+
+
+def chi2_stat(idx, probs):
+    counts = np.bincount(idx, minlength=len(probs))
+    expected = len(idx) * np.asarray(probs)
+    return float(np.sum((counts - expected) ** 2 / expected))
+
+
+def test_chi2_critical_matches_table():
+    # Tabulated 0.999 quantiles: df 5 → 20.515, df 10 → 29.588, df 30 → 59.703.
+    for df, table in ((5, 20.515), (10, 29.588), (30, 59.703)):
+        assert chi2_critical(df) == pytest.approx(table, rel=0.02)
+
+
+def test_uniform_is_circular():
+    rb = jitted(replay.uniform(capacity=5))
+    state = filled(rb, 7)  # slots hold 5, 6, 2, 3, 4
+    assert int(state.size) == 5 and int(state.pos) == 2 and int(state.added) == 7
+    np.testing.assert_array_equal(state.data.reward, [5, 6, 2, 3, 4])
+    np.testing.assert_array_equal(state.data.next_obs[:, 0], [5.5, 6.5, 2.5, 3.5, 4.5])
+    batch, idx, w = rb.sample(state, jax.random.PRNGKey(0), 64)
+    np.testing.assert_array_equal(batch.reward, state.data.reward[idx])
+    np.testing.assert_array_equal(w, 1.0)
+
+
+def test_uniform_samples_only_filled_slots():
+    rb = replay.uniform(capacity=16)
+    idx, _ = draw(rb, filled(rb, 3), n_batches=20)
+    assert set(idx) == {0, 1, 2}
+
+
+def test_proportional_frequencies_chi_square():
+    alpha = 0.7
+    rb = jitted(replay.prioritized(capacity=12, alpha=alpha))  # 12 → 16 leaves: padding must stay unused
+    state = filled(rb, 10)
+    td = np.array([0.1, 2.0, 0.5, 0.0, 1.0, 3.0, 0.2, 0.7, 1.5, 0.05], np.float32)
+    state = rb.update(state, jnp.arange(10), jnp.asarray(td))
+    p = (td + 1e-6) ** alpha
+    probs = p / p.sum()
+    idx, _ = draw(rb, state)
+    assert idx.max() < 10
+    assert chi2_stat(idx, probs) < chi2_critical(len(probs) - 1)
+    # The same test rejects a law that is only slightly off (α = 0.6 instead of 0.7).
+    q = (td + 1e-6) ** 0.6
+    assert chi2_stat(idx, q / q.sum()) > chi2_critical(len(probs) - 1)
+
+
+def test_importance_weights_hand_computed():
+    rb = jitted(replay.prioritized(capacity=4, alpha=1.0, beta=0.5, beta_steps=10**6))
+    state = rb.update(filled(rb, 4), jnp.arange(4), jnp.array([1.0, 2.0, 3.0, 4.0]))
+    _, idx, w = rb.sample(state, jax.random.PRNGKey(3), 64)
+    p = np.array([1.0, 2.0, 3.0, 4.0]) + 1e-6
+    beta = 0.5 + 0.5 * 4 / 10**6  # four transitions added so far
+    raw = (4 * p[np.asarray(idx)] / p.sum()) ** -beta  # eq. 12: (N · P(j))^-β
+    np.testing.assert_allclose(w, raw / raw.max(), rtol=1e-5)
+    assert float(np.max(w)) == 1.0
+
+
+def test_beta_anneals_linearly_to_one():
+    rb = jitted(replay.prioritized(capacity=4, alpha=1.0, beta=0.2, beta_steps=100))
+
+    def weights_after(n_added):
+        state = rb.update(filled(rb, 4), jnp.arange(4), jnp.array([1.0, 1.0, 1.0, 3.0]))
+        state = state._replace(added=jnp.asarray(n_added, jnp.int32))
+        # Sample enough that both a p = 1 and the p = 3 item appear: w(p=1) / w(p=3) = 3^β.
+        _, idx, w = rb.sample(state, jax.random.PRNGKey(0), 256)
+        idx, w = np.asarray(idx), np.asarray(w)
+        return w[idx == 0][0] / w[idx == 3][0]
+
+    for added, beta in ((0, 0.2), (50, 0.6), (100, 1.0), (1000, 1.0)):
+        assert weights_after(added) == pytest.approx(3.0**beta, rel=1e-4)
+
+
+def test_new_items_get_running_max_priority():
+    alpha = 0.5
+    rb = jitted(replay.prioritized(capacity=8, alpha=alpha, eps=0.01))
+    state = filled(rb, 3)
+    np.testing.assert_allclose(state.priority[:3], 1.0)  # nothing seen yet: p = 1
+    state = rb.update(state, jnp.array([0, 1]), jnp.array([-3.0, 0.5]))  # |δ| is used
+    np.testing.assert_allclose(state.priority[:3], [3.01, 0.51, 1.0], rtol=1e-6)
+    state = rb.update(state, jnp.array([0]), jnp.array([0.1]))  # the max is a running max
+    state = rb.add(state, transitions([7.0]))
+    assert float(state.priority[3]) == pytest.approx(3.01)
+    assert float(state.tree[8 + 3]) == pytest.approx(3.01**alpha)
+
+
+_tree_set, _tree_find = jax.jit(replay.tree_set), jax.jit(replay.tree_find)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 9), st.floats(0.0, 100.0)), min_size=1, max_size=30))
+def test_sum_tree_stays_consistent(writes):
+    tree = jnp.zeros(32)
+    for i, v in writes:
+        tree = _tree_set(tree, jnp.array([i]), jnp.array([v], jnp.float32))
+    t = np.asarray(tree)
+    for node in range(1, 16):
+        assert t[node] == pytest.approx(t[2 * node] + t[2 * node + 1], rel=1e-5, abs=1e-5)
+    leaves = t[16:]
+    mass = jnp.linspace(0.0, t[1], 101)[:-1]
+    found = np.asarray(_tree_find(tree, mass))
+    assert np.all(leaves[found] > 0) or t[1] == 0
+
+
+def test_rank_based_frequencies_and_order():
+    alpha = 0.7
+    rb = jitted(replay.rank_based(capacity=10, alpha=alpha))
+    state = filled(rb, 8)
+    td = np.array([0.3, 5.0, 0.1, 2.0, 0.9, 0.05, 1.2, 0.6], np.float32)
+    state = rb.update(state, jnp.arange(8), jnp.asarray(td))
+    rank = np.empty(8)
+    rank[np.argsort(-td)] = np.arange(1, 9)  # eq. 11: rank 1 is the largest |δ|
+    p = rank**-alpha
+    idx, _ = draw(rb, state)
+    assert idx.max() < 8
+    assert chi2_stat(idx, p / p.sum()) < chi2_critical(7)
+    counts = np.bincount(idx, minlength=8)
+    np.testing.assert_array_equal(np.argsort(-counts), np.argsort(-td))
+
+
+def test_rank_based_weights():
+    rb = jitted(replay.rank_based(capacity=4, alpha=1.0, beta=1.0))
+    state = rb.update(filled(rb, 3), jnp.arange(3), jnp.array([1.0, 3.0, 2.0]))
+    _, idx, w = rb.sample(state, jax.random.PRNGKey(1), 128)
+    rank = np.array([3, 1, 2])[np.asarray(idx)]
+    prob = (1 / rank) / (1 + 1 / 2 + 1 / 3)
+    raw = 1 / (3 * prob)
+    np.testing.assert_allclose(w, raw / raw.max(), rtol=1e-5)
+
+
+def test_make_and_config_validation():
+    assert replay.make(replay.ReplayConfig("rank", capacity=4)).init(EXAMPLE).tree.shape == (0,)
+    assert replay.make(replay.ReplayConfig("prioritized", capacity=5)).init(EXAMPLE).tree.shape == (16,)
+    with pytest.raises(ConfigError, match="replay.kind"):
+        replay.ReplayConfig("greedy")
+    with pytest.raises(ConfigError, match="replay.alpha"):
+        replay.ReplayConfig(alpha=1.5)
+    with pytest.raises(ConfigError, match="replay.capacity"):
+        replay.ReplayConfig(capacity=0)

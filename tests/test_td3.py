@@ -1,0 +1,194 @@
+"""TD3 family: targets (eq. 5, 16, DDPG), smoothing, bootstrapping, PER loss, policy delay, loop."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavpath.agents import PRESETS, functional, loop, networks, td3
+from uavpath.agents.replay import ReplayConfig, Transition
+from uavpath.config import ConfigError
+
+OBS, ACT, B = 3, 2, 5
+GAMMA = 0.9
+
+
+def constant_critics(params, values):
+    """Critic ensemble params whose i-th member outputs ``values[i]`` everywhere."""
+    values = jnp.asarray(values, jnp.float32)
+    params = jax.tree.map(jnp.zeros_like, params)
+    params[-1]["b"] = values[:, None]
+    return params
+
+
+def batch(terminated=False, seed=0):
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(seed), 3)
+    return Transition(
+        obs=jax.random.normal(k1, (B, OBS)),
+        action=jax.random.uniform(k2, (B, ACT), minval=-1, maxval=1),
+        reward=jnp.arange(B, dtype=jnp.float32),
+        next_obs=jax.random.normal(k3, (B, OBS)),
+        terminated=jnp.full((B,), terminated),
+    )
+
+
+_init = jax.jit(td3.init, static_argnums=(1, 2, 3))
+_td_target = jax.jit(td3.td_target)
+
+
+def state_with_target_critics(values, **changes):
+    config = td3.TD3Config(gamma=GAMMA, n_critics=len(values), hidden=(8,), **changes)
+    state = _init(jax.random.PRNGKey(0), config, OBS, ACT)
+    return dataclasses.replace(state, critic_target=constant_critics(state.critic_target, values))
+
+
+@pytest.mark.parametrize(
+    ("target", "values", "reduced"),
+    [
+        ("min", [2.0, -1.0], -1.0),
+        ("mean", [2.0, -1.0], 0.5),
+        ("min", [3.0], 3.0),
+        ("mean", [3.0], 3.0),
+    ],
+)
+def test_td_target_reductions(target, values, reduced):
+    state = state_with_target_critics(values, target=target)
+    y = _td_target(state, batch(), jax.random.PRNGKey(1))
+    np.testing.assert_allclose(y, np.arange(B) + GAMMA * reduced, rtol=1e-6)
+
+
+def test_terminated_transitions_do_not_bootstrap():
+    state = state_with_target_critics([2.0, 4.0])
+    b = batch()
+    b = b._replace(terminated=jnp.array([True, False, True, False, False]))
+    y = _td_target(state, b, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(y, [0.0, 1 + GAMMA * 2, 2.0, 3 + GAMMA * 2, 4 + GAMMA * 2], rtol=1e-6)
+
+
+def test_target_policy_smoothing_is_clipped():
+    config = td3.TD3Config(policy_noise=10.0, noise_clip=0.5, hidden=(8,))
+    state = _init(jax.random.PRNGKey(0), config, OBS, ACT)
+    zero_actor = jax.tree.map(jnp.zeros_like, state.actor_target)
+    next_obs = jnp.ones((4000, OBS))
+    a = td3.target_action(
+        dataclasses.replace(state, actor_target=zero_actor), next_obs, jax.random.PRNGKey(2)
+    )
+    assert float(jnp.max(jnp.abs(a))) == pytest.approx(0.5)  # π' = 0, noise clipped at ±c
+    assert float(jnp.mean(jnp.abs(a) == 0.5)) > 0.9  # σ̃ = 10: nearly always at the clip
+    # π' = tanh(5) ≈ 1: the noisy action is clipped to the action bounds.
+    high = [dict(layer) for layer in zero_actor]
+    high[-1]["b"] = jnp.full(ACT, 5.0)
+    a = td3.target_action(dataclasses.replace(state, actor_target=high), next_obs, jax.random.PRNGKey(2))
+    assert float(jnp.max(a)) == 1.0 and float(jnp.min(a)) == pytest.approx(np.tanh(5.0) - 0.5, rel=1e-5)
+    # DDPG: no smoothing, the target action is π'(s') itself.
+    ddpg = td3.init(jax.random.PRNGKey(0), dataclasses.replace(PRESETS["ddpg"], hidden=(8,)), OBS, ACT)
+    a = td3.target_action(ddpg, next_obs[:3], jax.random.PRNGKey(2))
+    np.testing.assert_array_equal(a, networks.actor_apply(ddpg.actor_target, next_obs[:3]))
+
+
+def test_weighted_critic_loss_and_priorities():
+    critic = constant_critics(networks.critic_init(jax.random.PRNGKey(0), 2, OBS, ACT, (8,)), [1.0, 3.0])
+    b = batch()
+    y = jnp.array([2.0, 0.0, 1.0, 5.0, 3.0])
+    w = jnp.array([1.0, 0.5, 0.0, 0.25, 1.0])
+    loss, (td_abs, q_mean) = networks.critic_loss(critic, b.obs, b.action, y, w)
+    d1, d2 = np.asarray(y) - 1.0, np.asarray(y) - 3.0
+    assert float(loss) == pytest.approx(np.mean(np.asarray(w) * (d1**2 + d2**2)))
+    np.testing.assert_allclose(td_abs, np.maximum(np.abs(d1), np.abs(d2)))
+    assert float(q_mean) == pytest.approx(2.0)
+
+
+def _changed(a, b):
+    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    return any(bool(jnp.any(x != y)) for x, y in pairs)
+
+
+@pytest.mark.parametrize(("preset", "delay"), [("td3", 2), ("ddpg", 1)])
+def test_policy_delay(preset, delay):
+    config = dataclasses.replace(PRESETS[preset], hidden=(8,), policy_delay=delay)
+    state = _init(jax.random.PRNGKey(0), config, OBS, ACT)
+    update = jax.jit(td3.update)
+    for i in range(1, 5):
+        new, metrics, td_abs = update(state, batch(seed=i), jnp.ones(B))
+        assert _changed(state.critic, new.critic)
+        actor_step = i % delay == 0
+        assert _changed(state.actor, new.actor) == actor_step
+        assert _changed(state.actor_target, new.actor_target) == actor_step
+        assert _changed(state.critic_target, new.critic_target) == actor_step
+        assert bool(jnp.isnan(metrics["actor_loss"])) != actor_step
+        assert td_abs.shape == (B,) and np.isfinite(float(metrics["critic_loss"]))
+        state = new
+
+
+def test_soft_update_is_eq8():
+    target, online = {"w": jnp.zeros(3)}, {"w": jnp.ones(3)}
+    np.testing.assert_allclose(networks.soft_update(target, online, 0.01)["w"], 0.01)
+
+
+def test_act_bounds_and_noise():
+    state = td3.init(jax.random.PRNGKey(0), td3.TD3Config(hidden=(8,), exploration_noise=5.0), OBS, ACT)
+    obs = jnp.ones((100, OBS))
+    greedy = td3.act(state, obs, jax.random.PRNGKey(1), explore=False)
+    np.testing.assert_array_equal(greedy, networks.actor_apply(state.actor, obs))
+    noisy = td3.act(state, obs, jax.random.PRNGKey(1), explore=True)
+    assert float(jnp.max(jnp.abs(noisy))) == 1.0 and _changed(greedy, noisy)
+
+
+def test_presets_and_validation():
+    assert PRESETS["ddpg"].n_critics == 1 and PRESETS["ddpg"].policy_delay == 1
+    assert PRESETS["ddpg"].policy_noise == 0.0
+    assert PRESETS["itd3"].target == "mean" and PRESETS["itd3"].replay.kind == "prioritized"
+    assert PRESETS["td3-per"].target == "min" and PRESETS["td3-per"].replay.kind == "prioritized"
+    assert PRESETS["td3-mean"].target == "mean" and PRESETS["td3-mean"].replay.kind == "uniform"
+    td3_cfg = PRESETS["td3"]
+    assert (td3_cfg.tau, td3_cfg.gamma, td3_cfg.batch_size, td3_cfg.replay.capacity) == (
+        0.01,
+        0.99,
+        128,
+        2**17,
+    )
+    for field, value in [
+        ("target", "max"),
+        ("tau", 0.0),
+        ("n_critics", 0),
+        ("policy_delay", 1.5),
+        ("gamma", 1.1),
+        ("actor_lr", -1.0),
+        ("hidden", (0,)),
+        ("hidden", 64),
+        ("noise_clip", -0.1),
+    ]:
+        with pytest.raises(ConfigError, match=f"field '{field}'"):
+            td3.TD3Config(**{field: value})
+    with pytest.raises(ConfigError, match="replay.kind"):
+        td3.TD3Config(replay="best")
+
+
+def test_loop_stores_final_obs_and_terminated_only():
+    """Truncation stores the true last obs and terminated=False; termination stores True."""
+    pendulum = pytest.importorskip("gymnasium.envs.phys2d.pendulum", reason="needs flax")
+
+    class StopWhenFast(pendulum.PendulumFunctional):
+        """Pendulum that terminates once |θ̇| exceeds 1 (so both episode ends occur)."""
+
+        def terminal(self, state, rng, params=None):
+            return jnp.abs(state[1]) > 1.0
+
+    env = functional.from_gymnasium_funcenv(StopWhenFast(), max_episode_steps=4)
+    config = td3.TD3Config(hidden=(8,), learning_starts=10**6, replay=ReplayConfig(capacity=64))
+    carry = loop.init_carry(env, config, seed=0, n_envs=2)
+    carry, rec = loop.train_chunk(env, config, carry, 30)
+    data = jax.tree.map(np.asarray, carry.replay.data)
+    term, trunc = np.asarray(rec["terminated"]).ravel(), np.asarray(rec["truncated"]).ravel()
+    assert term.any() and trunc.any()
+    np.testing.assert_array_equal(data.terminated[:60], term)
+    # Slots are (step, env) row-major; the obs stored next for the same env is slot + 2.
+    follows = np.all(data.next_obs[:58] == data.obs[2:60], axis=1)
+    done = (term | trunc)[:58]
+    assert np.all(follows[~done])  # mid-episode: next_obs is the next obs
+    assert not np.any(follows[done])  # episode end: next_obs is final_obs, not the reset obs
+    lengths = np.asarray(rec["episode_length"]).ravel()
+    assert np.all(lengths[trunc] == 4) and np.all(lengths[term] <= 4)
+    assert np.all(np.isnan(np.asarray(rec["critic_loss"])))  # before learning_starts

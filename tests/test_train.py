@@ -1,0 +1,128 @@
+"""The training driver: run folder, logs, resume equals uninterrupted, refusals, NaN guard."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from uavpath import checkpoint, cli, plot, train
+from uavpath.config import ConfigError
+
+# Small and fast: E0 (no obstacles), short episodes, tiny networks and buffer.
+TINY = dict(
+    algo="itd3", scenario="E0", steps=900, episodes=None, chunk=300, checkpoint_every=1,
+    progress=False, agent={"learning_starts": 300, "hidden": [32, 32], "replay": {"capacity": 2048}},
+    env={"max_steps": 60},
+)
+
+
+def tiny(**changes) -> train.RunConfig:
+    return train.RunConfig(**{**TINY, **changes})
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    """900 steps in one go."""
+    return train.run(tiny(), out=tmp_path_factory.mktemp("runs") / "straight")
+
+
+def leaves(run_dir):
+    tree, meta = checkpoint.load(run_dir / checkpoint.CHECKPOINT_FILE)
+    return [np.asarray(x) for x in jax.tree.leaves(tree)], meta
+
+
+def test_run_folder_contents(straight):
+    manifest = json.loads((straight / "run.json").read_text())
+    assert manifest["seed"] == 0 and manifest["config"]["algo"] == "itd3"
+    assert manifest["versions"]["jax"] == jax.__version__
+    ep = train.read_episodes(straight)
+    assert len(ep["episode"]) > 5 and set(ep["outcome"]) <= set(train.OUTCOMES)
+    assert np.all(np.diff(ep["env_step"]) >= 0)
+    metrics = [json.loads(line) for line in (straight / "metrics.jsonl").read_text().splitlines()]
+    assert [m["env_step"] for m in metrics] == [300, 600, 900]
+    assert metrics[0]["critic_loss"] is None and np.isfinite(metrics[-1]["critic_loss"])
+    assert any((straight / "tb").iterdir())
+    _, meta = leaves(straight)
+    assert meta["env_step"] == 900 and meta["episodes_logged"] == len(ep["episode"])
+
+
+def test_resume_equals_uninterrupted(straight, tmp_path):
+    first = train.run(tiny(steps=600), out=tmp_path / "split")
+    # A crash after more logging than the checkpoint knows: resume must drop those rows.
+    with open(first / "episodes.csv", "a") as f:
+        f.write("999,99999,1.0,1,success\n")
+    train.run(tiny(steps=900), resume=first)
+    a, meta_a = leaves(first)
+    b, meta_b = leaves(straight)
+    assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert (first / "episodes.csv").read_text() == (straight / "episodes.csv").read_text()
+    assert meta_a["episodes_logged"] == meta_b["episodes_logged"]
+
+
+def test_resume_refuses_changed_config(straight):
+    with pytest.raises(Exception, match="agent.hidden"):
+        train.run(tiny(agent={**TINY["agent"], "hidden": [16, 16]}), resume=straight)
+
+
+def test_corrupt_checkpoint_is_refused(straight, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(straight, copy)
+    path = copy / checkpoint.CHECKPOINT_FILE
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(checkpoint.CheckpointError):
+        train.run(tiny(steps=1200), resume=copy)
+
+
+def test_missing_checkpoint_is_refused(straight, tmp_path):
+    import shutil
+
+    copy = tmp_path / "nockpt"
+    shutil.copytree(straight, copy)
+    (copy / checkpoint.CHECKPOINT_FILE).unlink()
+    with pytest.raises(checkpoint.CheckpointError, match="no checkpoint"):
+        train.run(tiny(steps=1200), resume=copy)
+
+
+def test_divergence_stops_with_the_step(tmp_path):
+    # A learning rate this large drives the critic to inf within a few hundred updates.
+    cfg = tiny(agent={**TINY["agent"], "critic_lr": 1e12, "actor_lr": 1e12}, steps=3000)
+    with pytest.raises(train.TrainingDiverged, match=r"between env steps \d+ and \d+"):
+        train.run(cfg, out=tmp_path / "nan")
+
+
+def test_run_config_validation(tmp_path):
+    with pytest.raises(ConfigError, match="'algo'"):
+        tiny(algo="ppo")
+    with pytest.raises(ConfigError, match="'agent.tua'"):
+        tiny(agent={"tua": 0.1})
+    with pytest.raises(ConfigError, match="'env.lidar_rnage'"):
+        tiny(env={"lidar_rnage": 3.0})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run]\nalgo = 'td3'\nepisodez = 3\n")
+    with pytest.raises(ConfigError, match="run.episodez") as err:
+        train.RunConfig.from_toml(bad)
+    assert str(bad) in str(err.value)
+
+
+def test_plot_and_cli(straight, tmp_path, capsys):
+    out = plot.plot_run(straight, tmp_path / "curves.png")
+    assert out.stat().st_size > 10_000
+    assert cli.main(["plot", str(straight), "--out", str(tmp_path / "c2.png")]) == 0
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "--algo", "ppo"])
+    assert exit_.value.code == 2
+    assert cli.main(["train", "--config", str(tmp_path / "missing.toml")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_success_blocks_and_moving_average():
+    outcomes = np.array(["success"] * 30 + ["collision"] * 70 + ["success"] * 100 + ["timeout"] * 5)
+    ends, rates = plot.success_per_block(outcomes)
+    np.testing.assert_array_equal(ends, [100, 200])
+    np.testing.assert_allclose(rates, [0.3, 1.0])
+    np.testing.assert_allclose(plot.moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1, 2, 4, 6])
