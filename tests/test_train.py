@@ -126,3 +126,43 @@ def test_success_blocks_and_moving_average():
     np.testing.assert_array_equal(ends, [100, 200])
     np.testing.assert_allclose(rates, [0.3, 1.0])
     np.testing.assert_allclose(plot.moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1, 2, 4, 6])
+
+
+def test_summarize_by_hand():
+    from uavpath import evaluate
+
+    acc = {
+        "return": np.array([10.0, -5.0, 1.0, 2.0]),
+        "length": np.array([40, 10, 1000, 60]),
+        "travelled": np.array([500.0, 80.0, 30.0, 520.0]),
+        "min_clearance": np.array([3.0, 0.0, 20.0, 5.0]),
+        "success": np.array([True, False, False, True]),
+        "collision": np.array([False, True, False, False]),
+        "out_of_bounds": np.array([False, False, False, False]),
+        "timeout": np.array([False, False, True, False]),
+    }
+    r = evaluate.summarize(acc)
+    assert (r["AR"], r["LR"], r["CR"], r["SR"]) == (2.0, 25.0, 25.0, 50.0)
+    assert r["mean_path_length"] == 510.0 and r["mean_steps_to_goal"] == 50.0
+    assert r["mean_min_clearance"] == 7.0
+    acc["out_of_bounds"] = np.array([False, False, True, False])  # a crash into the band floor
+    acc["timeout"] = np.array([False, False, False, False])
+    r = evaluate.summarize(acc)
+    assert (r["LR"], r["CR"], r["out_of_bounds_rate"], r["collision_rate"]) == (0.0, 50.0, 25.0, 25.0)
+
+
+def test_evaluate_run_and_cli(straight, tmp_path, capsys):
+    from uavpath import evaluate
+
+    results = evaluate.evaluate_run(straight, ["E0", "E2"], episodes=16)
+    for name, r in results["scenarios"].items():
+        assert r["episodes"] == 16
+        assert r["LR"] + r["CR"] + r["SR"] == pytest.approx(100.0)
+    assert results["scenarios"]["E0"]["mean_min_clearance"] is None  # no obstacles
+    again = evaluate.evaluate_run(straight, ["E2"], episodes=16)
+    assert again["scenarios"]["E2"] == results["scenarios"]["E2"]  # held-out seeds are fixed
+    out = tmp_path / "eval.json"
+    assert cli.main(["evaluate", str(straight), "--scenarios", "E1", "--episodes", "8",
+                     "--json", str(out)]) == 0
+    assert "| E1 |" in capsys.readouterr().out
+    assert json.loads(out.read_text())["scenarios"]["E1"]["episodes"] == 8

@@ -248,11 +248,39 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", help="a run folder written by `uavpath train`")
+    parser.add_argument("--scenarios", default="E1,E2,E3,E4,E5,E6,E7,E8",
+                        help="comma-separated presets or TOML files (default E1..E8)")
+    parser.add_argument("--episodes", type=_positive, default=2000, help="per scenario (2000)")
+    parser.add_argument("--seed", type=int, help="evaluation seed (default: the run's seed)")
+    parser.add_argument("--json", help="write every figure to this JSON file")
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    """Test the run's greedy policy; print Tables 2-3 figures."""
+    from uavpath import checkpoint, evaluate
+
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    for name in scenarios:
+        load_scenario(name)
+    try:
+        results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed)
+    except (checkpoint.CheckpointError, FileNotFoundError, ConfigError) as exc:
+        raise UsageError(str(exc)) from None
+    print(evaluate.table(results))
+    if args.json:
+        evaluate.write_json(args.json, results)
+        print(f"wrote {args.json}")
+    return 0
+
+
 COMMANDS: dict[str, Command] = {
     "scenarios": Command("list the preset scenarios", lambda parser: None, _scenarios),
     "show": Command("draw a picture of a scenario", _show_arguments, _show),
     "render": Command("make a GIF of one episode", _render_arguments, _render),
     "train": Command("train an agent (I-TD3, TD3, DDPG, SAC, ...)", _train_arguments, _train),
+    "evaluate": Command("test a trained policy (AR, LR, CR, SR)", _evaluate_arguments, _evaluate),
     "plot": Command("plot the training curves of a run", _plot_arguments, _plot),
 }
 

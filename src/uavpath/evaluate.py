@@ -1,0 +1,138 @@
+"""Test a trained policy the way section V-D does: deterministic actions, many episodes.
+
+``uavpath evaluate RUN_DIR --scenarios E1,...,E8 --episodes 2000 [--json out.json]``
+
+All episodes of a scenario run together in one jitted ``lax.scan`` of ``max_steps`` steps
+(finished episodes are frozen, not reset), on held-out seeds: layouts, starts and goals are
+drawn from keys that training never uses. Per scenario:
+
+* the paper's AR (mean episode return), LR (% of episodes that neither reached the goal nor
+  crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
+  has no separate outcome for the latter) and SR (% reached the goal);
+* beside them the out-of-bounds rate on its own, the mean path length and steps to the goal
+  of successful episodes, and the mean over episodes of the minimum obstacle clearance.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import zlib
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavpath import checkpoint, env as core, rundir
+from uavpath.agents import loop
+from uavpath.train import RunConfig, make_env
+
+EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_episodes"))
+def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: int) -> dict[str, jax.Array]:
+    """``n_episodes`` greedy episodes at once; per-episode totals, each of shape (n_episodes,)."""
+    algo = loop.algorithm(config)
+    k_reset, k_act = jax.random.split(key)
+    obs, states = jax.vmap(core.reset, in_axes=(0, None))(jax.random.split(k_reset, n_episodes), params)
+    v_step = jax.vmap(core.step, in_axes=(None, 0, 0, None))
+    zeros = jnp.zeros(n_episodes)
+    init = {
+        "return": zeros, "length": jnp.zeros(n_episodes, jnp.int32), "travelled": zeros,
+        "min_clearance": jnp.full(n_episodes, jnp.inf), "success": zeros > 1, "collision": zeros > 1,
+        "out_of_bounds": zeros > 1, "timeout": zeros > 1, "done": zeros > 1,
+    }
+
+    def body(carry, _):
+        obs, states, acc = carry
+        action = algo.act(agent, obs, k_act, explore=False)
+        obs2, states2, reward, term, trunc, info = v_step(k_act, states, action, params)
+        live = ~acc["done"]
+        new = dict(acc)
+        new["return"] = acc["return"] + jnp.where(live, reward, 0.0)
+        new["length"] = acc["length"] + live
+        new["travelled"] = acc["travelled"] + jnp.where(live, info["travelled"], 0.0)
+        new["min_clearance"] = jnp.where(live, jnp.minimum(acc["min_clearance"], info["clearance"]),
+                                         acc["min_clearance"])
+        for k in ("success", "collision", "out_of_bounds", "timeout"):
+            new[k] = acc[k] | (live & info[k])
+        new["done"] = acc["done"] | term | trunc
+        keep = lambda a, b: jnp.where(live.reshape(live.shape + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        return (keep(obs2, obs), jax.tree.map(keep, states2, states), new), None
+
+    (_, _, acc), _ = jax.lax.scan(body, (obs, states, init), length=params.max_steps)
+    return acc
+
+
+def summarize(acc: dict[str, np.ndarray]) -> dict[str, float]:
+    """Table 2–3 figures (percentages) and the extra measures from per-episode totals."""
+    success = np.asarray(acc["success"])
+    crashed = np.asarray(acc["collision"]) | np.asarray(acc["out_of_bounds"])
+    n = len(success)
+    clear = np.asarray(acc["min_clearance"])
+    pct = lambda x: float(100.0 * np.mean(x))  # noqa: E731
+    return {
+        "episodes": n,
+        "AR": float(np.mean(acc["return"])),
+        "LR": pct(~success & ~crashed),
+        "CR": pct(crashed),
+        "SR": pct(success),
+        "collision_rate": pct(acc["collision"]),
+        "out_of_bounds_rate": pct(acc["out_of_bounds"]),
+        "mean_path_length": float(np.mean(acc["travelled"][success])) if success.any() else None,
+        "mean_steps_to_goal": float(np.mean(acc["length"][success])) if success.any() else None,
+        # inf when a world has no obstacles
+        "mean_min_clearance": float(np.mean(clear)) if np.isfinite(clear).all() else None,
+    }
+
+
+def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
+                 seed: int | None = None) -> dict[str, Any]:
+    """Evaluate the checkpointed policy of ``run_dir`` on each scenario."""
+    run_dir = Path(run_dir)
+    cfg = RunConfig(**rundir.read_manifest(run_dir)["config"])
+    agent_cfg = cfg.agent_config()
+    env = make_env(cfg)
+    template = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)
+    path = checkpoint.latest(run_dir)
+    if path is None:
+        raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to evaluate")
+    carry, meta = checkpoint.load(path, like=template)
+    base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
+    results: dict[str, Any] = {
+        "run": str(run_dir), "algo": cfg.algo, "trained_on": cfg.scenario,
+        "env_steps_trained": meta.get("env_step"), "eval_seed": base, "scenarios": {},
+    }
+    for name in scenarios:
+        params = core.make_params(name, **cfg.env)
+        # The key depends on the scenario's name, not on which others are evaluated with it.
+        key = jax.random.fold_in(jax.random.PRNGKey(base), zlib.crc32(name.encode()))
+        acc = rollout(agent_cfg, carry.agent, params, key, episodes)
+        results["scenarios"][name] = summarize(jax.device_get(acc))
+    return results
+
+
+def table(results: dict[str, Any]) -> str:
+    """Markdown in the layout of Tables 2–3 (one algorithm's four columns) plus the extras."""
+    lines = [
+        f"{results['algo']} trained on {results['trained_on']} "
+        f"({results['env_steps_trained']} env steps), evaluation seed {results['eval_seed']}",
+        "",
+        "| Env | AR | LR(%) | CR(%) | SR(%) | OOB(%) | path (m) | steps to goal | min clearance (m) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    fmt = lambda v, d=2: "–" if v is None else f"{v:.{d}f}"  # noqa: E731
+    for name, r in results["scenarios"].items():
+        lines.append(
+            f"| {name} | {r['AR']:.2f} | {r['LR']:.2f} | {r['CR']:.2f} | {r['SR']:.2f} | "
+            f"{r['out_of_bounds_rate']:.2f} | {fmt(r['mean_path_length'], 1)} | "
+            f"{fmt(r['mean_steps_to_goal'], 1)} | {fmt(r['mean_min_clearance'], 1)} |"
+        )
+    return "\n".join(lines)
+
+
+def write_json(path: str | Path, results: dict[str, Any]) -> None:
+    rundir.atomic_write_text(path, json.dumps(results, indent=2) + "\n")
