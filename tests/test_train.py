@@ -155,7 +155,7 @@ def test_evaluate_run_and_cli(straight, tmp_path, capsys):
     from uavpath import evaluate
 
     results = evaluate.evaluate_run(straight, ["E0", "E2"], episodes=16)
-    for name, r in results["scenarios"].items():
+    for r in results["scenarios"].values():
         assert r["episodes"] == 16
         assert r["LR"] + r["CR"] + r["SR"] == pytest.approx(100.0)
     assert results["scenarios"]["E0"]["mean_min_clearance"] is None  # no obstacles

@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath import checkpoint, env as core, rundir
+from uavpath import checkpoint, rundir
+from uavpath import env as core
 from uavpath.agents import loop
 from uavpath.train import RunConfig, make_env
 

@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from uavpath import render
+from uavpath import rundir
 from uavpath.train import read_episodes
 
 
@@ -56,5 +56,6 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, window: int = 1
         ax.grid(alpha=0.3)
     fig.tight_layout()
     out = Path(out) if out else run_dir / "training.png"
-    render._atomic_write(out, ".png", lambda tmp: fig.savefig(tmp, format="png"))
+    with rundir.atomic_writer(out, binary=True) as f:
+        fig.savefig(f, format="png")
     return out

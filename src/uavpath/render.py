@@ -13,8 +13,6 @@ Colours follow the paper: the start region is blue, the goal region and sphere g
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -28,7 +26,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-from uavpath import env, lidar
+from uavpath import env, lidar, rundir
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
@@ -330,18 +328,12 @@ def show_human(params: env.EnvParams, state: env.EnvState, trail: np.ndarray | N
 # ---------------------------------------------------------------------------------------
 # Files
 # ---------------------------------------------------------------------------------------
-def _atomic_write(path: str | Path, suffix: str, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then move it into place."""
+def _write(path: str | Path, write: Callable[[Any], None]) -> None:
+    """Call ``write(file)`` and move the result into place atomically (parents created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # A fresh unique name rather than mkstemp, whose 0600 mode would stick to the result.
-    tmp = str(path.with_name(f".{path.name}.{uuid.uuid4().hex}{suffix}"))
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with rundir.atomic_writer(path, binary=True) as f:
+        write(f)
 
 
 def save_picture(
@@ -353,7 +345,7 @@ def save_picture(
 ) -> None:
     """Write :func:`render_frame` of ``state`` as a PNG; keywords go to ``render_frame``."""
     frame = render_frame(params, state, trail=trail, **frame_kwargs)
-    _atomic_write(path, ".png", lambda tmp: iio.imwrite(tmp, frame, extension=".png"))
+    _write(path, lambda f: iio.imwrite(f, frame, extension=".png"))
 
 
 def save_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10) -> None:
@@ -361,10 +353,7 @@ def save_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10) ->
     if not frames:
         raise ValueError("a GIF needs at least one frame")
     stack = np.stack(frames)
-    _atomic_write(
-        path, ".gif",
-        lambda tmp: iio.imwrite(tmp, stack, extension=".gif", duration=1000 / fps, loop=0),
-    )
+    _write(path, lambda f: iio.imwrite(f, stack, extension=".gif", duration=1000 / fps, loop=0))
 
 
 # ---------------------------------------------------------------------------------------

@@ -192,7 +192,7 @@ class _Logs:
             f.flush()
         self.episodes += len(rows)
         if self.tb is not None:
-            for ep, step, ret, length, outcome in rows:
+            for _, step, ret, length, outcome in rows:
                 self.tb.add_scalar("episode/return", ret, step)
                 self.tb.add_scalar("episode/length", length, step)
                 self.tb.add_scalar("episode/success", float(outcome == "success"), step)
@@ -222,7 +222,8 @@ def _tensorboard(path: Path):
 # The run
 # ---------------------------------------------------------------------------------------
 def _finite(tree: Any) -> bool:
-    return all(bool(np.all(np.isfinite(x))) for x in jax.tree.leaves(tree) if np.issubdtype(x.dtype, np.floating))
+    floats = (x for x in jax.tree.leaves(tree) if np.issubdtype(x.dtype, np.floating))
+    return all(bool(np.all(np.isfinite(x))) for x in floats)
 
 
 def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
@@ -284,7 +285,7 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
                 t0, wall = int(carry.t), time.perf_counter()
                 new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
                 records = jax.device_get(records)
-                metrics = {k: records[k] for k in records if k not in (*loop._STEP_RECORDS, *info_keys)}
+                metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
                 # NaN marks "no update this step" in the records; a diverged update shows
                 # up as inf there or as NaN in the parameters.
                 bad = [k for k, v in metrics.items() if np.any(np.isinf(v))]

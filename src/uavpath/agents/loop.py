@@ -31,7 +31,7 @@ from uavpath.agents.functional import FunctionalEnv
 
 Array = jax.Array
 Config = td3.TD3Config | sac.SACConfig
-_STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
+STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
 
 
 class Carry(NamedTuple):
@@ -198,7 +198,7 @@ def train(
         for k, v in ended.items():
             episodes.setdefault(k, []).append(v)
         metrics.setdefault("metrics_step", []).append(int(carry.t))
-        for k in records.keys() - {*_STEP_RECORDS, *info_keys}:
+        for k in records.keys() - {*STEP_RECORDS, *info_keys}:
             col = records[k]
             metrics.setdefault(k, []).append(float(np.nanmean(col)) if np.isfinite(col).any() else np.nan)
     history = {k: np.concatenate(v) for k, v in episodes.items()}
