@@ -166,3 +166,43 @@ def test_evaluate_run_and_cli(straight, tmp_path, capsys):
                      "--json", str(out)]) == 0
     assert "| E1 |" in capsys.readouterr().out
     assert json.loads(out.read_text())["scenarios"]["E1"]["episodes"] == 8
+
+
+def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
+    """SIGKILL mid-run loses at most the chunks since the last checkpoint; resume completes."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = tmp_path / "tiny.toml"
+    config.write_text(
+        "[run]\nchunk = 200\ncheckpoint_every = 1\n"
+        "[agent]\nlearning_starts = 200\nhidden = [16, 16]\n[agent.replay]\ncapacity = 1024\n"
+        "[env]\nmax_steps = 50\n"
+    )
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "uavpath.cli", "train", "--algo", "td3", "--scenario", "E0",
+           "--steps", "100000", "--config", str(config), "--out", str(run), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        lines = (run / "metrics.jsonl").read_text().splitlines() if (run / "metrics.jsonl").exists() else []
+        if len(lines) >= 3 and (run / checkpoint.CHECKPOINT_FILE).exists():
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    _, meta = checkpoint.load(run / checkpoint.CHECKPOINT_FILE)
+    assert meta["env_step"] >= 400
+    target = meta["env_step"] + 400
+    done = subprocess.run([sys.executable, "-m", "uavpath.cli", "train", "--resume", str(run),
+                           "--steps", str(target), "--no-progress"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    _, meta = checkpoint.load(run / checkpoint.CHECKPOINT_FILE)
+    assert meta["env_step"] == target
+    episodes = train.read_episodes(run)
+    assert len(episodes["episode"]) == meta["episodes_logged"]
+    np.testing.assert_array_equal(episodes["episode"], np.arange(len(episodes["episode"])))
+    steps = [json.loads(x)["env_step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(200, target + 1, 200))  # no duplicated or missing chunk
