@@ -206,3 +206,10 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     np.testing.assert_array_equal(episodes["episode"], np.arange(len(episodes["episode"])))
     steps = [json.loads(x)["env_step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert steps == list(range(200, target + 1, 200))  # no duplicated or missing chunk
+
+
+def test_snapshots_of_greedy_episodes(tmp_path):
+    run = train.run(tiny(steps=600, snapshot_every=4), out=tmp_path / "snap")
+    pictures = sorted((run / "snapshots").glob("episode_*.png"))
+    n_episodes = len(train.read_episodes(run)["episode"])
+    assert len(pictures) == n_episodes // 4 and pictures[0].name == "episode_000004.png"

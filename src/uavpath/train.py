@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import math
 import time
@@ -39,6 +40,7 @@ import jax
 import numpy as np
 
 from uavpath import checkpoint, rundir
+from uavpath import env as core_env
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.config import ConfigError, EnvConfig
 
@@ -46,6 +48,10 @@ OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 # May differ between the first run and a resume: how long to train, how often to write.
 RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
+
+
+_jit_reset = jax.jit(core_env.reset)
+_jit_step = jax.jit(core_env.step)
 
 
 class TrainingDiverged(RuntimeError):
@@ -363,18 +369,19 @@ def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float) -> 
     bar.set_postfix(postfix, refresh=False)
 
 
-def greedy_episode(env: functional.FunctionalEnv, agent_cfg, agent, key: jax.Array, max_steps: int):
-    """States of one deterministic-policy episode (for pictures)."""
-    from uavpath import env as core
+@functools.partial(jax.jit, static_argnames="config")
+def _greedy_action(config, agent, obs: jax.Array) -> jax.Array:
+    return loop.algorithm(config).act(agent, obs[None], jax.random.PRNGKey(0), explore=False)[0]
 
-    algo = loop.algorithm(agent_cfg)
+
+def greedy_episode(env: functional.FunctionalEnv, agent_cfg, agent, key: jax.Array, max_steps: int):
+    """States and trail (T, 3) of one deterministic-policy episode (for pictures)."""
     params = env.params
-    act = jax.jit(lambda obs: algo.act(agent, obs[None], key, explore=False)[0])
-    step = jax.jit(core.step)
-    obs, state = jax.jit(core.reset)(key, params)
+    obs, state = _jit_reset(key, params)
     states, trail = [state], [np.asarray(state.pos)]
     for _ in range(max_steps):
-        obs, state, _, terminated, truncated, _ = step(key, state, act(obs), params)
+        obs, state, _, terminated, truncated, _ = _jit_step(key, state, _greedy_action(agent_cfg, agent, obs),
+                                                            params)
         states.append(state)
         trail.append(np.asarray(state.pos))
         if bool(terminated) or bool(truncated):
