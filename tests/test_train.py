@@ -213,3 +213,12 @@ def test_snapshots_of_greedy_episodes(tmp_path):
     pictures = sorted((run / "snapshots").glob("episode_*.png"))
     n_episodes = len(train.read_episodes(run)["episode"])
     assert len(pictures) == n_episodes // 4 and pictures[0].name == "episode_000004.png"
+
+
+def test_show_and_render_a_trained_policy(straight, tmp_path, capsys):
+    png, gif = tmp_path / "traj.png", tmp_path / "ep.gif"
+    assert cli.main(["show", str(straight), "--scenario", "E2", "--steps", "40", "--out", str(png)]) == 0
+    assert cli.main(["render", str(straight), "--max-steps", "3", "--gif", str(gif)]) == 0
+    out = capsys.readouterr().out
+    assert "itd3" in out and png.stat().st_size > 10_000 and gif.stat().st_size > 10_000
+    assert cli.main(["show", "E1", "--scenario", "E2"]) == 2  # --scenario needs a run folder

@@ -5,6 +5,9 @@
     uavpath scenarios
     uavpath show E5 --seed 0 --out world.png [--no-lidar] [--steps K --policy goal]
     uavpath render E5 --policy random --gif episode.gif [--max-steps N] [--fps 10] [--every K]
+    uavpath render RUN_DIR --scenario E5 --gif episode.gif      # the trained policy of a run
+    uavpath show RUN_DIR --scenario E4 --steps 1000 --out trajectory.png
+    uavpath train / evaluate / plot                             # see `uavpath train -h`
 
 Scenario arguments are preset names (``E0`` … ``E8``) or paths to scenario TOML files. Each
 subcommand is a :class:`Command` in :data:`COMMANDS`; add one there to extend the CLI.
@@ -17,6 +20,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import jax
 
@@ -71,10 +75,14 @@ def _positive(text: str) -> int:
 
 def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
     """Arguments every picture-making subcommand takes."""
-    parser.add_argument("scenario", help="preset name (E0 … E8) or path to a scenario .toml")
+    parser.add_argument("scenario", help="preset name (E0 … E8), path to a scenario .toml, "
+                        "or a run folder of `uavpath train` to fly its trained policy")
+    parser.add_argument("--scenario", dest="run_scenario",
+                        help="with a run folder: the scenario to fly in (default: the training one)")
     parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     parser.add_argument("--policy", choices=render.POLICIES, default="goal",
-                        help="who flies the UAV (default goal: turn toward it and fly)")
+                        help="who flies the UAV without a run folder (default goal: turn toward "
+                        "the goal and fly)")
     parser.add_argument("--no-lidar", dest="lidar", action="store_false",
                         help="do not draw the LIDAR rays")
     parser.add_argument("--size", type=_size, default=_size(size),
@@ -85,9 +93,23 @@ def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
 
 def _run_episode(args: argparse.Namespace, max_steps: int):
     """Scenario, params and the rollout the arguments ask for."""
-    scenario = load_scenario(args.scenario)
-    params = env.make_params(scenario)
-    policy = render.make_policy(args.policy, params)
+    if (Path(args.scenario) / "run.json").exists():
+        from uavpath import checkpoint, evaluate, train
+
+        try:
+            cfg, agent_cfg, agent, _ = evaluate.load_run(args.scenario)
+        except checkpoint.CheckpointError as exc:
+            raise UsageError(str(exc)) from None
+        scenario = load_scenario(args.run_scenario or cfg.scenario)
+        params = env.make_params(scenario, **cfg.env)
+        policy = train.greedy_policy(agent_cfg, agent)
+        args.policy = f"{cfg.algo} ({args.scenario})"
+    else:
+        if args.run_scenario:
+            raise UsageError("--scenario goes with a run folder; give the scenario directly")
+        scenario = load_scenario(args.scenario)
+        params = env.make_params(scenario)
+        policy = render.make_policy(args.policy, params)
     episode = render.rollout(params, jax.random.PRNGKey(args.seed), policy, max_steps)
     return scenario, params, episode
 

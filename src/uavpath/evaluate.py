@@ -90,18 +90,23 @@ def summarize(acc: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
-def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
-                 seed: int | None = None) -> dict[str, Any]:
-    """Evaluate the checkpointed policy of ``run_dir`` on each scenario."""
+def load_run(run_dir: str | Path):
+    """``(RunConfig, agent config, agent, checkpoint metadata)`` of a run folder."""
     run_dir = Path(run_dir)
     cfg = RunConfig(**rundir.read_manifest(run_dir)["config"])
     agent_cfg = cfg.agent_config()
-    env = make_env(cfg)
-    template = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)
+    template = loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs)
     path = checkpoint.latest(run_dir)
     if path is None:
         raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to evaluate")
     carry, meta = checkpoint.load(path, like=template)
+    return cfg, agent_cfg, carry.agent, meta
+
+
+def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
+                 seed: int | None = None) -> dict[str, Any]:
+    """Evaluate the checkpointed policy of ``run_dir`` on each scenario."""
+    cfg, agent_cfg, agent, meta = load_run(run_dir)
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": str(run_dir), "algo": cfg.algo, "trained_on": cfg.scenario,
@@ -111,7 +116,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
         params = core.make_params(name, **cfg.env)
         # The key depends on the scenario's name, not on which others are evaluated with it.
         key = jax.random.fold_in(jax.random.PRNGKey(base), zlib.crc32(name.encode()))
-        acc = rollout(agent_cfg, carry.agent, params, key, episodes)
+        acc = rollout(agent_cfg, agent, params, key, episodes)
         results["scenarios"][name] = summarize(jax.device_get(acc))
     return results
 

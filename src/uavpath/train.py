@@ -40,7 +40,6 @@ import jax
 import numpy as np
 
 from uavpath import checkpoint, rundir
-from uavpath import env as core_env
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.config import ConfigError, EnvConfig
 
@@ -48,10 +47,6 @@ OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 # May differ between the first run and a resume: how long to train, how often to write.
 RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
-
-
-_jit_reset = jax.jit(core_env.reset)
-_jit_step = jax.jit(core_env.step)
 
 
 class TrainingDiverged(RuntimeError):
@@ -370,23 +365,14 @@ def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float) -> 
 
 
 @functools.partial(jax.jit, static_argnames="config")
-def _greedy_action(config, agent, obs: jax.Array) -> jax.Array:
+def greedy_action(config, agent, obs: jax.Array) -> jax.Array:
+    """The deterministic policy's action for one observation (36,)."""
     return loop.algorithm(config).act(agent, obs[None], jax.random.PRNGKey(0), explore=False)[0]
 
 
-def greedy_episode(env: functional.FunctionalEnv, agent_cfg, agent, key: jax.Array, max_steps: int):
-    """States and trail (T, 3) of one deterministic-policy episode (for pictures)."""
-    params = env.params
-    obs, state = _jit_reset(key, params)
-    states, trail = [state], [np.asarray(state.pos)]
-    for _ in range(max_steps):
-        obs, state, _, terminated, truncated, _ = _jit_step(key, state, _greedy_action(agent_cfg, agent, obs),
-                                                            params)
-        states.append(state)
-        trail.append(np.asarray(state.pos))
-        if bool(terminated) or bool(truncated):
-            break
-    return states, np.stack(trail)
+def greedy_policy(agent_cfg, agent):
+    """A ``render.rollout`` policy ``(obs, rng) -> action`` flying the trained agent."""
+    return lambda obs, rng: np.asarray(greedy_action(agent_cfg, agent, obs))
 
 
 def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> None:
@@ -397,11 +383,12 @@ def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> No
         if (ep + 1) % cfg.snapshot_every:
             continue
         key = jax.random.PRNGKey(cfg.seed * 1_000_003 + ep)
-        states, trail = greedy_episode(env, agent_cfg, carry.agent, key, int(env.params.max_steps))
+        policy = greedy_policy(agent_cfg, carry.agent)
+        episode = render.rollout(env.params, key, policy, int(env.params.max_steps))
         path = run_dir / "snapshots" / f"episode_{ep + 1:06d}.png"
-        path.parent.mkdir(exist_ok=True)
-        render.save_picture(path, env.params, states[-1], trail=trail,
-                            title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes")
+        render.save_picture(path, env.params, episode.states[-1], trail=episode.trail,
+                            title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes · "
+                                  f"{render.outcome(episode).replace('_', ' ')}")
 
 
 def summary(run_dir: str | Path) -> dict[str, Any]:
