@@ -108,6 +108,33 @@ def check_int(value: object, name: str, low: int) -> None:
         raise ConfigError(name, f"must be an int >= {low}, got {value!r}")
 
 
+def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
+    """Coerce and check the fields TD3Config and SACConfig share (call from __post_init__).
+
+    Turns ``replay="prioritized"`` into a :class:`ReplayConfig` and a ``hidden`` list into a
+    tuple, then validates ``batch_size``, ``learning_starts``, ``tau``, ``gamma``, ``hidden``,
+    ``replay`` and every field in ``positive`` (learning rates and the like).
+    """
+    if isinstance(config.replay, str):
+        object.__setattr__(config, "replay", ReplayConfig(kind=config.replay))
+    if isinstance(config.hidden, list):
+        object.__setattr__(config, "hidden", tuple(config.hidden))
+    check_int(config.batch_size, "batch_size", 1)
+    check_int(config.learning_starts, "learning_starts", 0)
+    if not 0.0 < config.tau <= 1.0:
+        raise ConfigError("tau", f"must be in (0, 1], got {config.tau}")
+    if not 0.0 <= config.gamma <= 1.0:
+        raise ConfigError("gamma", f"must be in [0, 1], got {config.gamma}")
+    for name in positive:
+        if not getattr(config, name) > 0.0:
+            raise ConfigError(name, f"must be > 0, got {getattr(config, name)}")
+    hidden = config.hidden
+    if not (isinstance(hidden, tuple) and hidden and all(isinstance(h, int) and h > 0 for h in hidden)):
+        raise ConfigError("hidden", f"must be a non-empty tuple of positive ints, got {hidden}")
+    if not isinstance(config.replay, ReplayConfig):
+        raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {config.replay!r}")
+
+
 def make(config: ReplayConfig) -> Replay:
     """The buffer a :class:`ReplayConfig` describes."""
     if config.kind == "uniform":

@@ -27,8 +27,7 @@ import jax.numpy as jnp
 import optax
 
 from uavpath.agents import networks
-from uavpath.agents.replay import ReplayConfig, Transition, check_int
-from uavpath.config import ConfigError
+from uavpath.agents.replay import ReplayConfig, Transition, normalize_learner_config
 
 Array = jax.Array
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -51,27 +50,7 @@ class SACConfig:
     replay: ReplayConfig = ReplayConfig()
 
     def __post_init__(self) -> None:
-        if isinstance(self.replay, str):
-            object.__setattr__(self, "replay", ReplayConfig(kind=self.replay))
-        if isinstance(self.hidden, list):
-            object.__setattr__(self, "hidden", tuple(self.hidden))
-        check_int(self.batch_size, "batch_size", 1)
-        check_int(self.learning_starts, "learning_starts", 0)
-        if not 0.0 < self.tau <= 1.0:
-            raise ConfigError("tau", f"must be in (0, 1], got {self.tau}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ConfigError("gamma", f"must be in [0, 1], got {self.gamma}")
-        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):
-            if not getattr(self, name) > 0.0:
-                raise ConfigError(name, f"must be > 0, got {getattr(self, name)}")
-        if not (
-            isinstance(self.hidden, tuple)
-            and self.hidden
-            and all(isinstance(h, int) and h > 0 for h in self.hidden)
-        ):
-            raise ConfigError("hidden", f"must be a non-empty tuple of positive ints, got {self.hidden}")
-        if not isinstance(self.replay, ReplayConfig):
-            raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {self.replay!r}")
+        normalize_learner_config(self, positive=("actor_lr", "critic_lr", "alpha_lr", "init_alpha"))
 
 
 @jax.tree_util.register_dataclass

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import optax
 
 from uavpath.agents import networks
-from uavpath.agents.replay import ReplayConfig, Transition, check_int
+from uavpath.agents.replay import ReplayConfig, Transition, check_int, normalize_learner_config
 from uavpath.config import ConfigError
 
 Array = jax.Array
@@ -62,10 +62,7 @@ class TD3Config:
     replay: ReplayConfig = ReplayConfig()
 
     def __post_init__(self) -> None:
-        if isinstance(self.replay, str):
-            object.__setattr__(self, "replay", ReplayConfig(kind=self.replay))
-        if isinstance(self.hidden, list):
-            object.__setattr__(self, "hidden", tuple(self.hidden))
+        normalize_learner_config(self, positive=("actor_lr", "critic_lr"))
         check_int(self.n_critics, "n_critics", 1)
         if self.target not in TARGETS:
             raise ConfigError("target", f"must be one of {TARGETS}, got {self.target!r}")
@@ -73,23 +70,6 @@ class TD3Config:
             if not getattr(self, name) >= 0.0:
                 raise ConfigError(name, f"must be >= 0, got {getattr(self, name)}")
         check_int(self.policy_delay, "policy_delay", 1)
-        check_int(self.batch_size, "batch_size", 1)
-        check_int(self.learning_starts, "learning_starts", 0)
-        if not 0.0 < self.tau <= 1.0:
-            raise ConfigError("tau", f"must be in (0, 1], got {self.tau}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ConfigError("gamma", f"must be in [0, 1], got {self.gamma}")
-        for name in ("actor_lr", "critic_lr"):
-            if not getattr(self, name) > 0.0:
-                raise ConfigError(name, f"must be > 0, got {getattr(self, name)}")
-        if not (
-            isinstance(self.hidden, tuple)
-            and self.hidden
-            and all(isinstance(h, int) and h > 0 for h in self.hidden)
-        ):
-            raise ConfigError("hidden", f"must be a non-empty tuple of positive ints, got {self.hidden}")
-        if not isinstance(self.replay, ReplayConfig):
-            raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {self.replay!r}")
 
 
 PRESETS: dict[str, TD3Config] = {
