@@ -40,6 +40,13 @@ class FunctionalEnv:
     step: Callable[..., tuple] = _static()  # (key, state, action, params) -> 6-tuple, autoreset
     obs_size: int = _static()
     action_size: int = _static()
+    # Optional batched step (keys (N, 2), states, actions (N, A), params) with the semantics of
+    # vmap(step); uavpath's resets only the finished environments, far cheaper than vmap.
+    vector_step: Callable[..., tuple] | None = field(default=None, metadata={"static": True})
+
+    def batched_step(self) -> Callable[..., tuple]:
+        """The step of N environments at once."""
+        return self.vector_step or jax.vmap(self.step, in_axes=(0, 0, 0, None))
 
 
 def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
@@ -47,6 +54,7 @@ def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
     return FunctionalEnv(
         reset=uav_env.reset,
         step=uav_env.autoreset_step,
+        vector_step=uav_env.vector_autoreset_step,
         params=uav_env.make_params(scenario, **env_changes),
         obs_size=uav_env.OBS_SIZE,
         action_size=uav_env.ACTION_SIZE,

@@ -95,7 +95,7 @@ def train_chunk(
     algo = algorithm(config)
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]
-    env_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    env_step = env.batched_step()
 
     def learn(agent, buffer, key):
         batch, idx, weights = rb.sample(buffer, key, config.batch_size)
