@@ -181,7 +181,7 @@ def test_jit_does_not_retrace_across_steps():
 def one_pillar(distance_right: float):
     """E0-like world with one cylinder whose surface is ``distance_right`` m right of the UAV."""
     sc = Scenario("pillar", (ObstacleGroup("cylinder", 1, (5.0, 100.0)),))
-    params = env.make_params(sc, lidar_sees_ground=False)
+    params = env.make_params(sc, lidar_sees_ground=False, reward="paper")
     pos = (200.0, 200.0, 50.0)
     # Heading +x: right is −y. The pillar centre is distance_right + radius to the right.
     xy = jnp.asarray([[200.0, 200.0 - distance_right - 5.0]], jnp.float32)
@@ -203,7 +203,7 @@ def test_paper_reward_terms_by_hand():
 
 
 def test_angle_term_signs():
-    params = env.make_params("E0")
+    params = env.make_params("E0", reward="paper")
     # Heading +x from (100, 100): goal ahead, exactly abeam (β = π/2), behind, ahead-left.
     for goal_xy, expect in [((300, 100), 1.0), ((100, 300), 0.0), ((20, 150), -1.0), ((150, 300), 1.0)]:
         state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(*goal_xy, 50.0))
@@ -243,7 +243,8 @@ def test_success_bonus_and_sphere_of_diameter_20():
     assert float(jnp.linalg.norm(new.pos - jnp.asarray(goal))) == pytest.approx(10.0, abs=1e-3)
 
 
-def test_progress_reward_pays_distance_closed():
+def test_progress_reward_is_the_default_and_pays_distance_closed():
+    assert env.make_params("E0").reward == "progress"
     params = env.make_params("E0", reward="progress")
     state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0),
                        vel=(10.0, 0.0, 0.0))
@@ -260,7 +261,7 @@ def test_progress_reward_pays_distance_closed():
 
 def test_paper_reward_pays_hovering_towards_the_goal():
     """The exploit the progress preset exists for: hovering while facing the goal pays +0.9/step."""
-    params = env.make_params("E0")
+    params = env.make_params("E0", reward="paper")
     hover = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0))
     assert float(env.step(KEY, hover, HOVER, params)[2]) > 0.9
 

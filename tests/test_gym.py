@@ -26,8 +26,8 @@ def test_all_scenarios_registered():
 
 
 def test_make_with_module_prefix_and_overrides():
-    env = gymnasium.make("uavpath:uavpath/E1-v0", reward="progress", lidar_range=80.0)
-    assert env.unwrapped.params.reward == "progress"
+    env = gymnasium.make("uavpath:uavpath/E1-v0", reward="paper", lidar_range=80.0)
+    assert env.unwrapped.params.reward == "paper"
     assert float(env.unwrapped.params.lidar_range) == 80.0
     assert env.observation_space.shape == (36,) and env.action_space.shape == (4,)
 

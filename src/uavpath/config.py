@@ -60,8 +60,9 @@ class EnvConfig:
     # LIDAR: 14 rays (7 horizontal, 7 vertical, 30° apart, forward ray shared).
     lidar_range: float = 50.0
     lidar_sees_ground: bool = True
-    # Reward (eq. 22–26) and its coefficients.
-    reward: str = "paper"
+    # Reward: "progress" (default, chosen by measurement: docs/results/reward_default.md) or
+    # "paper" (eq. 22–26), and their coefficients.
+    reward: str = "progress"
     d_safe: float = 10.0
     step_penalty: float = 0.01
     safety_scale: float = 0.1
