@@ -4,8 +4,11 @@
 
 For each scenario and batch size N, a jitted ``lax.scan`` of ``--steps`` autoreset steps with
 uniform random actions runs ``--repeats`` times after a warm-up; the median is reported.
-The Gymnasium adapter is timed the same way with a fixed action (one env, numpy in and out).
-Prints a Markdown table; quote the machine beside it.
+The Gymnasium adapter is timed the same way with a fixed action (one env, numpy in and out),
+next to the floor of any single-env jitted call on this backend: a trivial jitted function
+with the adapter's inputs and outputs (flat state and action in, flat state and packed row
+out). Prints a Markdown table with the machine and the load average before and after;
+timings on a loaded machine are noisy, so compare variants within one run.
 """
 
 from __future__ import annotations
@@ -76,6 +79,25 @@ def time_gym(scenario: str, n_steps: int, repeats: int) -> float:
     return statistics.median(times)
 
 
+def time_floor(scenario: str, n_steps: int, repeats: int) -> float:
+    """µs per call of a trivial jitted function with the adapter's inputs and outputs."""
+    env = UAVPathEnv(scenario)
+    env.reset(seed=0)
+    flat = env._flat
+    n_out = core.OBS_SIZE + 20
+    trivial = jax.jit(lambda f, a: (f + a[0], jnp.zeros(n_out) + a[1]))
+    action = np.zeros(core.ACTION_SIZE, np.float32)
+    jax.block_until_ready(trivial(flat, action))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(n_steps):
+            flat, packed = trivial(flat, action)
+            np.asarray(packed)
+        times.append((time.perf_counter() - t) / n_steps * 1e6)
+    return statistics.median(times)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", default="E1,E4,E8")
@@ -86,11 +108,12 @@ def main() -> None:
     args = ap.parse_args()
     print(
         f"# env throughput — {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores, jax {jax.__version__}, backend {jax.default_backend()}\n"
+        f"{os.cpu_count()} cores, jax {jax.__version__}, backend {jax.default_backend()}, "
+        f"load average {os.getloadavg()[0]:.2f}\n"
     )
     sizes = [int(n) for n in args.envs.split(",")]
-    print("| scenario | " + " | ".join(f"N={n} (steps/s)" for n in sizes) + " | gym adapter (µs/step) |")
-    print("|---|" + "---:|" * (len(sizes) + 1))
+    print("| scenario | " + " | ".join(f"N={n} (steps/s)" for n in sizes) + " | gym adapter (µs/step) | trivial jit floor (µs) |")
+    print("|---|" + "---:|" * (len(sizes) + 2))
     for name in args.scenarios.split(","):
         params = core.make_params(name)
         row = []
@@ -98,7 +121,9 @@ def main() -> None:
             n_steps = args.steps or max(50, min(2000, 2_000_000 // n))
             row.append(f"{time_scan(params, n, n_steps, args.repeats):,.0f}")
         gym_us = time_gym(name, args.gym_steps, args.repeats)
-        print(f"| {name} | " + " | ".join(row) + f" | {gym_us:.1f} |", flush=True)
+        floor_us = time_floor(name, args.gym_steps, args.repeats)
+        print(f"| {name} | " + " | ".join(row) + f" | {gym_us:.1f} | {floor_us:.1f} |", flush=True)
+    print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

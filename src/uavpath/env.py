@@ -200,18 +200,24 @@ def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     zones_h = jnp.stack([(params.start_hi - params.start_lo)[:2], (params.goal_hi - params.goal_lo)[:2]]) / 2
     k_xy, k_z = jax.random.split(key)
 
+    # Everything that does not depend on the obstacles already placed is computed up front,
+    # for all obstacles at once (the same draws as one key per obstacle inside the loop);
+    # the sequential loop is left with the pairwise gaps only, since a reset is latency-bound.
+    keys = jax.random.split(k_xy, n) if n else jnp.zeros((0, 2), jnp.uint32)
+    u = jax.vmap(lambda k: jax.random.uniform(k, (_CANDIDATES, 2)))(keys)  # (N, K, 2)
+    lo, hi = extent, params.world[:2] - extent  # (N, 2)
+    cands = lo[:, None] + u * (hi - lo)[:, None]  # (N, K, 2)
+    gap_zone = geometry.footprint_gap(
+        cands[:, :, None], half[:, None, None], radius[:, None, None], zones_c, zones_h, 0.0
+    )  # (N, K, 2)
+    zone_free = jnp.all(gap_zone >= params.region_margin, axis=-1)  # (N, K)
+
     def place(placed, inputs):
-        i, key = inputs
-        u = jax.random.uniform(key, (_CANDIDATES, 2))
-        lo, hi = extent[i], params.world[:2] - extent[i]
-        cand = lo + u * (hi - lo)  # (K, 2)
+        i, cand, zfree = inputs
         gap_obs = geometry.footprint_gap(
             cand[:, None], half[i], radius[i], placed[None], half[None], radius[None]
         )  # (K, N); unplaced obstacles sit at _PARK and never conflict
-        gap_zone = geometry.footprint_gap(cand[:, None], half[i], radius[i], zones_c, zones_h, 0.0)
-        free = jnp.all(gap_obs >= params.obstacle_gap, axis=1) & jnp.all(
-            gap_zone >= params.region_margin, axis=1
-        )
+        free = jnp.all(gap_obs >= params.obstacle_gap, axis=1) & zfree
         first = jnp.argmax(free)
         ok = free[first]
         xy = jnp.where(ok, cand[first], _PARK)
@@ -220,7 +226,7 @@ def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     xy = jnp.full((n, 2), _PARK, dtype=jnp.float32)
     oks = jnp.ones((1,), bool)
     if n:
-        xy, oks = jax.lax.scan(place, xy, (jnp.arange(n), jax.random.split(k_xy, n)))
+        xy, oks = jax.lax.scan(place, xy, (jnp.arange(n), cands, zone_free), unroll=True)
     box_h = 2 * params.box_half[:, 2]
     base_lo = jnp.broadcast_to(params.band[0], box_h.shape)
     base_hi = params.world[2] - box_h
@@ -364,22 +370,45 @@ def _lift(xy: Array) -> Array:
     return jnp.concatenate([xy, jnp.zeros(xy.shape[:-1] + (1,))], axis=-1)
 
 
-def _segment_hits(q0: Array, q1: Array, box_base: Array, params: EnvParams) -> Array:
-    """Entry fractions (..., N) of relative segments ``q0 → q1`` into obstacles centred at 0.
+def _segment_hits_kernel(q0, q1, box_base, cyl_radius, cyl_height, box_half, uav_radius, batched=False):
+    """:func:`_segment_hits` written to broadcast over trailing batch axes (see
+    :func:`uavpath.geometry.batch_last`): ``q0, q1 (K, N, 3, *B)``, ``box_base (Nb, *B)``,
+    ``cyl_radius, cyl_height (Nc, *B)``, ``box_half (Nb, 3, *B)``, ``uav_radius (*B)`` →
+    ``(K, N, *B)``. Component-wise: no length-3 axis is reduced over."""
+    del batched  # the same code either way (a scan over obstacles measured slower here)
+    nc = cyl_radius.shape[0]
+    r = uav_radius[None, None]
+    comp = lambda q, sl: tuple(q[:, sl, i] for i in range(3))  # noqa: E731
+    cyl, box = slice(0, nc), slice(nc, None)
+    o_c, o_b = comp(q0, cyl), comp(q0, box)
+    d_c = tuple(b - a for a, b in zip(o_c, comp(q1, cyl), strict=True))
+    d_b = tuple(b - a for a, b in zip(o_b, comp(q1, box), strict=True))
+    zero = jnp.zeros((), q0.dtype)
+    c_in, c_out = geometry.cylinder_interval_xyz(
+        o_c, d_c, (zero, zero), cyl_radius[None] + r, -r, cyl_height[None] + r
+    )
+    half = tuple(box_half[None, :, i] for i in range(3))
+    base = box_base[None]
+    lo = (-half[0] - r, -half[1] - r, base - r)
+    hi = (half[0] + r, half[1] + r, base + 2 * half[2] + r)
+    b_in, b_out = geometry.box_interval_xyz(o_b, d_b, lo, hi)
+    return jnp.concatenate(
+        [geometry.segment_entry(c_in, c_out), geometry.segment_entry(b_in, b_out)], axis=1
+    )
 
-    ``q`` (..., N, 3) are UAV positions relative to each obstacle's horizontal centre,
+
+_segment_hits_batched = geometry.batch_last(_segment_hits_kernel)
+
+
+def _segment_hits(q0: Array, q1: Array, box_base: Array, params: EnvParams) -> Array:
+    """Entry fractions (K, N) of relative segments ``q0 → q1`` into obstacles centred at 0.
+
+    ``q`` (K, N, 3) are UAV positions relative to each obstacle's horizontal centre,
     cylinders first; obstacles are inflated by the UAV radius.
     """
-    r = params.uav_radius
-    nc = params.n_cylinders
-    d = q1 - q0
-    c_in, c_out = geometry.cylinder_interval(
-        q0[..., :nc, :], d[..., :nc, :], jnp.zeros(2), params.cyl_radius + r, -r, params.cyl_height + r
-    )
-    lo, hi = geometry.box_bounds(jnp.zeros_like(params.box_half[:, :2]), params.box_half, box_base)
-    b_in, b_out = geometry.box_interval(q0[..., nc:, :], d[..., nc:, :], lo - r, hi + r)
-    return jnp.concatenate(
-        [geometry.segment_entry(c_in, c_out), geometry.segment_entry(b_in, b_out)], axis=-1
+    return _segment_hits_batched(
+        q0, q1, box_base, params.cyl_radius, params.cyl_height, params.box_half,
+        jnp.asarray(params.uav_radius, jnp.float32),
     )
 
 
@@ -617,10 +646,11 @@ def vector_autoreset_step(
     """
     n = actions.shape[0]
     chunk = min(n, reset_chunk or max(16, n // 32))
-    k_step, k_reset = jax.vmap(jax.random.split, out_axes=1)(keys)
+    # step ignores its key, so the per-env split (k_step, k_reset) of autoreset_step is done
+    # only for the environments that reset (the same keys; a split costs a threefry call).
     obs, next_states, reward, terminated, truncated, info = jax.vmap(
         step, in_axes=(0, 0, 0, None)
-    )(k_step, states, actions, params)
+    )(keys, states, actions, params)
     info = dict(info, final_obs=obs)
 
     def pending(carry):
@@ -629,7 +659,8 @@ def vector_autoreset_step(
     def reset_some(carry):
         obs, st, todo = carry
         idx = jnp.nonzero(todo, size=chunk, fill_value=n)[0]
-        obs_r, st_r = jax.vmap(reset, in_axes=(0, None))(k_reset[jnp.minimum(idx, n - 1)], params)
+        k_reset = jax.vmap(jax.random.split)(keys[jnp.minimum(idx, n - 1)])[:, 1]
+        obs_r, st_r = jax.vmap(reset, in_axes=(0, None))(k_reset, params)
         put = lambda a, b: a.at[idx].set(b, mode="drop")  # noqa: E731
         return put(obs, obs_r), jax.tree.map(put, st, st_r), todo.at[idx].set(False, mode="drop")
 

@@ -16,6 +16,7 @@ explicitly rather than through ``1/0``.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 Array = jnp.ndarray
@@ -23,15 +24,34 @@ Array = jnp.ndarray
 _INF = jnp.inf
 
 
-def _axis_interval(o: Array, d: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
-    """Interval of ``t`` with ``lo <= o + t·d <= hi`` along one axis (elementwise)."""
+def _axis_interval(o: Array, d: Array | None, lo: Array, hi: Array) -> tuple[Array, Array]:
+    """Interval of ``t`` with ``lo <= o + t·d <= hi`` along one axis (elementwise).
+
+    ``d=None`` stands for a direction component known to be exactly zero (a horizontal
+    LIDAR ray): the same answer as ``d=0``, without the divisions.
+    """
+    inside = (o >= lo) & (o <= hi)
+    if d is None:
+        return jnp.where(inside, -_INF, _INF), jnp.where(inside, _INF, -_INF)
     parallel = d == 0
     safe_d = jnp.where(parallel, 1.0, d)
     t1 = (lo - o) / safe_d
     t2 = (hi - o) / safe_d
-    inside = (o >= lo) & (o <= hi)
     t_in = jnp.where(parallel, jnp.where(inside, -_INF, _INF), jnp.minimum(t1, t2))
     t_out = jnp.where(parallel, jnp.where(inside, _INF, -_INF), jnp.maximum(t1, t2))
+    return t_in, t_out
+
+
+def _xyz(v: Array) -> tuple[Array, Array, Array]:
+    return v[..., 0], v[..., 1], v[..., 2]
+
+
+def box_interval_xyz(o, d, lo, hi) -> tuple[Array, Array]:
+    """:func:`box_interval` on components: ``o, d, lo, hi`` are ``(x, y, z)`` tuples of
+    broadcastable arrays (``d[i]`` may be ``None`` for an exactly zero component)."""
+    intervals = [_axis_interval(o[i], d[i], lo[i], hi[i]) for i in range(3)]
+    t_in = jnp.maximum(jnp.maximum(intervals[0][0], intervals[1][0]), intervals[2][0])
+    t_out = jnp.minimum(jnp.minimum(intervals[0][1], intervals[1][1]), intervals[2][1])
     return t_in, t_out
 
 
@@ -45,10 +65,7 @@ def box_interval(o: Array, d: Array, lo: Array, hi: Array) -> tuple[Array, Array
     Returns:
       ``(t_in, t_out)``, each of shape ``(...)``; empty when ``t_in > t_out``.
     """
-    intervals = [_axis_interval(o[..., i], d[..., i], lo[..., i], hi[..., i]) for i in range(3)]
-    t_in = jnp.maximum(jnp.maximum(intervals[0][0], intervals[1][0]), intervals[2][0])
-    t_out = jnp.minimum(jnp.minimum(intervals[0][1], intervals[1][1]), intervals[2][1])
-    return t_in, t_out
+    return box_interval_xyz(_xyz(o), _xyz(d), _xyz(lo), _xyz(hi))
 
 
 def cylinder_interval(
@@ -67,13 +84,24 @@ def cylinder_interval(
     Returns:
       ``(t_in, t_out)`` of shape ``(...)``.
     """
+    return cylinder_interval_xyz(
+        _xyz(o), _xyz(d), (center_xy[..., 0], center_xy[..., 1]), radius, z_lo, z_hi
+    )
+
+
+def cylinder_interval_xyz(o, d, center_xy, radius, z_lo, z_hi, c=None) -> tuple[Array, Array]:
+    """:func:`cylinder_interval` on components: ``o``, ``d`` are ``(x, y, z)`` tuples and
+    ``center_xy`` an ``(x, y)`` tuple of broadcastable arrays (``d[2]`` may be ``None`` for a
+    horizontal line). ``c``, if given, is ``|o_xy − center_xy|² − radius²`` precomputed (it
+    does not depend on the direction, so many rays can share it)."""
     # Component-wise, not reductions over a length-3 axis: XLA then fuses the whole
     # computation into one vectorised loop (2.5x faster under vmap on CPU).
-    rx, ry = o[..., 0] - center_xy[..., 0], o[..., 1] - center_xy[..., 1]
-    dx, dy = d[..., 0], d[..., 1]
+    rx, ry = o[0] - center_xy[0], o[1] - center_xy[1]
+    dx, dy = d[0], d[1]
     a = dx * dx + dy * dy
     half_b = rx * dx + ry * dy
-    c = rx * rx + ry * ry - radius * radius
+    if c is None:
+        c = rx * rx + ry * ry - radius * radius
     disc = half_b * half_b - a * c
     vertical = a == 0
     safe_a = jnp.where(vertical, 1.0, a)
@@ -83,7 +111,7 @@ def cylinder_interval(
     # A vertical line is inside the disc for all t or for none.
     r_in = jnp.where(vertical, jnp.where(c <= 0, -_INF, _INF), jnp.where(disc >= 0, r_in, _INF))
     r_out = jnp.where(vertical, jnp.where(c <= 0, _INF, -_INF), jnp.where(disc >= 0, r_out, -_INF))
-    z_in, z_out = _axis_interval(o[..., 2], d[..., 2], z_lo, z_hi)
+    z_in, z_out = _axis_interval(o[2], d[2], z_lo, z_hi)
     return jnp.maximum(r_in, z_in), jnp.minimum(r_out, z_out)
 
 
@@ -157,3 +185,38 @@ def box_bounds(center_xy: Array, half: Array, base: Array) -> tuple[Array, Array
     lo = jnp.concatenate([center_xy - half[..., :2], base[..., None]], axis=-1)
     hi = jnp.concatenate([center_xy + half[..., :2], (base + 2 * half[..., 2])[..., None]], axis=-1)
     return lo, hi
+
+
+def batch_last(kernel):
+    """Run ``kernel`` per environment, but with the batch axis *last* under ``jax.vmap``.
+
+    ``kernel(*args, batched=False)`` must be written to broadcast over trailing batch dimensions: every
+    argument and every output has its per-environment shape followed by the same number of
+    trailing batch axes (``0`` for one environment; size 1 for an argument that is not
+    batched). Called directly it is the per-environment function (no batch axes). Under
+    ``vmap`` the batch axis that vmap would put in front is moved to the end instead, so the
+    elementwise loops XLA fuses run contiguously over environments (about 2x faster on CPU
+    than batch-first broadcasting over small ray × obstacle axes). The results are the same
+    arrays either way: it is the same code, only the memory layout differs (and
+    ``batched=True``, which the kernel may use to choose e.g. loop unrolling).
+    """
+    from jax.custom_batching import custom_vmap  # noqa: PLC0415
+
+    f = custom_vmap(lambda *args: kernel(*args))  # called directly: batched=False
+
+    @f.def_vmap
+    def _rule(axis_size, in_batched, *args):
+        moved = [
+            jnp.moveaxis(a, 0, -1) if b else jnp.asarray(a)[..., None]
+            for a, b in zip(args, in_batched, strict=True)
+        ]
+        out = kernel(*moved, batched=True)
+
+        def back(x):
+            x = jnp.broadcast_to(x, x.shape[:-1] + (axis_size,))
+            return jnp.moveaxis(x, -1, 0)
+
+        out = jax.tree.map(back, out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return f

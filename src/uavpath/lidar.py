@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import jax
 import jax.numpy as jnp
 
 from uavpath import geometry
@@ -65,15 +66,92 @@ def cast_rays(
     return dist
 
 
+_V_UNIQUE = (0, 1, 2, 4, 5, 6)  # vertical-plane rays other than the shared forward one
+
+
+def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched):
+    """The 13 distinct distances, written to broadcast over trailing batch axes (see
+    :func:`uavpath.geometry.batch_last`): ``pos (3, *B)``, ``yaw (*B)``, ``xy (N, 2, *B)``,
+    ``box_base (Nb, *B)``, ``cyl_radius, cyl_height (Nc, *B)``, ``box_half (Nb, 3, *B)``,
+    ``max_range (*B)`` → ``(h (7, *B), v (6, *B))`` (ground not included).
+
+    Component-wise (no length-3 axes), split into the 7 horizontal rays, whose zero vertical
+    component skips the z slab, and the 6 other vertical-plane rays, with a running minimum
+    over obstacles. For a batch the obstacles are a ``lax.scan`` (its body is one fused loop
+    over rays × environments; broadcasting over an obstacle axis instead made XLA:CPU
+    recompute the ray directions' cos/sin per ray–obstacle pair, and unrolled straight-line
+    code got fused into, and recomputed by, every consumer); for one environment the
+    obstacles are an axis (rays × obstacles, then a min: few fusions, little dispatch).
+    The values are exactly those of :func:`cast_rays` on :func:`directions`.
+    """
+    nb = yaw.ndim
+    nc = cyl_radius.shape[0]
+    one = (1,) * nb
+    o = tuple(pos[i][None] for i in range(3))
+    azimuth = yaw[None] + ANGLES.reshape((7,) + one)
+    c_yaw, s_yaw = jnp.cos(yaw)[None], jnp.sin(yaw)[None]
+    va = ANGLES[jnp.array(_V_UNIQUE)].reshape((6,) + one)
+    dirs = (
+        (jnp.cos(azimuth), jnp.sin(azimuth), None),
+        (jnp.cos(va) * c_yaw, jnp.cos(va) * s_yaw, jnp.broadcast_to(jnp.sin(va), (6,) + one)),
+    )
+    rng = max_range[None]
+
+    # One environment: the obstacles become an axis. A batch: a scan over obstacles.
+    ex = (lambda v: v[:, None]) if not batched else (lambda v: v)  # noqa: E731
+    o_, dirs_ = tuple(ex(v) for v in o), tuple(tuple(None if v is None else ex(v) for v in d) for d in dirs)
+    rng_ = ex(rng)
+    fold = (lambda b, t: jnp.minimum(b, t)) if batched else (lambda b, t: jnp.minimum(b, jnp.min(t, axis=1, initial=jnp.inf)))  # noqa: E731
+
+    def cyl(best, ob):
+        cx, cy, r, h = (v[None] for v in ob)
+        out = []
+        for b, d in zip(best, dirs_, strict=True):
+            t_in, t_out = geometry.cylinder_interval_xyz(o_, d, (cx, cy), r, 0.0, h)
+            out.append(fold(b, geometry.ray_distance(t_in, t_out, rng_)))
+        return tuple(out), None
+
+    def box(best, ob):
+        bx, by, base, hx, hy, hz = ob
+        lo = (bx - hx, by - hy, base)
+        hi = (bx + hx, by + hy, base + 2 * hz)
+        lo, hi = [v[None] for v in lo], [v[None] for v in hi]
+        out = []
+        for b, d in zip(best, dirs_, strict=True):
+            t_in, t_out = geometry.box_interval_xyz(o_, d, lo, hi)
+            out.append(fold(b, geometry.ray_distance(t_in, t_out, rng_)))
+        return tuple(out), None
+
+    best = tuple(jnp.broadcast_to(rng, d[0].shape) for d in dirs)  # nothing within range
+    cyl_args = (xy[:nc, 0], xy[:nc, 1], cyl_radius, cyl_height)
+    box_args = (xy[nc:, 0], xy[nc:, 1], box_base, box_half[:, 0], box_half[:, 1], box_half[:, 2])
+    if batched:
+        best, _ = jax.lax.scan(cyl, best, cyl_args)
+        best, _ = jax.lax.scan(box, best, box_args)
+    else:
+        best, _ = cyl(best, cyl_args)
+        best, _ = box(best, box_args)
+    return best
+
+
+def _cast_full(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, sees_ground, batched=False):
+    dh, dv = _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched)
+    if sees_ground:
+        dz = jnp.broadcast_to(jnp.sin(ANGLES[jnp.array(_V_UNIQUE)]).reshape((6,) + (1,) * yaw.ndim), dv.shape)
+        down = dz < 0
+        t_ground = jnp.where(down, pos[2][None] / jnp.where(down, -dz, 1.0), max_range[None])
+        dv = jnp.minimum(dv, jnp.clip(t_ground, 0.0, max_range[None]))
+    return jnp.concatenate([dh, dv[:3], dh[3:4], dv[3:]])
+
+
+_cast_batched = {
+    g: geometry.batch_last(lambda *a, g=g, **kw: _cast_full(*a, sees_ground=g, **kw)) for g in (False, True)
+}
+
+
 def cast(state: EnvState, params: EnvParams) -> jnp.ndarray:
     """The 14 LIDAR distances (metres) of the UAV in ``state``; d_4 and d_11 are one ray."""
-    dirs = directions(state.yaw)
-    unique = jnp.concatenate([dirs[:10], dirs[11:]])  # drop the duplicate forward ray d_11
-    nc = params.n_cylinders
-    xy = state.obstacle_xy
-    box_lo, box_hi = geometry.box_bounds(xy[nc:], params.box_half, state.box_base)
-    dist = cast_rays(
-        state.pos, unique, xy[:nc], params.cyl_radius, params.cyl_height, box_lo, box_hi,
-        params.lidar_range, params.lidar_sees_ground,
+    return _cast_batched[bool(params.lidar_sees_ground)](
+        state.pos, state.yaw, state.obstacle_xy, state.box_base, params.cyl_radius,
+        params.cyl_height, params.box_half, jnp.asarray(params.lidar_range, jnp.float32),
     )
-    return jnp.concatenate([dist[:10], dist[3:4], dist[10:]])
