@@ -112,7 +112,8 @@ def main() -> None:
         f"load average {os.getloadavg()[0]:.2f}\n"
     )
     sizes = [int(n) for n in args.envs.split(",")]
-    print("| scenario | " + " | ".join(f"N={n} (steps/s)" for n in sizes) + " | gym adapter (µs/step) | trivial jit floor (µs) |")
+    columns = [f"N={n} (steps/s)" for n in sizes] + ["gym adapter (µs/step)", "trivial jit floor (µs)"]
+    print("| scenario | " + " | ".join(columns) + " |")
     print("|---|" + "---:|" * (len(sizes) + 2))
     for name in args.scenarios.split(","):
         params = core.make_params(name)

@@ -101,7 +101,10 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     ex = (lambda v: v[:, None]) if not batched else (lambda v: v)  # noqa: E731
     o_, dirs_ = tuple(ex(v) for v in o), tuple(tuple(None if v is None else ex(v) for v in d) for d in dirs)
     rng_ = ex(rng)
-    fold = (lambda b, t: jnp.minimum(b, t)) if batched else (lambda b, t: jnp.minimum(b, jnp.min(t, axis=1, initial=jnp.inf)))  # noqa: E731
+    if batched:
+        fold = jnp.minimum
+    else:
+        fold = lambda b, t: jnp.minimum(b, jnp.min(t, axis=1, initial=jnp.inf))  # noqa: E731
 
     def cyl(best, ob):
         cx, cy, r, h = (v[None] for v in ob)
@@ -134,7 +137,9 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     return best
 
 
-def _cast_full(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, sees_ground, batched=False):
+def _cast_full(
+    pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, sees_ground, batched=False
+):
     dh, dv = _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched)
     if sees_ground:
         dz = jnp.broadcast_to(jnp.sin(ANGLES[jnp.array(_V_UNIQUE)]).reshape((6,) + (1,) * yaw.ndim), dv.shape)
