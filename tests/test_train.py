@@ -63,7 +63,9 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
 
 
 def test_resume_refuses_changed_config(straight):
-    with pytest.raises(Exception, match="agent.hidden"):
+    from uavpath.rundir import RunDirError
+
+    with pytest.raises(RunDirError, match="agent.hidden"):
         train.run(tiny(agent={**TINY["agent"], "hidden": [16, 16]}), resume=straight)
 
 

@@ -74,8 +74,7 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.algo not in PRESETS:
             raise ConfigError("algo", f"must be one of {', '.join(PRESETS)}, got {self.algo!r}")
-        for name in ("seed",):
-            _check_int(getattr(self, name), name, 0)
+        _check_int(self.seed, "seed", 0)
         for name in ("n_envs", "chunk", "checkpoint_every"):
             _check_int(getattr(self, name), name, 1)
         _check_int(self.snapshot_every, "snapshot_every", 0)
