@@ -7,7 +7,8 @@ each other down), on E1, networks 256-256, batch 128, buffer 2^17, after the war
 that every step updates:
 
 * ``td3``, ``itd3`` (ours, one run: a jitted ``lax.scan`` chunk with the env inside);
-* ``itd3 × S seeds`` vmapped in one process (reported per agent);
+* ``itd3 × S seeds`` vmapped in one process (``loop.train_chunk_seeds``), reported as
+  agent-steps/s summed over the seeds (one agent-step = one env step + one update);
 * Stable-Baselines3's TD3 through the Gymnasium adapter (``bench`` extra), ``train_freq=1``,
   ``gradient_steps=1``;
 * the float32 matmul floor of one TD3 update (forward + backward of the critic and actor
@@ -41,15 +42,15 @@ def _ours(algo: str, steps: int, repeats: int, seeds: int) -> float:
         carry = loop.init_carry(env, cfg, 0)
         run = lambda c: loop.train_chunk(env, cfg, c, steps)  # noqa: E731
     else:
-        carry = jax.vmap(lambda s: loop.init_carry(env, cfg, s))(jax.numpy.arange(seeds))
-        run = jax.jit(jax.vmap(lambda c: loop.train_chunk(env, cfg, c, steps)))  # noqa: E731
+        carry = loop.init_seeds(env, cfg, range(seeds))
+        run = lambda c: loop.train_chunk_seeds(env, cfg, c, steps)  # noqa: E731
     carry, _ = jax.block_until_ready(run(carry))  # compile, and get past the warm-up
     rates = []
     for _ in range(repeats):
         t = time.perf_counter()
         carry, _ = jax.block_until_ready(run(carry))
         rates.append(steps / (time.perf_counter() - t))
-    return statistics.median(rates)  # per agent: each agent takes `steps` steps
+    return seeds * statistics.median(rates)  # agent-steps/s, all seeds together
 
 
 def _sb3(steps: int, repeats: int) -> float:
@@ -151,7 +152,9 @@ def main() -> None:
     rows = {
         "td3 (one run)": _run_child("td3:1", args)["rate"],
         "itd3 (one run)": _run_child("itd3:1", args)["rate"],
-        f"itd3 × {args.seeds} seeds vmapped (per agent)": _run_child(f"itd3:{args.seeds}", args)["rate"],
+        f"itd3 × {args.seeds} seeds vmapped (agent-steps/s, all seeds)": _run_child(
+            f"itd3:{args.seeds}", args
+        )["rate"],
     }
     if not args.no_sb3:
         rows["Stable-Baselines3 TD3 (Gymnasium adapter)"] = _run_child("sb3", args)["rate"]

@@ -192,3 +192,24 @@ def test_loop_stores_final_obs_and_terminated_only():
     lengths = np.asarray(rec["episode_length"]).ravel()
     assert np.all(lengths[trunc] == 4) and np.all(lengths[term] <= 4)
     assert np.all(np.isnan(np.asarray(rec["critic_loss"])))  # before learning_starts
+
+
+def test_vmapped_seeds_follow_their_single_runs_and_keep_real_branches():
+    cfg = dataclasses.replace(
+        PRESETS["itd3"], learning_starts=32, hidden=(16, 16), replay=ReplayConfig("prioritized", 256)
+    )
+    env = functional.uavpath_env("E0")
+    seeds = [3, 5]
+    carry = loop.init_seeds(env, cfg, seeds)
+    assert carry.t.shape == () and carry.agent.step.shape == ()  # shared counters stay unbatched
+    out, records = loop.train_chunk_seeds(env, cfg, carry, 48)
+    assert records["reward"].shape == (48, 2, 1)
+    for i, seed in enumerate(seeds):
+        alone, alone_records = loop.train_chunk(env, cfg, loop.init_carry(env, cfg, seed), 48)
+        # 16 updates: equal up to float reassociation in the batched matmuls
+        for a, b in zip(jax.tree.leaves(alone.agent.actor), jax.tree.leaves(out.agent.actor), strict=True):
+            np.testing.assert_allclose(a, b[i], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(alone_records["reward"], records["reward"][:, i], rtol=1e-4, atol=1e-4)
+    # warm-up and policy delay must stay `cond`s (a batched predicate would turn them into selects)
+    jaxpr = str(jax.make_jaxpr(lambda c: loop.train_chunk_seeds(env, cfg, c, 2))(carry))
+    assert jaxpr.count("cond[") >= 2

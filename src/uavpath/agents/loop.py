@@ -16,6 +16,7 @@ replay data with priorities, env states, keys, counters), ready to checkpoint.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
@@ -155,6 +156,48 @@ def train_chunk(
         return c, record
 
     return jax.lax.scan(one_step, carry, length=steps)
+
+
+def seed_axes(carry: Carry) -> Carry:
+    """``vmap`` axes of a carry holding independent seeds: 0, except the shared counters.
+
+    The step counters (``t``, the learner's ``step``, the replay's ``pos``/``size``/``added``)
+    advance identically for every seed, so they stay unbatched (``None``). That keeps the
+    ``lax.cond`` of the warm-up and of the policy delay a real branch under ``vmap``; with
+    batched predicates ``vmap`` turns each into a ``select`` that runs both sides every step.
+    """
+    axes = jax.tree.map(lambda _: 0, carry)
+    return axes._replace(
+        t=None,
+        agent=dataclasses.replace(axes.agent, step=None),
+        replay=axes.replay._replace(pos=None, size=None, added=None),
+    )
+
+
+def init_seeds(env: FunctionalEnv, config: Config, seeds: Sequence[int], n_envs: int = 1) -> Carry:
+    """Independent runs stacked on a leading seed axis, in the layout of :func:`seed_axes`.
+
+    Seed ``i`` of the result equals ``init_carry(env, config, seeds[i], n_envs)``.
+    """
+    stacked = jax.vmap(lambda s: init_carry(env, config, s, n_envs))(jnp.asarray(seeds))
+    axes = seed_axes(stacked)
+    return jax.tree.map(lambda x, a: x if a == 0 else x[0], stacked, axes)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
+def train_chunk_seeds(
+    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
+) -> tuple[Carry, dict[str, Array]]:
+    """:func:`train_chunk` for the seeds of an :func:`init_seeds` carry, vmapped in one program.
+
+    Records gain a seed axis after the step axis: ``(steps, n_seeds, ...)``. Each seed follows
+    exactly the trajectory it would follow alone.
+    """
+    axes = seed_axes(carry)
+    chunk = jax.vmap(
+        lambda c: train_chunk(env, config, c, steps, info_keys), in_axes=(axes,), out_axes=(axes, 1)
+    )
+    return chunk(carry)
 
 
 def train(
