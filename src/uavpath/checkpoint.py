@@ -355,6 +355,24 @@ def load(path: str | Path, like: Any = None) -> tuple[Any, dict[str, Any]]:
     return jax.tree_util.tree_unflatten(treedef, restored), header["metadata"]
 
 
+def metadata(path: str | Path) -> dict[str, Any]:
+    """The metadata of a checkpoint from its header alone (arrays are not read or verified).
+
+    Raises:
+      CheckpointError: the file is missing, not a zip file or not a uavpath checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return _read_header(zf, path)["metadata"]
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
+        raise CheckpointError(
+            f"{path} is not a complete checkpoint (truncated or not a zip file: {e})"
+        ) from e
+
+
 def latest(run_dir: str | Path) -> Path | None:
     """The checkpoint of ``run_dir`` (``run_dir / CHECKPOINT_FILE``), or ``None`` if none."""
     path = Path(run_dir) / CHECKPOINT_FILE

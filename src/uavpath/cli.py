@@ -8,6 +8,8 @@
     uavpath render RUN_DIR --scenario E5 --gif episode.gif      # the trained policy of a run
     uavpath show RUN_DIR --scenario E4 --steps 1000 --out trajectory.png
     uavpath train / evaluate / plot                             # see `uavpath train -h`
+    uavpath benchmark benchmarks/paper.toml --out results/paper [--workers N | --ray-address A]
+    uavpath report results/paper                                # report.md, report.html
 
 Scenario arguments are preset names (``E0`` … ``E8``) or paths to scenario TOML files. Each
 subcommand is a :class:`Command` in :data:`COMMANDS`; add one there to extend the CLI.
@@ -297,6 +299,77 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _benchmark_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="benchmark TOML (e.g. benchmarks/paper.toml, benchmarks/smoke.toml)")
+    parser.add_argument("--out", required=True, help="results folder (rerun it to resume)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive, help="trials run at once here (default: CPUs)")
+    where.add_argument("--ray-address", metavar="ADDR",
+                       help="run trials as Ray tasks on this cluster ('auto', host:port, or 'local')")
+    parser.add_argument("--report", action="store_true", help="write the report when all trials are done")
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    """Train and test every (algorithm, seed) trial of a benchmark file."""
+    import time
+
+    from uavpath import benchmark
+
+    try:
+        bench = benchmark.BenchmarkConfig.from_toml(args.file)
+        benchmark.prepare(bench, args.out, sys.argv)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    trials = bench.trials()
+    todo = sum(benchmark.status(args.out, t.id) != "done" for t in trials)
+    where = f"Ray ({args.ray_address})" if args.ray_address else f"{args.workers or 'one per CPU'} workers"
+    print(f"{bench.name}: {len(trials)} trials, {len(trials) - todo} already done, {todo} to run on {where}")
+    start, finished = time.perf_counter(), 0
+
+    def on_done(outcome: dict, done: int, total: int) -> None:
+        nonlocal finished
+        finished += 1
+        left = total - done
+        eta = (time.perf_counter() - start) / finished * left
+        line = f"[{done}/{total}] {outcome['trial']}: {outcome['status']} in {outcome['wall_s']:.0f} s"
+        if outcome["status"] == "failed":
+            line += f" ({outcome['error']})"
+        print(line + (f", ETA {eta / 60:.1f} min" if left else ""), flush=True)
+
+    try:
+        states = benchmark.run(bench, args.out, workers=args.workers, ray_address=args.ray_address,
+                               command=sys.argv, on_done=on_done)
+    except ImportError as exc:
+        raise UsageError(str(exc)) from None
+    failed = [k for k, v in states.items() if v == "failed"]
+    print(f"{len(states) - len(failed)} of {len(states)} trials done" +
+          (f"; failed: {', '.join(failed)} (see trials/<id>/error.json; rerun to retry)" if failed else ""))
+    if args.report:
+        _write_report(args.out, None)
+    return 1 if failed else 0
+
+
+def _report_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("results_dir", help="a results folder written by `uavpath benchmark`")
+    parser.add_argument("--out", help="folder for report.md, report.html, figures/ (default RESULTS_DIR)")
+
+
+def _write_report(results_dir: str, out: str | None) -> None:
+    from uavpath import report
+
+    try:
+        md, html = report.write(results_dir, out)
+    except (FileNotFoundError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    print(f"wrote {md} and {html}")
+
+
+def _report(args: argparse.Namespace) -> int:
+    """Tables 2-3, statistics, figures and verdicts of a benchmark's results."""
+    _write_report(args.results_dir, args.out)
+    return 0
+
+
 COMMANDS: dict[str, Command] = {
     "scenarios": Command("list the preset scenarios", lambda parser: None, _scenarios),
     "show": Command("draw a picture of a scenario", _show_arguments, _show),
@@ -304,6 +377,8 @@ COMMANDS: dict[str, Command] = {
     "train": Command("train an agent (I-TD3, TD3, DDPG, SAC, ...)", _train_arguments, _train),
     "evaluate": Command("test a trained policy (AR, LR, CR, SR)", _evaluate_arguments, _evaluate),
     "plot": Command("plot the training curves of a run", _plot_arguments, _plot),
+    "benchmark": Command("run a multi-seed benchmark (TOML)", _benchmark_arguments, _benchmark),
+    "report": Command("write the report of a benchmark", _report_arguments, _report),
 }
 
 

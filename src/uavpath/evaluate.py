@@ -10,7 +10,14 @@ drawn from keys that training never uses. Per scenario:
   crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
   has no separate outcome for the latter) and SR (% reached the goal);
 * beside them the out-of-bounds rate on its own, the mean path length and steps to the goal
-  of successful episodes, and the mean over episodes of the minimum obstacle clearance.
+  of successful episodes, and the mean over episodes of the minimum obstacle clearance;
+* optionally the critic's value bias (``q_bias=True``): the mean over visited states of
+  ``Q(s_t, π(s_t)) − G_t``, with ``Q`` the estimate the algorithm's target uses (min, mean,
+  single critic; SAC's soft Q) and ``G_t = Σ_k γ^k r_{t+k}`` the discounted return actually
+  collected until the episode ended. Positive is overestimation. Episodes cut by the time limit
+  have truncated returns (biasing ``G`` low near their end); greedy evaluation rarely times out.
+  ``Σ_t G_t`` is accumulated online as ``Σ_k r_k (1 − γ^{k+1}) / (1 − γ)`` (``k`` the step
+  index within the episode), so no trajectory is stored.
 """
 
 from __future__ import annotations
@@ -33,9 +40,13 @@ from uavpath.train import RunConfig, make_env
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_episodes"))
-def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: int) -> dict[str, jax.Array]:
-    """``n_episodes`` greedy episodes at once; per-episode totals, each of shape (n_episodes,)."""
+@functools.partial(jax.jit, static_argnames=("config", "n_episodes", "q_bias"))
+def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: int,
+            q_bias: bool = False) -> dict[str, jax.Array]:
+    """``n_episodes`` greedy episodes at once; per-episode totals, each of shape (n_episodes,).
+
+    With ``q_bias``, also ``q_sum`` (Σ_t Q(s_t, π(s_t))) and ``return_sum`` (Σ_t G_t).
+    """
     algo = loop.algorithm(config)
     k_reset, k_act = jax.random.split(key)
     obs, states = jax.vmap(core.reset, in_axes=(0, None))(jax.random.split(k_reset, n_episodes), params)
@@ -45,7 +56,9 @@ def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: i
         "return": zeros, "length": jnp.zeros(n_episodes, jnp.int32), "travelled": zeros,
         "min_clearance": jnp.full(n_episodes, jnp.inf), "success": zeros > 1, "collision": zeros > 1,
         "out_of_bounds": zeros > 1, "timeout": zeros > 1, "done": zeros > 1,
+        **({"q_sum": zeros, "return_sum": zeros} if q_bias else {}),
     }
+    gamma = config.gamma
 
     def body(carry, _):
         obs, states, acc = carry
@@ -55,6 +68,11 @@ def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: i
         new = dict(acc)
         new["return"] = acc["return"] + jnp.where(live, reward, 0.0)
         new["length"] = acc["length"] + live
+        if q_bias:
+            q = algo.q_value(agent, obs, action)
+            discount_sum = (1.0 - gamma ** (acc["length"] + 1.0)) / (1.0 - gamma)
+            new["q_sum"] = acc["q_sum"] + jnp.where(live, q, 0.0)
+            new["return_sum"] = acc["return_sum"] + jnp.where(live, reward * discount_sum, 0.0)
         new["travelled"] = acc["travelled"] + jnp.where(live, info["travelled"], 0.0)
         new["min_clearance"] = jnp.where(live, jnp.minimum(acc["min_clearance"], info["clearance"]),
                                          acc["min_clearance"])
@@ -90,6 +108,20 @@ def summarize(acc: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
+def summarize_q_bias(acc: dict[str, np.ndarray]) -> dict[str, float]:
+    """Mean critic estimate, mean discounted return and their difference over visited states."""
+    states = int(np.sum(acc["length"]))
+    q_mean = float(np.sum(acc["q_sum"]) / states)
+    return_mean = float(np.sum(acc["return_sum"]) / states)
+    return {
+        "states": states,
+        "q_mean": q_mean,
+        "return_mean": return_mean,
+        "bias": q_mean - return_mean,
+        "normalized_bias": (q_mean - return_mean) / max(abs(return_mean), 1e-8),
+    }
+
+
 def load_run(run_dir: str | Path):
     """``(RunConfig, agent config, agent, checkpoint metadata)`` of a run folder."""
     run_dir = Path(run_dir)
@@ -104,20 +136,27 @@ def load_run(run_dir: str | Path):
 
 
 def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
-                 seed: int | None = None) -> dict[str, Any]:
-    """Evaluate the checkpointed policy of ``run_dir`` on each scenario."""
+                 seed: int | None = None, q_bias: bool = False) -> dict[str, Any]:
+    """Evaluate the checkpointed policy of ``run_dir`` on each scenario.
+
+    ``results["scenarios"][name]`` holds :func:`summarize`'s figures; with ``q_bias``,
+    ``results["q_bias"][name]`` those of :func:`summarize_q_bias`.
+    """
     cfg, agent_cfg, agent, meta = load_run(run_dir)
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": str(run_dir), "algo": cfg.algo, "trained_on": cfg.scenario,
         "env_steps_trained": meta.get("env_step"), "eval_seed": base, "scenarios": {},
+        **({"q_bias": {}} if q_bias else {}),
     }
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
         # The key depends on the scenario's name, not on which others are evaluated with it.
         key = jax.random.fold_in(jax.random.PRNGKey(base), zlib.crc32(name.encode()))
-        acc = rollout(agent_cfg, agent, params, key, episodes)
-        results["scenarios"][name] = summarize(jax.device_get(acc))
+        acc = jax.device_get(rollout(agent_cfg, agent, params, key, episodes, q_bias))
+        results["scenarios"][name] = summarize(acc)
+        if q_bias:
+            results["q_bias"][name] = summarize_q_bias(acc)
     return results
 
 

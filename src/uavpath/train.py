@@ -62,7 +62,7 @@ class RunConfig:
     scenario: str = "E1"
     seed: int = 0
     episodes: int | None = 2000  # stop after this many finished episodes ...
-    steps: int | None = None  # ... or after this many environment steps (wins if set)
+    steps: int | None = None  # ... or after this many environment steps (whichever comes first)
     n_envs: int = 1
     chunk: int = 1000  # vectorised environment steps per jitted chunk
     checkpoint_every: int = 10  # chunks
@@ -273,9 +273,8 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
         )
 
     def done() -> bool:
-        if cfg.steps is not None:
-            return int(carry.t) >= cfg.steps
-        return logs.episodes >= cfg.episodes
+        by_steps = cfg.steps is not None and int(carry.t) >= cfg.steps
+        return by_steps or (cfg.episodes is not None and logs.episodes >= cfg.episodes)
 
     bar = _progress(cfg, logs.episodes, int(carry.t))
     chunks = 0

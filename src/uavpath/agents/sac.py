@@ -125,6 +125,11 @@ def act(state: TrainState, obs: Array, key: Array, explore: bool) -> Array:
     return jnp.tanh(gaussian_params(state.actor, obs)[0])
 
 
+def q_value(state: TrainState, obs: Array, action: Array) -> Array:
+    """``min_i Q_i(s, a)``, the twin critics' (soft) estimate: ``(B,)``."""
+    return jnp.min(networks.critic_apply(state.critic, obs, action), axis=0)
+
+
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
     """Soft target ``r + γ (1 − terminated)(min_i Q'_i(s', a') − α log π(a'|s'))``: ``(B,)``."""
     next_action, next_log_prob = sample_action(state.actor, batch.next_obs, key)

@@ -137,6 +137,12 @@ def target_action(state: TrainState, next_obs: Array, key: Array) -> Array:
     return jnp.clip(action + noise, -1.0, 1.0)
 
 
+def q_value(state: TrainState, obs: Array, action: Array) -> Array:
+    """The critics' estimate of Q(s, a) as the target reduces them (min, mean; DDPG's one): ``(B,)``."""
+    q = networks.critic_apply(state.critic, obs, action)
+    return jnp.min(q, axis=0) if state.config.target == "min" else jnp.mean(q, axis=0)
+
+
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
     """``y = r + γ (1 − terminated) reduce_i Q'_i(s', ã)`` (eq. 5 / eq. 16): ``(B,)``."""
     cfg = state.config

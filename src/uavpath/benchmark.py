@@ -1,0 +1,454 @@
+"""The paper's experiment as one command: algorithms × seeds, trained, tested, recorded.
+
+``uavpath benchmark FILE.toml --out RESULTS_DIR [--workers N | --ray-address ADDR]``
+
+A benchmark file names the algorithms, the training scenario, the evaluation scenarios,
+the seeds and the budgets (:class:`BenchmarkConfig`). Every (algorithm, seed) pair is a
+*trial*, an independent task that
+
+1. trains with :func:`uavpath.train.run` into ``trials/<id>/run/`` (checkpointed, resumable),
+   pausing every ``curve_every`` env steps for a greedy evaluation of ``curve_episodes``
+   episodes on the training scenario (the success-rate curve, with the training wall time,
+   that gives "time to a good policy");
+2. evaluates the final policy on every evaluation scenario (:func:`uavpath.evaluate.evaluate_run`,
+   with the critic's value bias);
+3. draws one successful greedy episode per ``trajectory_scenarios`` entry (Fig. 11);
+4. writes ``trials/<id>/result.json`` atomically, or ``error.json`` if anything failed.
+
+Trials run in worker processes on this machine (one trial per process: XLA:CPU runs one
+update of these shapes on one core, and vmapping seeds in one process measured no faster than
+one seed per process, see ``docs/agents.md``), or as Ray tasks on an existing cluster with
+``--ray-address``. Rerunning skips trials that have ``result.json`` and resumes interrupted
+ones from their checkpoints; failed trials are retried. ``uavpath report RESULTS_DIR`` turns
+the folder into ``report.md`` / ``report.html``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+import tomllib
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from uavpath import rundir
+from uavpath.config import ConfigError
+
+RESULT_FILE = "result.json"
+ERROR_FILE = "error.json"
+CURVE_FILE = "curve.jsonl"
+BENCHMARK_FILE = "benchmark.json"
+PAPER_SUCCESS_RATE = 82.55  # the paper's I-TD3 success rate on E1 (Table 2)
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """One benchmark: what to train, on what, for how long, and how to test it.
+
+    ``agent`` holds learner overrides for every algorithm; ``agent_per_algo[name]`` overrides
+    for one (TOML: ``[agent]`` keys and ``[agent.<algo>]`` tables). ``env`` overrides the
+    environment defaults (TOML ``[env]``) for training and evaluation alike.
+    """
+
+    name: str
+    algos: tuple[str, ...]
+    seeds: tuple[int, ...] = (0,)
+    train_scenario: str = "E1"
+    eval_scenarios: tuple[str, ...] = ("E1", "E2", "E3", "E4", "E5", "E6", "E7", "E8")
+    episodes: int | None = 2000  # training budget (whichever of episodes / steps comes first)
+    steps: int | None = None
+    eval_episodes: int = 2000
+    curve_every: int = 0  # env steps between greedy evaluations during training; 0: none
+    curve_episodes: int = 100
+    success_threshold: float = PAPER_SUCCESS_RATE  # "time to a good policy" threshold (SR, %)
+    trajectory_scenarios: tuple[str, ...] = ("E1", "E5")
+    chunk: int = 1000
+    checkpoint_every: int = 10  # chunks
+    agent: dict[str, Any] = field(default_factory=dict)
+    agent_per_algo: dict[str, dict[str, Any]] = field(default_factory=dict)
+    env: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from uavpath import scenario
+        from uavpath.agents import PRESETS
+
+        if not isinstance(self.name, str) or not self.name:
+            raise ConfigError("name", "must be a non-empty string")
+        _check_names(self.algos, "algos", PRESETS)
+        for algo in self.agent_per_algo:
+            if algo not in self.algos:
+                raise ConfigError(f"agent.{algo}", f"overrides an algorithm not in algos {list(self.algos)}")
+        if not self.seeds:
+            raise ConfigError("seeds", "name at least one seed")
+        for s in self.seeds:
+            _check_int(s, "seeds", 0)
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError("seeds", f"repeats a seed: {list(self.seeds)}")
+        _check_names((self.train_scenario,), "train_scenario", scenario.PRESETS)
+        _check_names(self.eval_scenarios, "eval_scenarios", scenario.PRESETS)
+        _check_names(self.trajectory_scenarios, "trajectory_scenarios", scenario.PRESETS, empty_ok=True)
+        if self.episodes is None and self.steps is None:
+            raise ConfigError("episodes", "set episodes or steps (the training budget)")
+        for name in ("episodes", "steps"):
+            if getattr(self, name) is not None:
+                _check_int(getattr(self, name), name, 1)
+        for name in ("eval_episodes", "curve_episodes", "chunk", "checkpoint_every"):
+            _check_int(getattr(self, name), name, 1)
+        _check_int(self.curve_every, "curve_every", 0)
+        if not 0.0 <= self.success_threshold <= 100.0:
+            raise ConfigError(
+                "success_threshold", f"must be a percentage in [0, 100], got {self.success_threshold}"
+            )
+        for trial in self.trials():
+            trial.run_config()  # validates agent and env overrides against every algorithm
+
+    def trials(self) -> list[Trial]:
+        """Every (algorithm, seed) pair, algorithm-major."""
+        return [Trial(self, algo, seed) for algo in self.algos for seed in self.seeds]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str | None = None) -> BenchmarkConfig:
+        """Build from the TOML layout: ``[benchmark]``, ``[agent]`` (+ ``[agent.<algo>]``), ``[env]``."""
+        unknown = set(data) - {"benchmark", "agent", "env"}
+        if unknown:
+            raise ConfigError(sorted(unknown)[0], "unknown table (allowed: benchmark, agent, env)", source)
+        if "benchmark" not in data:
+            raise ConfigError("benchmark", "missing table [benchmark]", source)
+        kwargs = dict(data["benchmark"])
+        known = {f.name for f in dataclasses.fields(cls)} - {"agent", "agent_per_algo", "env"}
+        for key in kwargs:
+            if key not in known:
+                raise ConfigError(
+                    f"benchmark.{key}", f"unknown key (known: {', '.join(sorted(known))})", source
+                )
+        if isinstance(kwargs.get("seeds"), int) and not isinstance(kwargs["seeds"], bool):
+            if kwargs["seeds"] < 1:
+                raise ConfigError("benchmark.seeds", "a count of seeds must be >= 1", source)
+            kwargs["seeds"] = range(kwargs["seeds"])  # `seeds = 10` means seeds 0..9
+        for key in ("algos", "seeds", "eval_scenarios", "trajectory_scenarios"):
+            if key in kwargs:
+                if isinstance(kwargs[key], str) or not isinstance(kwargs[key], Iterable):
+                    raise ConfigError(f"benchmark.{key}", "must be a list", source)
+                kwargs[key] = tuple(kwargs[key])
+        agent = dict(data.get("agent", {}))
+        kwargs["agent_per_algo"] = {k: agent.pop(k) for k in list(agent) if isinstance(agent[k], dict)
+                                    and k != "replay"}
+        kwargs["agent"] = agent
+        kwargs["env"] = dict(data.get("env", {}))
+        try:
+            return cls(**kwargs)
+        except ConfigError as exc:
+            prefix = "" if exc.field.split(".")[0] in ("agent", "env") else "benchmark."
+            raise ConfigError(prefix + exc.field, exc.message, source) from None
+        except TypeError as exc:
+            raise ConfigError("benchmark", str(exc), source) from None
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> BenchmarkConfig:
+        source = str(path)
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError("<file>", "no such file", source) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError("<file>", f"not valid TOML: {exc}", source) from None
+        return cls.from_dict(data, source)
+
+
+def _check_int(value: Any, name: str, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
+
+
+def _check_names(values: Sequence[str], name: str, known: Iterable[str], empty_ok: bool = False) -> None:
+    known = list(known)
+    if not values and not empty_ok:
+        raise ConfigError(name, "must not be empty")
+    for v in values:
+        if v not in known:
+            raise ConfigError(name, f"unknown name {v!r} (known: {', '.join(known)})")
+    if len(set(values)) != len(values):
+        raise ConfigError(name, f"repeats a name: {list(values)}")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One (algorithm, seed) pair of a benchmark."""
+
+    bench: BenchmarkConfig
+    algo: str
+    seed: int
+
+    @property
+    def id(self) -> str:
+        return f"{self.algo}-{self.bench.train_scenario}-s{self.seed}"
+
+    def run_config(self, steps: int | None = None):
+        """The :class:`uavpath.train.RunConfig` of this trial, optionally capped at ``steps``."""
+        from uavpath.train import RunConfig
+
+        b = self.bench
+        budget = b.steps if steps is None else (steps if b.steps is None else min(steps, b.steps))
+        return RunConfig(
+            algo=self.algo, scenario=b.train_scenario, seed=self.seed, episodes=b.episodes, steps=budget,
+            chunk=b.chunk, checkpoint_every=b.checkpoint_every, progress=False,
+            agent={**b.agent, **b.agent_per_algo.get(self.algo, {})}, env=dict(b.env),
+        )
+
+
+def trial_dir(results_dir: str | Path, trial_id: str) -> Path:
+    return Path(results_dir) / "trials" / trial_id
+
+
+def status(results_dir: str | Path, trial_id: str) -> str:
+    """``"done"``, ``"failed"`` or ``"pending"`` (not started, or interrupted)."""
+    d = trial_dir(results_dir, trial_id)
+    if (d / RESULT_FILE).is_file():
+        return "done"
+    return "failed" if (d / ERROR_FILE).is_file() else "pending"
+
+
+# --------------------------------------------------------------------------- one trial
+
+
+def run_trial(bench_dict: dict[str, Any], algo: str, seed: int, results_dir: str) -> dict[str, Any]:
+    """Run one trial to completion (resuming it if it was interrupted); never raises.
+
+    Takes plain data so that it can be shipped to a worker process or a Ray task. Returns
+    ``{"trial", "status", "wall_s"}`` and, on failure, ``"error"``.
+    """
+    t0 = time.perf_counter()
+    bench = BenchmarkConfig(**_tuples(bench_dict))
+    trial = Trial(bench, algo, seed)
+    out = trial_dir(results_dir, trial.id)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ERROR_FILE).unlink(missing_ok=True)  # a rerun retries a failed trial
+    try:
+        result = _train_and_test(trial, out)
+        rundir.atomic_write_text(out / RESULT_FILE, json.dumps(result, indent=2) + "\n")
+        return {"trial": trial.id, "status": "done", "wall_s": time.perf_counter() - t0}
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - a failed trial must not stop the others
+        error = {
+            "trial": trial.id, "algo": algo, "train_scenario": bench.train_scenario, "seed": seed,
+            "status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+        }
+        rundir.atomic_write_text(out / ERROR_FILE, json.dumps(error, indent=2) + "\n")
+        return {"trial": trial.id, "status": "failed", "wall_s": time.perf_counter() - t0,
+                "error": error["error"]}
+
+
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    """JSON round trips turn tuples into lists; the config wants tuples back."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
+    from uavpath import checkpoint, evaluate, train
+
+    bench = trial.bench
+    run_dir = out / "run"
+    if run_dir.exists() and checkpoint.latest(run_dir) is None:
+        _remove_tree(run_dir)  # killed before its first checkpoint: nothing to resume
+    curve = rundir.read_jsonl(out / CURVE_FILE) if (out / CURVE_FILE).is_file() else []
+    wall = curve[-1]["train_wall_s"] if curve else 0.0
+    resumed = run_dir.exists()
+    while True:
+        t = _env_step(run_dir)
+        finished = t is not None and _finished(trial, run_dir, t)
+        if bench.curve_every and t and (not curve or curve[-1]["env_step"] < t) and (
+            t % bench.curve_every == 0 or finished
+        ):
+            point = {"env_step": t, "episode": train.summary(run_dir)["episodes"], "train_wall_s": wall,
+                     "SR": _curve_success_rate(trial, run_dir)}
+            rundir.append_jsonl(out / CURVE_FILE, point)
+            curve.append(point)
+        if finished:
+            break
+        target = None if not bench.curve_every else ((t or 0) // bench.curve_every + 1) * bench.curve_every
+        cfg = trial.run_config(steps=target)
+        start = time.perf_counter()
+        if t is None:
+            train.run(cfg, out=run_dir, command=sys.argv)
+        else:
+            train.run(cfg, resume=run_dir, command=sys.argv)
+        wall += time.perf_counter() - start
+        after = _env_step(run_dir)
+        if cfg.steps is not None and after < cfg.steps and not _finished(trial, run_dir, after):
+            # train.run returns early only when SIGINT/SIGTERM asked it to (after checkpointing)
+            raise KeyboardInterrupt(f"{trial.id} interrupted at env step {after}")
+    start = time.perf_counter()
+    results = evaluate.evaluate_run(run_dir, list(bench.eval_scenarios), bench.eval_episodes, q_bias=True)
+    figures = _trajectories(trial, run_dir, out)
+    s = train.summary(run_dir)
+    return {
+        "trial": trial.id, "algo": trial.algo, "train_scenario": bench.train_scenario, "seed": trial.seed,
+        "status": "done", "env_steps": _env_step(run_dir), "episodes": s["episodes"],
+        # with no curve to carry it, the wall time of a resumed trial counts since the resume
+        "train_wall_s": wall, "resumed": resumed, "eval_wall_s": time.perf_counter() - start,
+        "eval": results["scenarios"], "q_bias": results["q_bias"], "eval_seed": results["eval_seed"],
+        "curve": curve, "figures": figures,
+    }
+
+
+def _remove_tree(path: Path) -> None:
+    import shutil
+
+    shutil.rmtree(path)
+
+
+def _env_step(run_dir: Path) -> int | None:
+    """Env steps of the run's checkpoint, or None if the run has not started."""
+    from uavpath import checkpoint
+
+    path = checkpoint.latest(run_dir)
+    return None if path is None else int(checkpoint.metadata(path)["env_step"])
+
+
+def _finished(trial: Trial, run_dir: Path, t: int) -> bool:
+    from uavpath import train
+
+    b = trial.bench
+    return (b.steps is not None and t >= b.steps) or (
+        b.episodes is not None and train.summary(run_dir)["episodes"] >= b.episodes
+    )
+
+
+def _curve_success_rate(trial: Trial, run_dir: Path) -> float:
+    """Greedy SR (%) over ``curve_episodes`` held-out episodes of the training scenario.
+
+    The same evaluation key at every point of the curve (common random numbers), so that the
+    curve's changes come from the policy, not from the worlds drawn.
+    """
+    from uavpath import evaluate
+
+    res = evaluate.evaluate_run(run_dir, [trial.bench.train_scenario], trial.bench.curve_episodes)
+    return res["scenarios"][trial.bench.train_scenario]["SR"]
+
+
+def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> dict[str, str]:
+    """A picture of the first successful greedy episode (of ``tries``) per trajectory scenario."""
+    import jax
+
+    from uavpath import env, evaluate, render, train
+
+    cfg, agent_cfg, agent, _ = evaluate.load_run(run_dir)
+    policy = train.greedy_policy(agent_cfg, agent)
+    figures = {}
+    for name in trial.bench.trajectory_scenarios:
+        params = env.make_params(name, **cfg.env)
+        for i in range(tries):
+            key = jax.random.fold_in(jax.random.PRNGKey(evaluate.EVAL_SEED_OFFSET + trial.seed), i)
+            episode = render.rollout(params, key, policy, int(params.max_steps))
+            if render.outcome(episode) == "success":
+                path = out / f"trajectory_{name}.png"
+                render.save_picture(path, params, episode.states[-1], trail=episode.trail,
+                                    title=f"{trial.algo} (seed {trial.seed}) on {name}: success in "
+                                          f"{len(episode.infos)} steps")
+                figures[name] = path.name
+                break
+    return figures
+
+
+# --------------------------------------------------------------------------- many trials
+
+
+def _machine() -> dict[str, Any]:
+    return {"platform": platform.platform(), "machine": platform.machine(), "cpus": os.cpu_count(),
+            "python": platform.python_version()}
+
+
+def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[str] = ()) -> Path:
+    """Create the results folder, or check that an existing one holds this same benchmark."""
+    results_dir = Path(results_dir)
+    manifest = results_dir / BENCHMARK_FILE
+    config = json.loads(json.dumps(bench.to_dict()))
+    if manifest.is_file():
+        stored = json.loads(manifest.read_text())["config"]
+        if stored != config:
+            diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
+            raise ConfigError(
+                diff[0], f"{results_dir} holds a different benchmark (differs in: {', '.join(diff)}); "
+                "use another --out folder, or the benchmark file it was started with"
+            )
+        return results_dir
+    results_dir.mkdir(parents=True, exist_ok=True)
+    record = {"name": bench.name, "config": config, "command": list(command), "machine": _machine(),
+              "versions": rundir.versions(), "git": rundir.git_state(), "created": rundir.utc_now()}
+    rundir.atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+    return results_dir
+
+
+def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = None,
+        ray_address: str | None = None, command: Sequence[str] = (),
+        on_done: Callable[[dict[str, Any], int, int], None] | None = None) -> dict[str, str]:
+    """Run every unfinished trial of ``bench`` into ``results_dir``; ``{trial id: status}``.
+
+    ``workers`` processes on this machine (default: the number of CPUs, at most the number of
+    pending trials; 1 runs in this process), or Ray tasks on the cluster at ``ray_address``
+    (``"auto"``, ``"host:port"`` or ``"local"`` to start one here); ``results_dir`` must then be
+    on storage every node can write. ``on_done(outcome, done, total)`` is called as trials end.
+    """
+    results_dir = prepare(bench, results_dir, command)
+    trials = bench.trials()
+    pending = [t for t in trials if status(results_dir, t.id) != "done"]
+    total = len(trials)
+    done = total - len(pending)
+    spec = json.loads(json.dumps(bench.to_dict()))
+    jobs = [(spec, t.algo, t.seed, str(results_dir)) for t in pending]
+    if ray_address is not None:
+        outcomes = _run_ray(jobs, ray_address)
+    else:
+        workers = min(workers or os.cpu_count() or 1, max(len(jobs), 1))
+        outcomes = _run_local(jobs, workers)
+    for outcome in outcomes:
+        done += 1
+        if on_done is not None:
+            on_done(outcome, done, total)
+    return {t.id: status(results_dir, t.id) for t in trials}
+
+
+def _run_local(jobs: list[tuple], workers: int) -> Iterable[dict[str, Any]]:
+    if workers == 1:
+        for job in jobs:
+            yield run_trial(*job)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn, not fork: the parent may already hold JAX's thread pools
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(run_trial, *job) for job in jobs]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+def _run_ray(jobs: list[tuple], address: str) -> Iterable[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise ImportError('--ray-address needs Ray: pip install "uavpath[ray]"') from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=None if address == "local" else address, log_to_driver=False,
+                 include_dashboard=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_trial)
+        pending = [task.remote(*job) for job in jobs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,59 @@
+"""Evaluation's critic bias: the online Σ G_t against returns computed backwards per episode."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from uavpath import env as core
+from uavpath import evaluate
+from uavpath.agents import PRESETS, networks, td3
+
+_step = jax.jit(core.step)
+
+
+@pytest.mark.parametrize("algo", ["itd3", "ddpg"])
+def test_q_bias_matches_brute_force_discounted_returns(algo):
+    cfg = dataclasses.replace(PRESETS[algo], hidden=(16, 16), gamma=0.9)
+    agent = td3.init(jax.random.PRNGKey(1), cfg, 36, 4)
+    params = core.make_params("E1", max_steps=40)
+    key, n = jax.random.PRNGKey(7), 4
+    acc = jax.device_get(evaluate.rollout(cfg, agent, params, key, n, q_bias=True))
+
+    # the same episodes, stepped one by one; G_t by the backward recursion G_t = r_t + γ G_{t+1}
+    k_reset, k_act = jax.random.split(key)
+    obs, states = jax.vmap(core.reset, in_axes=(0, None))(jax.random.split(k_reset, n), params)
+    act_and_q = jax.jit(lambda o: (lambda a: (a, td3.q_value(agent, o[None], a)[0]))(
+        td3.act(agent, o[None], k_act, explore=False)))
+    q_sum, g_sum, lengths = np.zeros(n), np.zeros(n), np.zeros(n, int)
+    for i in range(n):
+        o, s = obs[i], jax.tree.map(lambda x, i=i: x[i], states)
+        rewards, qs = [], []
+        for _ in range(40):
+            a, q = act_and_q(o)
+            qs.append(float(q))
+            o, s, r, term, trunc, _ = _step(k_act, s, a[0], params)
+            rewards.append(float(r))
+            if term or trunc:
+                break
+        g, returns = 0.0, []
+        for r in reversed(rewards):
+            g = r + 0.9 * g
+            returns.append(g)
+        q_sum[i], g_sum[i], lengths[i] = sum(qs), sum(returns), len(rewards)
+    np.testing.assert_array_equal(acc["length"], lengths)
+    np.testing.assert_allclose(acc["q_sum"], q_sum, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(acc["return_sum"], g_sum, rtol=1e-4, atol=1e-3)
+    summary = evaluate.summarize_q_bias(acc)
+    assert summary["states"] == lengths.sum()
+    assert summary["bias"] == pytest.approx((q_sum.sum() - g_sum.sum()) / lengths.sum(), rel=1e-4, abs=1e-4)
+
+
+def test_q_value_reduces_the_critics_as_the_target_does():
+    obs, act = np.zeros((3, 36), np.float32), np.zeros((3, 4), np.float32)
+    for name, reduce in [("td3", np.min), ("itd3", np.mean)]:
+        cfg = dataclasses.replace(PRESETS[name], hidden=(8,))
+        agent = td3.init(jax.random.PRNGKey(0), cfg, 36, 4)
+        both = np.asarray(networks.critic_apply(agent.critic, obs, act))
+        np.testing.assert_allclose(td3.q_value(agent, obs, act), reduce(both, axis=0), rtol=1e-6)
