@@ -182,6 +182,7 @@ GOOD = '[benchmark]\nname = "x"\nalgos = ["td3"]\nsteps = 10\n'
         (GOOD + 'train_scenario = "E42"\n', "benchmark.train_scenario"),
         (GOOD + "eval_episodes = 0\n", "benchmark.eval_episodes"),
         (GOOD + "success_threshold = 120.0\n", "benchmark.success_threshold"),
+        (GOOD + "stop_at_threshold = true\n", "benchmark.stop_at_threshold"),
         (GOOD + 'algos = "td3"\n', None),  # duplicate key: not valid TOML
         ('[benchmark]\nname = "x"\nalgos = "td3"\nsteps = 10\n', "benchmark.algos"),
         (GOOD + "[agent]\nbatch_sise = 3\n", "agent.batch_sise"),
@@ -212,3 +213,15 @@ def test_cli_reports_bad_benchmark_file(tmp_path, capsys):
     path = _write(tmp_path, GOOD + "colour = 1\n")
     assert cli.main(["benchmark", str(path), "--out", str(tmp_path / "r")]) == cli.EXIT_USAGE
     assert "benchmark.colour" in capsys.readouterr().err
+
+
+def test_stop_at_threshold_ends_training_at_the_first_curve_point_that_reaches_it(tmp_path):
+    bench = benchmark.BenchmarkConfig.from_toml(SMOKE)
+    bench = benchmark.BenchmarkConfig(**{**bench.to_dict(), "algos": ("td3",), "seeds": (0,),
+                                         "eval_scenarios": ("E0",), "trajectory_scenarios": (),
+                                         "success_threshold": 0.0, "stop_at_threshold": True})
+    assert benchmark.run(bench, tmp_path, workers=1) == {"td3-E0-s0": "done"}
+    r = json.loads((tmp_path / "trials" / "td3-E0-s0" / "result.json").read_text())
+    assert r["env_steps"] == 300 and [p["env_step"] for p in r["curve"]] == [300]  # SR >= 0 at once
+    with pytest.raises(ConfigError, match="curve_every"):
+        benchmark.BenchmarkConfig(**{**bench.to_dict(), "curve_every": 0})

@@ -45,6 +45,7 @@ RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
 CURVE_FILE = "curve.jsonl"
 BENCHMARK_FILE = "benchmark.json"
+TRIALS_DIR = "trials"
 PAPER_SUCCESS_RATE = 82.55  # the paper's I-TD3 success rate on E1 (Table 2)
 
 
@@ -68,6 +69,7 @@ class BenchmarkConfig:
     curve_every: int = 0  # env steps between greedy evaluations during training; 0: none
     curve_episodes: int = 100
     success_threshold: float = PAPER_SUCCESS_RATE  # "time to a good policy" threshold (SR, %)
+    stop_at_threshold: bool = False  # end training at the first curve point with SR >= threshold
     trajectory_scenarios: tuple[str, ...] = ("E1", "E5")
     chunk: int = 1000
     checkpoint_every: int = 10  # chunks
@@ -102,6 +104,10 @@ class BenchmarkConfig:
         for name in ("eval_episodes", "curve_episodes", "chunk", "checkpoint_every"):
             _check_int(getattr(self, name), name, 1)
         _check_int(self.curve_every, "curve_every", 0)
+        if not isinstance(self.stop_at_threshold, bool):
+            raise ConfigError("stop_at_threshold", f"must be true or false, got {self.stop_at_threshold!r}")
+        if self.stop_at_threshold and not self.curve_every:
+            raise ConfigError("stop_at_threshold", "needs a learning curve (curve_every > 0)")
         if not 0.0 <= self.success_threshold <= 100.0:
             raise ConfigError(
                 "success_threshold", f"must be a percentage in [0, 100], got {self.success_threshold}"
@@ -110,8 +116,8 @@ class BenchmarkConfig:
             trial.run_config()  # validates agent and env overrides against every algorithm
 
     def trials(self) -> list[Trial]:
-        """Every (algorithm, seed) pair, algorithm-major."""
-        return [Trial(self, algo, seed) for algo in self.algos for seed in self.seeds]
+        """Every (algorithm, seed) pair, seed-major: a benchmark stopped early is balanced."""
+        return [Trial(self, algo, seed) for seed in self.seeds for algo in self.algos]
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -207,7 +213,7 @@ class Trial:
 
 
 def trial_dir(results_dir: str | Path, trial_id: str) -> Path:
-    return Path(results_dir) / "trials" / trial_id
+    return Path(results_dir) / TRIALS_DIR / trial_id
 
 
 def status(results_dir: str | Path, trial_id: str) -> str:
@@ -274,6 +280,8 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
                      "SR": _curve_success_rate(trial, run_dir)}
             rundir.append_jsonl(out / CURVE_FILE, point)
             curve.append(point)
+        if bench.stop_at_threshold and curve and curve[-1]["env_step"] == t:
+            finished = finished or curve[-1]["SR"] >= bench.success_threshold
         if finished:
             break
         target = None if not bench.curve_every else ((t or 0) // bench.curve_every + 1) * bench.curve_every
@@ -375,7 +383,9 @@ def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[s
     manifest = results_dir / BENCHMARK_FILE
     config = json.loads(json.dumps(bench.to_dict()))
     if manifest.is_file():
-        stored = json.loads(manifest.read_text())["config"]
+        # through the dataclass, so that fields added since the folder was made take their defaults
+        stored = json.loads(json.dumps(BenchmarkConfig(**_tuples(json.loads(manifest.read_text())["config"]))
+                                       .to_dict()))
         if stored != config:
             diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
             raise ConfigError(

@@ -355,11 +355,13 @@ def _report_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _write_report(results_dir: str, out: str | None) -> None:
-    from uavpath import report
-
     try:
+        from uavpath import report
+
         md, html = report.write(results_dir, out)
-    except (FileNotFoundError, ValueError) as exc:
+    except ImportError as exc:
+        raise UsageError(f'{exc}; the report needs its extra: pip install "uavpath[report]"') from None
+    except (FileNotFoundError, ValueError, RuntimeError) as exc:  # report.ReportError is a RuntimeError
         raise UsageError(str(exc)) from None
     print(f"wrote {md} and {html}")
 

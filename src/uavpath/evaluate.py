@@ -135,6 +135,12 @@ def load_run(run_dir: str | Path):
     return cfg, agent_cfg, carry.agent, meta
 
 
+def scenario_key(eval_seed: int, name: str) -> jax.Array:
+    """The evaluation key of scenario ``name``: it depends on the name, not on which other
+    scenarios are evaluated with it (``eval_seed`` is the run's seed + ``EVAL_SEED_OFFSET``)."""
+    return jax.random.fold_in(jax.random.PRNGKey(eval_seed), zlib.crc32(name.encode()))
+
+
 def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
                  seed: int | None = None, q_bias: bool = False) -> dict[str, Any]:
     """Evaluate the checkpointed policy of ``run_dir`` on each scenario.
@@ -151,9 +157,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     }
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
-        # The key depends on the scenario's name, not on which others are evaluated with it.
-        key = jax.random.fold_in(jax.random.PRNGKey(base), zlib.crc32(name.encode()))
-        acc = jax.device_get(rollout(agent_cfg, agent, params, key, episodes, q_bias))
+        acc = jax.device_get(rollout(agent_cfg, agent, params, scenario_key(base, name), episodes, q_bias))
         results["scenarios"][name] = summarize(acc)
         if q_bias:
             results["q_bias"][name] = summarize_q_bias(acc)

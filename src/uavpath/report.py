@@ -38,11 +38,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from uavpath import paper, rundir, stats
+from uavpath.benchmark import BENCHMARK_FILE, TRIALS_DIR
 from uavpath.plot import moving_average, success_per_block
 from uavpath.train import read_episodes
 
-BENCHMARK_FILE = "benchmark.json"
-TRIALS_DIR = "trials"
 FIGURES_DIR = "figures"
 OTHER_PAPER_ALGOS = ("ddpg", "td3", "sac")  # the baselines I-TD3 is compared with
 DEFAULT_THRESHOLD = paper.TABLE2["itd3"]["E1"]["SR"]  # 82.55: I-TD3's published SR on E1
