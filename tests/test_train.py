@@ -49,12 +49,30 @@ def test_run_folder_contents(straight):
     assert meta["env_step"] == 900 and meta["episodes_logged"] == len(ep["episode"])
 
 
+def tensorboard_events(path):
+    """The events of one TensorBoard file (TFRecord framing: length, crc, data, crc)."""
+    import struct
+
+    from tensorboardX.proto import event_pb2
+
+    data, i, events = path.read_bytes(), 0, []
+    while i < len(data):
+        (n,) = struct.unpack("<Q", data[i : i + 8])
+        events.append(event_pb2.Event.FromString(data[i + 12 : i + 12 + n]))
+        i += 12 + n + 4
+    return events
+
+
 def test_resume_equals_uninterrupted(straight, tmp_path):
     first = train.run(tiny(steps=600), out=tmp_path / "split")
     # A crash after more logging than the checkpoint knows: resume must drop those rows.
     with open(first / "episodes.csv", "a") as f:
         f.write("999,99999,1.0,1,success\n")
     train.run(tiny(steps=900), resume=first)
+    # TensorBoard hides what the first process logged at or after the resume step
+    resumed_file = sorted((first / "tb").iterdir(), key=lambda p: p.stat().st_mtime_ns)[-1]
+    starts = [e for e in tensorboard_events(resumed_file) if e.HasField("session_log")]
+    assert [(e.session_log.status, e.step) for e in starts] == [(1, 600)]  # START, purge from 600
     a, meta_a = leaves(first)
     b, meta_b = leaves(straight)
     assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))

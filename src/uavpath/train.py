@@ -171,7 +171,7 @@ def _truncate_lines(path: Path, keep: int) -> None:
 class _Logs:
     """episodes.csv, metrics.jsonl and (optionally) TensorBoard events of one run."""
 
-    def __init__(self, run_dir: Path, episodes_logged: int, metrics_logged: int):
+    def __init__(self, run_dir: Path, episodes_logged: int, metrics_logged: int, resume_step: int | None):
         self.dir = run_dir
         self.episodes_csv = run_dir / "episodes.csv"
         self.metrics_jsonl = run_dir / "metrics.jsonl"
@@ -182,7 +182,7 @@ class _Logs:
             rundir.atomic_write_text(self.episodes_csv, ",".join(EPISODE_FIELDS) + "\n")
         self.episodes = episodes_logged
         self.metrics = metrics_logged
-        self.tb = _tensorboard(run_dir / "tb")
+        self.tb = _tensorboard(run_dir / "tb", resume_step)
 
     def add_episodes(self, rows: list[tuple]) -> None:
         if not rows:
@@ -210,12 +210,14 @@ class _Logs:
             self.tb.close()
 
 
-def _tensorboard(path: Path):
+def _tensorboard(path: Path, resume_step: int | None):
+    """A TensorBoard writer; on resume, events at or after ``resume_step`` (written after the
+    checkpoint and replayed now) are purged so that TensorBoard shows each step once."""
     try:
         from tensorboardX import SummaryWriter
     except ImportError:
         return None
-    return SummaryWriter(str(path))
+    return SummaryWriter(str(path), purge_step=resume_step)
 
 
 # ---------------------------------------------------------------------------------------
@@ -256,7 +258,7 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
         carry, episodes_logged, metrics_logged = template, 0, 0
         recent = deque(maxlen=100)
     del template
-    logs = _Logs(run_dir, episodes_logged, metrics_logged)
+    logs = _Logs(run_dir, episodes_logged, metrics_logged, int(carry.t) if resume is not None else None)
     info_keys = ("success", "collision", "out_of_bounds")
 
     def save() -> None:
