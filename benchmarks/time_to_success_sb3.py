@@ -1,7 +1,7 @@
 """Stable-Baselines3 TD3's learning curve on E1, measured the way `uavpath benchmark` measures ours.
 
     python benchmarks/time_to_success_sb3.py [--steps 40000] [--every 5000] [--episodes 100]
-                                             [--seed 0] [--threshold 82.55] [--json out.json]
+                                             [--seed 0] [--threshold 82.55] [--threads N] [--json F]
 
 SB3's TD3 trains at Table 1 settings (256-256, batch 128, buffer 2^17, τ 0.01, γ 0.99, lr 1e-3,
 policy delay 2, target noise 0.2 clipped at 0.5) with our defaults for what Table 1 leaves
@@ -56,6 +56,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threshold", type=float, default=82.55)
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads (all CPUs)")
     ap.add_argument("--json", help="write the curve to this file")
     args = ap.parse_args()
 
@@ -66,7 +67,7 @@ def main() -> None:
 
     from uavpath.gym_env import UAVPathEnv
 
-    torch.set_num_threads(os.cpu_count() or 1)
+    torch.set_num_threads(args.threads)
     model = TD3(
         "MlpPolicy", UAVPathEnv("E1"), learning_rate=1e-3, buffer_size=2**17, batch_size=128, tau=0.01,
         gamma=0.99, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5,

@@ -1146,7 +1146,10 @@ def section_verdicts(doc: Doc, ctx: Context, tested: dict[str, Tested]) -> None:
              "says is positive: it **holds** if the whole interval is above 0, **does not hold** if the "
              "whole interval is below 0, and is **not resolved** otherwise (more seeds would narrow it). "
              "A claim holds if all its comparisons hold and does not hold if any does not; with 1 seed "
-             "there is no interval and nothing is resolved. The paper's own difference is in parentheses. "
+             "there is no interval and nothing is resolved. The intervals are not corrected for "
+             "multiple comparisons: a claim of 12 comparisons that 'does not hold' because of one of "
+             "them is weaker evidence than one whose every comparison goes against it, so every "
+             "comparison is listed. The paper's own difference is in parentheses. "
              "Rows marked *ours* are ablations this project adds, not claims of the paper.")
     rows = []
     for c in paper.CLAIMS:
