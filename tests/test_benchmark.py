@@ -99,6 +99,42 @@ def test_a_results_folder_of_another_benchmark_is_refused(smoke):
         benchmark.run(other, out, workers=1)
 
 
+def _small_smoke(tmp_path) -> Path:
+    """The smoke benchmark cut to one algorithm and scenario: each worker compiles once."""
+    text = SMOKE.read_text().replace('["itd3", "td3"]', '["td3"]').replace('["E0", "E5"]', '["E0"]')
+    text = text.replace("curve_every = 300", "curve_every = 0")
+    assert text != SMOKE.read_text()
+    small = tmp_path / "small.toml"
+    small.write_text(text)
+    return small
+
+
+def test_local_workers_run_each_trial_in_a_child_process(tmp_path):
+    bench = benchmark.BenchmarkConfig.from_toml(_small_smoke(tmp_path))
+    out = tmp_path / "results"
+    seen = []
+    states = benchmark.run(bench, out, workers=2, on_done=lambda o, d, t: seen.append(o))
+    assert states == {"td3-E0-s0": "done", "td3-E0-s1": "done"}
+    assert sorted(o["trial"] for o in seen) == ["td3-E0-s0", "td3-E0-s1"]
+    assert all(o["wall_s"] > 0 for o in seen)
+    for t in bench.trials():
+        assert (out / "trials" / t.id / "worker.log").is_file()
+    assert any((out / ".jax-cache").iterdir())  # the children share compiled programs
+
+
+class _DeadProcess:
+    returncode = -11  # SIGSEGV
+
+
+def test_a_worker_that_dies_is_recorded_as_a_failed_trial(tmp_path):
+    bench = benchmark.BenchmarkConfig.from_toml(SMOKE)
+    (tmp_path / "trials" / "itd3-E0-s0").mkdir(parents=True)
+    outcome = benchmark._collect(_DeadProcess(), (bench.to_dict(), "itd3", 0, str(tmp_path)))
+    assert outcome == {"trial": "itd3-E0-s0", "status": "failed",
+                       "error": "worker process killed by SIGSEGV (see worker.log)"}
+    assert benchmark.status(tmp_path, "itd3-E0-s0") == "failed"
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -132,12 +168,7 @@ def test_smoke_benchmark_on_a_local_ray_cluster(tmp_path, monkeypatch):
     )
     try:
         _wait_for_port(port, head)
-        # the smoke benchmark cut to one algorithm and scenario: each Ray worker compiles once
-        text = SMOKE.read_text().replace('["itd3", "td3"]', '["td3"]').replace('["E0", "E5"]', '["E0"]')
-        text = text.replace("curve_every = 300", "curve_every = 0")
-        assert text != SMOKE.read_text()
-        small = tmp_path / "ray.toml"
-        small.write_text(text)
+        small = _small_smoke(tmp_path)
         out = tmp_path / "results"
         code = cli.main(["benchmark", str(small), "--out", str(out), "--ray-address", f"127.0.0.1:{port}"])
         assert code == 0

@@ -15,12 +15,11 @@ the seeds and the budgets (:class:`BenchmarkConfig`). Every (algorithm, seed) pa
 3. draws one successful greedy episode per ``trajectory_scenarios`` entry (Fig. 11);
 4. writes ``trials/<id>/result.json`` atomically, or ``error.json`` if anything failed.
 
-Trials run in worker processes on this machine (one trial per process: XLA:CPU runs one
-update of these shapes on one core, and vmapping seeds in one process measured no faster than
-one seed per process, see ``docs/agents.md``), or as Ray tasks on an existing cluster with
-``--ray-address``. Rerunning skips trials that have ``result.json`` and resumes interrupted
-ones from their checkpoints; failed trials are retried. ``uavpath report RESULTS_DIR`` turns
-the folder into ``report.md`` / ``report.html``.
+Trials run in child processes on this machine, a fresh one per trial (vmapping seeds in one
+process measured no faster than one seed per process, see ``docs/benchmark.md``), or as Ray
+tasks on an existing cluster with ``--ray-address``. Rerunning skips trials that have
+``result.json`` and resumes interrupted ones from their checkpoints; failed trials are
+retried. ``uavpath report RESULTS_DIR`` turns the folder into ``report.md`` / ``report.html``.
 """
 
 from __future__ import annotations
@@ -430,18 +429,67 @@ def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = N
 
 
 def _run_local(jobs: list[tuple], workers: int) -> Iterable[dict[str, Any]]:
+    """Trials in this process (``workers == 1``) or each in a fresh child process.
+
+    A child per trial, not a process pool: a worker that dies (a segfault in native code, the
+    OOM killer) then costs only its own trial, recorded as failed, and never the pool; JAX's
+    persistent compilation cache (``RESULTS_DIR/.jax-cache``) spares the children most of the
+    recompiling.
+    """
     if workers == 1:
         for job in jobs:
             yield run_trial(*job)
         return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    queue, running = list(jobs), {}
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                job = queue.pop(0)
+                running[_spawn(job)] = (job, time.perf_counter())
+            time.sleep(0.2)
+            for proc in [p for p in running if p.poll() is not None]:
+                job, start = running.pop(proc)
+                yield {**_collect(proc, job), "wall_s": time.perf_counter() - start}
+    finally:
+        for proc in running:
+            proc.terminate()  # SIGTERM: the child's training checkpoints and exits
+        for proc in running:
+            proc.wait()
 
-    # spawn, not fork: the parent may already hold JAX's thread pools
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(run_trial, *job) for job in jobs]
-        for future in as_completed(futures):
-            yield future.result()
+
+def _spawn(job: tuple):
+    import subprocess
+
+    spec, algo, seed, results_dir = job
+    out = trial_dir(results_dir, Trial(BenchmarkConfig(**_tuples(spec)), algo, seed).id)
+    out.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(Path(results_dir) / ".jax-cache")}
+    with open(out / "worker.log", "ab") as log:
+        return subprocess.Popen(
+            [sys.executable, "-m", "uavpath.benchmark", json.dumps([spec, algo, seed, results_dir])],
+            stdout=log, stderr=subprocess.STDOUT, env=env,
+        )
+
+
+def _collect(proc, job: tuple) -> dict[str, Any]:
+    """The outcome of a finished child from the files it left; a crash becomes ``error.json``."""
+    import signal
+
+    spec, algo, seed, results_dir = job
+    trial = Trial(BenchmarkConfig(**_tuples(spec)), algo, seed)
+    out = trial_dir(results_dir, trial.id)
+    state = status(results_dir, trial.id)
+    if state == "pending":
+        code = proc.returncode
+        why = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with status {code}"
+        error = {"trial": trial.id, "algo": algo, "train_scenario": trial.bench.train_scenario, "seed": seed,
+                 "status": "failed", "error": f"worker process {why} (see worker.log)", "traceback": ""}
+        rundir.atomic_write_text(out / ERROR_FILE, json.dumps(error, indent=2) + "\n")
+        state = "failed"
+    outcome = {"trial": trial.id, "status": state}
+    if state == "failed":
+        outcome["error"] = json.loads((out / ERROR_FILE).read_text())["error"]
+    return outcome
 
 
 def _run_ray(jobs: list[tuple], address: str) -> Iterable[dict[str, Any]]:
@@ -462,3 +510,7 @@ def _run_ray(jobs: list[tuple], address: str) -> Iterable[dict[str, Any]]:
     finally:
         if started_here:
             ray.shutdown()
+
+
+if __name__ == "__main__":  # a child of _run_local: python -m uavpath.benchmark '[spec, algo, seed, dir]'
+    print(json.dumps(run_trial(*json.loads(sys.argv[1]))))
