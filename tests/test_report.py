@@ -180,6 +180,11 @@ def test_verdicts_hold_and_fail_on_separated_data(tmp_path):
         assert v_good[claim].verdict == "holds", claim
         assert v_bad[claim].verdict == "does not hold", claim
     assert v_good["ablation-per"].verdict == "not tested (algorithm td3-per not in this benchmark)"
+    # the mean raises the estimate, but TD3 was not underestimating: less accurate, so no
+    worse = report.load(build(tmp_path / "worse", separated("itd3", ("ddpg", "td3")),
+                              bias={"itd3": [5.0, 5.1, 5.2], "td3": [1.0, 1.1, 1.2], "ddpg": [9.0] * 3}))
+    checks = report.verdicts(worse, reps=REPS)["no-underestimation"].checks
+    assert [c.verdict for c in checks] == ["holds", "does not hold"]
     assert v_good["sr-declines-env1"].verdict == "not tested (E4 not evaluated)"
 
 

@@ -1080,19 +1080,29 @@ def claim_faster(res: Results, reps: int) -> Tested:
     return out
 
 
-def claim_bias_order(res: Results, high: str, low: str, reps: int) -> Tested:
-    """Bias of ``high`` above that of ``low`` (bias averaged over evaluation scenarios per trial)."""
-    out = Tested(f"bias(Q − discounted return, mean over evaluation scenarios) per seed: "
-                 f"bias({_name(high)}) − bias({_name(low)}) > 0", digits=2)
+def claim_bias_order(res: Results, high: str, low: str, reps: int, absolute: bool = False) -> Tested:
+    """Bias of ``high`` above that of ``low`` (bias averaged over evaluation scenarios per trial);
+    with ``absolute``, ``|bias|`` of ``high`` above that of ``low`` (``low`` is more accurate)."""
+    bar = "|" if absolute else ""
+    what = f"{bar}bias({_name(high)}){bar} − {bar}bias({_name(low)}){bar}"
+    out = Tested(f"bias(Q − discounted return, mean over evaluation scenarios) per seed: {what} > 0",
+                 digits=2)
     out.untested = _require(res, [high, low])
     if out.untested:
         return out
-    check = _diff(per_trial(res.done(high), trial_bias), per_trial(res.done(low), trial_bias),
-                  f"bias {_name(high)} − {_name(low)}", reps)
+    measure = (lambda t: None if trial_bias(t) is None else abs(trial_bias(t))) if absolute else trial_bias
+    check = _diff(per_trial(res.done(high), measure), per_trial(res.done(low), measure),
+                  f"{bar}bias {_name(high)}{bar} − {bar}bias {_name(low)}{bar}", reps)
     if check is None:
         out.untested = "no Q-value bias recorded"
     out.checks += [check] if check else []
     return out
+
+
+def _all_of(first: Tested, second: Tested) -> Tested:
+    """One claim tested two ways: it holds only if both tests' comparisons hold."""
+    return Tested(f"{first.tested}; and {second.tested}", first.checks + second.checks,
+                  first.notes + second.notes, first.untested or second.untested, first.digits)
 
 
 def mean_sr(res: Results) -> Callable[[Trial], float | None]:
@@ -1127,7 +1137,9 @@ _TESTS: dict[str, Callable[[Results, int], Tested]] = {
     "highest-sr-env2": lambda r, n: claim_best(r, "SR", paper.ENVIRONMENT_II, n),
     "lowest-cr-env2": lambda r, n: claim_best(r, "CR", paper.ENVIRONMENT_II, n),
     "faster-convergence": claim_faster,
-    "no-underestimation": lambda r, n: claim_bias_order(r, "itd3", "td3", n),
+    # the mean target raises TD3's estimate (first) and that makes it more accurate (second)
+    "no-underestimation": lambda r, n: _all_of(claim_bias_order(r, "itd3", "td3", n),
+                                               claim_bias_order(r, "td3", "itd3", n, absolute=True)),
     "no-overestimation": lambda r, n: claim_bias_order(r, "ddpg", "itd3", n),
     "ablation-mean-target": lambda r, n: claim_ablation(r, "td3-mean", "td3", n),
     "ablation-per": lambda r, n: claim_ablation(r, "td3-per", "td3", n),
