@@ -341,6 +341,10 @@ def _benchmark(args: argparse.Namespace) -> int:
                                command=sys.argv, on_done=on_done)
     except ImportError as exc:
         raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: running trials checkpointed; rerun the same command to resume "
+              f"(finished trials are skipped): uavpath benchmark {args.file} --out {args.out}", file=sys.stderr)
+        return 130
     failed = [k for k, v in states.items() if v == "failed"]
     print(f"{len(states) - len(failed)} of {len(states)} trials done" +
           (f"; failed: {', '.join(failed)} (see trials/<id>/error.json; rerun to retry)" if failed else ""))
