@@ -343,7 +343,8 @@ def _benchmark(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
         print(f"\ninterrupted: running trials checkpointed; rerun the same command to resume "
-              f"(finished trials are skipped): uavpath benchmark {args.file} --out {args.out}", file=sys.stderr)
+              f"(finished trials are skipped): uavpath benchmark {args.file} --out {args.out}",
+              file=sys.stderr)
         return 130
     failed = [k for k, v in states.items() if v == "failed"]
     print(f"{len(states) - len(failed)} of {len(states)} trials done" +
