@@ -170,8 +170,11 @@ def test_smoke_benchmark_on_a_local_ray_cluster(tmp_path, monkeypatch):
         _wait_for_port(port, head)
         small = _small_smoke(tmp_path)
         out = tmp_path / "results"
-        code = cli.main(["benchmark", str(small), "--out", str(out), "--ray-address", f"127.0.0.1:{port}"])
+        code = cli.main(["benchmark", str(small), "--out", str(out), "--ray-address", f"127.0.0.1:{port}",
+                         "--report", str(tmp_path / "report")])
         assert code == 0
+        assert "**Trials:** 2 done, 0 failed" in (tmp_path / "report" / "report.md").read_text()
+        assert (tmp_path / "report" / "report.html").is_file()
         bench = benchmark.BenchmarkConfig.from_toml(small)
         assert len(bench.trials()) == 2
         for t in bench.trials():

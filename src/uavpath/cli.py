@@ -306,7 +306,8 @@ def _benchmark_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--workers", type=_positive, help="trials run at once here (default: CPUs)")
     where.add_argument("--ray-address", metavar="ADDR",
                        help="run trials as Ray tasks on this cluster ('auto', host:port, or 'local')")
-    parser.add_argument("--report", action="store_true", help="write the report when all trials are done")
+    parser.add_argument("--report", nargs="?", const="", metavar="DIR",
+                        help="then write the report (into DIR, default the results folder)")
 
 
 def _benchmark(args: argparse.Namespace) -> int:
@@ -349,8 +350,8 @@ def _benchmark(args: argparse.Namespace) -> int:
     failed = [k for k, v in states.items() if v == "failed"]
     print(f"{len(states) - len(failed)} of {len(states)} trials done" +
           (f"; failed: {', '.join(failed)} (see trials/<id>/error.json; rerun to retry)" if failed else ""))
-    if args.report:
-        _write_report(args.out, None)
+    if args.report is not None:
+        _write_report(args.out, args.report or None)
     return 1 if failed else 0
 
 
