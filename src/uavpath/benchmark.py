@@ -30,7 +30,6 @@ import os
 import platform
 import sys
 import time
-import tomllib
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -38,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from uavpath import rundir
-from uavpath.config import ConfigError
+from uavpath.config import ConfigError, read_toml
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -160,14 +159,7 @@ class BenchmarkConfig:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchmarkConfig:
-        source = str(path)
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise ConfigError("<file>", "no such file", source) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError("<file>", f"not valid TOML: {exc}", source) from None
-        return cls.from_dict(data, source)
+        return cls.from_dict(read_toml(path), str(path))
 
 
 def _check_int(value: Any, name: str, low: int) -> None:

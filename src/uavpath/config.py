@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 REWARD_PRESETS = ("paper", "progress")
@@ -177,3 +179,13 @@ def _coerce_like(default: Any, value: Any) -> Any:
             raise TypeError(f"must be a list of {len(default)} items, got {value!r}")
         return tuple(_coerce_like(d, v) for d, v in zip(default, value, strict=True))
     raise TypeError(f"unsupported setting type {type(default).__name__}")
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The tables of a TOML file; a missing or malformed file is a :class:`ConfigError` naming it."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError("<file>", "no such file", str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("<file>", f"not valid TOML: {exc}", str(path)) from None

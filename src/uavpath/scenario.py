@@ -32,12 +32,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uavpath.config import ConfigError, EnvConfig
+from uavpath.config import ConfigError, EnvConfig, read_toml
 
 OBSTACLE_KINDS = ("cylinder", "box")
 DIRECTIONS = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0)}
@@ -246,12 +245,7 @@ def load(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; errors name the field and the file."""
     path = Path(path)
     source = str(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("<file>", "no such file", source) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("<file>", f"not valid TOML: {exc}", source) from None
+    data = read_toml(path)
     scenario = from_dict(data, source=source, default_name=path.stem)
     _check_sampled_layouts(scenario, source)
     return scenario

@@ -30,7 +30,6 @@ import functools
 import io
 import math
 import time
-import tomllib
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +40,7 @@ import numpy as np
 
 from uavpath import checkpoint, rundir
 from uavpath.agents import PRESETS, functional, loop, sac, td3
-from uavpath.config import ConfigError, EnvConfig
+from uavpath.config import ConfigError, EnvConfig, read_toml
 
 OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
@@ -110,12 +109,7 @@ class RunConfig:
     def from_toml(cls, path: str | Path, **overrides: Any) -> RunConfig:
         """Read ``[run]``, ``[agent]`` and ``[env]`` tables; keyword ``overrides`` win."""
         source = str(path)
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise ConfigError("<file>", "no such file", source) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError("<file>", f"not valid TOML: {exc}", source) from None
+        data = read_toml(path)
         unknown = set(data) - {"run", "agent", "env"}
         if unknown:
             raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env)", source)
