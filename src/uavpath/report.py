@@ -951,15 +951,21 @@ def _coverage_notes(res: Results, algos: Sequence[str], scenarios: Sequence[str]
     return notes + [f"{_name(a)}: {res.why_missing(a)}" for a in algos if a not in res.algos_done]
 
 
+def _baselines(res: Results, out: Tested) -> list[str]:
+    """The paper's baselines with results; marks ``out`` untested when there are none."""
+    others = [a for a in OTHER_PAPER_ALGOS if a in res.algos_done]
+    if not out.untested and not others:
+        out.untested = "DDPG, TD3 and SAC not in this benchmark"
+    return others
+
+
 def claim_best(res: Results, key: str, scenarios: Sequence[str], reps: int) -> Tested:
     """I-TD3 better than each other paper algorithm on ``key`` in each scenario."""
     higher = _HIGHER_IS_BETTER[key]
     out = Tested(f"for each of {', '.join(scenarios)} and each X of DDPG, TD3, SAC: "
                  + (f"{key}(I-TD3) − {key}(X) > 0" if higher else f"{key}(X) − {key}(I-TD3) > 0"))
     out.untested = _require(res, ["itd3"], scenarios)
-    others = [a for a in OTHER_PAPER_ALGOS if a in res.algos_done]
-    if not out.untested and not others:
-        out.untested = "DDPG, TD3 and SAC not in this benchmark"
+    others = _baselines(res, out)
     if out.untested:
         return out
     out.notes = _coverage_notes(res, OTHER_PAPER_ALGOS, scenarios)
@@ -1016,9 +1022,7 @@ def claim_smallest_drop(res: Results, first: str, last: str, reps: int) -> Teste
                  "drop(X) − drop(I-TD3) > 0")
     missing = [s for s in (first, last) if s not in res.scenarios]
     out.untested = f"{' and '.join(missing)} not evaluated" if missing else _require(res, ["itd3"])
-    others = [a for a in OTHER_PAPER_ALGOS if a in res.algos_done]
-    if not out.untested and not others:
-        out.untested = "DDPG, TD3 and SAC not in this benchmark"
+    others = _baselines(res, out)
     if out.untested:
         return out
     out.notes = _coverage_notes(res, OTHER_PAPER_ALGOS, ())
@@ -1066,9 +1070,7 @@ def claim_faster(res: Results, reps: int) -> Tested:
     mine = per_trial(res.done("itd3"), curve_area) if not out.untested else np.array([])
     if not out.untested and mine.size == 0:
         out.untested = "I-TD3 trials recorded no learning curve"
-    others = [a for a in OTHER_PAPER_ALGOS if a in res.algos_done]
-    if not out.untested and not others:
-        out.untested = "DDPG, TD3 and SAC not in this benchmark"
+    others = _baselines(res, out)
     if out.untested:
         return out
     out.notes = _coverage_notes(res, OTHER_PAPER_ALGOS, ())
