@@ -28,6 +28,7 @@ import dataclasses
 import json
 import os
 import platform
+import shutil
 import sys
 import time
 import traceback
@@ -257,7 +258,7 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
     bench = trial.bench
     run_dir = out / "run"
     if run_dir.exists() and checkpoint.latest(run_dir) is None:
-        _remove_tree(run_dir)  # killed before its first checkpoint: nothing to resume
+        shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to resume
     curve = rundir.read_jsonl(out / CURVE_FILE) if (out / CURVE_FILE).is_file() else []
     wall = curve[-1]["train_wall_s"] if curve else 0.0
     resumed = run_dir.exists()
@@ -299,12 +300,6 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
         "eval": results["scenarios"], "q_bias": results["q_bias"], "eval_seed": results["eval_seed"],
         "curve": curve, "figures": figures,
     }
-
-
-def _remove_tree(path: Path) -> None:
-    import shutil
-
-    shutil.rmtree(path)
 
 
 def _env_step(run_dir: Path) -> int | None:
