@@ -3,7 +3,9 @@
     python benchmarks/env_throughput.py [--scenarios E4,E8] [--envs 1,64,1024,8192] [--repeats 5]
 
 For each scenario and batch size N, a jitted ``lax.scan`` of ``--steps`` autoreset steps with
-uniform random actions runs ``--repeats`` times after a warm-up; the median is reported.
+uniform random actions runs ``--repeats`` times after a warm-up; the median is reported. The
+scan sums every observation and reward, as a learner would read them (it once did not,
+and XLA removed the LIDAR and reward as dead code: those figures were about 2x too high).
 The Gymnasium adapter is timed the same way with a fixed action (one env, numpy in and out),
 next to the floor of any single-env jitted call on this backend: a trivial jitted function
 with the adapter's inputs and outputs (flat state and action in, flat state and packed row
@@ -36,16 +38,20 @@ def scan_rollout(params: core.EnvParams, n_envs: int, n_steps: int):
         _, states = v_reset(jax.random.split(k_reset, n_envs), params)
 
         def body(carry, key):
-            states, done_count = carry
+            states, done_count, checksum = carry
             k_act, k_step = jax.random.split(key)
             actions = jax.random.uniform(k_act, (n_envs, core.ACTION_SIZE), minval=-1, maxval=1)
-            _, states, _, term, trunc, _ = core.vector_autoreset_step(
+            obs, states, reward, term, trunc, _ = core.vector_autoreset_step(
                 jax.random.split(k_step, n_envs), states, actions, params
             )
-            return (states, done_count + jnp.sum(term | trunc)), None
+            # Consume what a learner consumes: unused outputs would be dead code to XLA,
+            # which then skips the LIDAR and the reward altogether.
+            checksum = checksum + jnp.sum(obs) + jnp.sum(reward)
+            return (states, done_count + jnp.sum(term | trunc), checksum), None
 
-        (states, done), _ = jax.lax.scan(body, (states, 0), jax.random.split(k_run, n_steps))
-        return states.pos, done
+        carry = (states, 0, jnp.zeros(()))
+        (states, done, checksum), _ = jax.lax.scan(body, carry, jax.random.split(k_run, n_steps))
+        return states.pos, done, checksum
 
     return jax.jit(run)
 

@@ -90,7 +90,7 @@ def test_no_nan_for_zero_direction_components():
         o = jnp.broadcast_to(jnp.asarray(o, jnp.float32), d.shape)
         box = geometry.box_interval(o, d, jnp.zeros(3), jnp.ones(3))
         cyl = geometry.cylinder_interval(o, d, jnp.zeros(2), 1.0, 0.0, 1.0)
-        outs = [*box, *cyl, geometry.segment_entry(*box), geometry.ray_distance(*cyl, 50.0)]
+        outs = [*box, *cyl, geometry.segment_entry(*box)]
         outs.append(geometry.sphere_entry(o, o + d, jnp.zeros(3), 1.0))
         assert not any(np.isnan(np.asarray(x)).any() for x in outs)
 
@@ -109,14 +109,6 @@ def test_no_nan_for_zero_direction_components():
 )
 def test_segment_entry(t_in, t_out, expected):
     assert float(geometry.segment_entry(jnp.float32(t_in), jnp.float32(t_out))) == expected
-
-
-@pytest.mark.parametrize(
-    "t_in, t_out, expected",
-    [(3.0, 5.0, 3.0), (-1.0, 2.0, 0.0), (60.0, 70.0, 50.0), (-3.0, -1.0, 50.0), (4.0, 2.0, 50.0)],
-)
-def test_ray_distance(t_in, t_out, expected):
-    assert float(geometry.ray_distance(jnp.float32(t_in), jnp.float32(t_out), 50.0)) == expected
 
 
 @settings(max_examples=150, deadline=None)
@@ -275,8 +267,6 @@ def test_point_cylinder_distance_matches_sampling(p, c, radius, z, h):
 
 
 def test_box_bounds():
-    lo, hi = geometry.box_bounds(
-        jnp.array([[10.0, 20.0]]), jnp.array([[1.0, 2.0, 3.0]]), jnp.array([5.0])
-    )
+    lo, hi = geometry.box_bounds(jnp.array([[10.0, 20.0]]), jnp.array([[1.0, 2.0, 3.0]]), jnp.array([5.0]))
     np.testing.assert_allclose(lo, [[9, 18, 5]])
     np.testing.assert_allclose(hi, [[11, 22, 11]])

@@ -1,13 +1,10 @@
 """Exact line–solid intersection intervals for vertical cylinders and axis-aligned boxes.
 
 Every obstacle of the world is a convex solid, so a line ``p(t) = o + t·d`` meets it on a
-single interval ``[t_in, t_out]`` (empty when ``t_in > t_out``). Both consumers read their
-answer off that interval:
-
-* the LIDAR (:mod:`uavpath.lidar`) casts rays, ``t ≥ 0`` with a unit ``d``: the hit distance is
-  ``max(t_in, 0)`` when the interval is non-empty and ``t_out ≥ 0``;
-* the swept collision test (:mod:`uavpath.env`) checks the segment ``t ∈ [0, 1]`` with
-  ``d = p1 − p0``: it hits when the interval meets ``[0, 1]``.
+single interval ``[t_in, t_out]`` (empty when ``t_in > t_out``). The swept collision test
+(:mod:`uavpath.env`) checks the segment ``t ∈ [0, 1]`` with ``d = p1 − p0``: it hits when the
+interval meets ``[0, 1]``. The LIDAR (:mod:`uavpath.lidar`) uses the same intervals, written
+out so that its 14 rays share most of the work.
 
 All functions broadcast over leading axes (rays × obstacles, environments, ...), take and
 return float32 arrays, and never produce NaN: a zero direction component is handled
@@ -84,9 +81,7 @@ def cylinder_interval(
     Returns:
       ``(t_in, t_out)`` of shape ``(...)``.
     """
-    return cylinder_interval_xyz(
-        _xyz(o), _xyz(d), (center_xy[..., 0], center_xy[..., 1]), radius, z_lo, z_hi
-    )
+    return cylinder_interval_xyz(_xyz(o), _xyz(d), (center_xy[..., 0], center_xy[..., 1]), radius, z_lo, z_hi)
 
 
 def cylinder_interval_xyz(o, d, center_xy, radius, z_lo, z_hi, c=None) -> tuple[Array, Array]:
@@ -113,15 +108,6 @@ def cylinder_interval_xyz(o, d, center_xy, radius, z_lo, z_hi, c=None) -> tuple[
     r_out = jnp.where(vertical, jnp.where(c <= 0, _INF, -_INF), jnp.where(disc >= 0, r_out, -_INF))
     z_in, z_out = _axis_interval(o[2], d[2], z_lo, z_hi)
     return jnp.maximum(r_in, z_in), jnp.minimum(r_out, z_out)
-
-
-def ray_distance(t_in: Array, t_out: Array, max_range: float) -> Array:
-    """Distance along a unit ray to the first surface, or ``max_range`` when nothing is hit.
-
-    A ray starting inside the solid reports 0.
-    """
-    hit = (t_in <= t_out) & (t_out >= 0) & (t_in <= max_range)
-    return jnp.where(hit, jnp.maximum(t_in, 0.0), max_range)
 
 
 def segment_entry(t_in: Array, t_out: Array) -> Array:
@@ -169,9 +155,7 @@ def point_box_distance(p: Array, lo: Array, hi: Array) -> Array:
     return jnp.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
 
 
-def point_cylinder_distance(
-    p: Array, center_xy: Array, radius: Array, z_lo: Array, z_hi: Array
-) -> Array:
+def point_cylinder_distance(p: Array, center_xy: Array, radius: Array, z_lo: Array, z_hi: Array) -> Array:
     """Euclidean distance from ``p`` to a vertical solid cylinder (0 inside)."""
     rx, ry = p[..., 0] - center_xy[..., 0], p[..., 1] - center_xy[..., 1]
     radial = jnp.maximum(jnp.sqrt(rx * rx + ry * ry) - radius, 0.0)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from uavpath import geometry
 
@@ -27,46 +28,24 @@ def directions(yaw: jnp.ndarray) -> jnp.ndarray:
     azimuth = yaw + ANGLES
     horizontal = jnp.stack([jnp.cos(azimuth), jnp.sin(azimuth), jnp.zeros(7)], axis=-1)
     fwd = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
-    vertical = jnp.concatenate(
-        [jnp.cos(ANGLES)[:, None] * fwd[None], jnp.sin(ANGLES)[:, None]], axis=-1
-    )
+    vertical = jnp.concatenate([jnp.cos(ANGLES)[:, None] * fwd[None], jnp.sin(ANGLES)[:, None]], axis=-1)
     return jnp.concatenate([horizontal, vertical])
 
 
-def cast_rays(
-    origin: jnp.ndarray,
-    dirs: jnp.ndarray,
-    cyl_xy: jnp.ndarray,
-    cyl_radius: jnp.ndarray,
-    cyl_height: jnp.ndarray,
-    box_lo: jnp.ndarray,
-    box_hi: jnp.ndarray,
-    max_range: float,
-    sees_ground: bool = True,
-) -> jnp.ndarray:
-    """Distance along each unit ray in ``dirs`` (R, 3) from ``origin`` (3,) to the first hit.
-
-    Cylinders stand on the ground (``z ∈ [0, height]``); boxes are ``[box_lo, box_hi]``; the
-    ground plane ``z = 0`` counts as a surface when ``sees_ground``. Returns (R,) distances,
-    ``max_range`` where nothing is within range.
-    """
-    o = origin[None, None, :]
-    d = dirs[:, None, :]
-    c_in, c_out = geometry.cylinder_interval(o, d, cyl_xy[None], cyl_radius[None], 0.0, cyl_height[None])
-    b_in, b_out = geometry.box_interval(o, d, box_lo[None], box_hi[None])
-    # Separate minima (no concatenation) keep each obstacle kind in one fused loop.
-    dist = jnp.minimum(
-        jnp.min(geometry.ray_distance(c_in, c_out, max_range), axis=1, initial=max_range),
-        jnp.min(geometry.ray_distance(b_in, b_out, max_range), axis=1, initial=max_range),
-    )
-    if sees_ground:
-        down = dirs[:, 2] < 0
-        t_ground = jnp.where(down, origin[2] / jnp.where(down, -dirs[:, 2], 1.0), max_range)
-        dist = jnp.minimum(dist, jnp.clip(t_ground, 0.0, max_range))
-    return dist
-
-
+# Per-ray constants, exact (cos 90° is 0, not 6e-17). The horizontal fan rotates the heading
+# by θ; the vertical-plane rays other than the shared forward one have elevation φ.
+_S3 = np.sqrt(3.0) / 2
+_COS_H = np.array([0.0, 0.5, _S3, 1.0, _S3, 0.5, 0.0], np.float32)  # cos θ, θ = −90° … 90°
+_SIN_H = np.array([-1.0, -_S3, -0.5, 0.0, 0.5, _S3, 1.0], np.float32)
+_FORWARD = 3  # θ = 0: the horizontal forward ray d_4 (= d_11)
 _V_UNIQUE = (0, 1, 2, 4, 5, 6)  # vertical-plane rays other than the shared forward one
+# 1/cos φ and 1/sin φ of those rays. A straight-down or straight-up ray (cos φ = 0) stretches
+# the forward line's interval by "infinity": 1e30 keeps every product finite (|interval| is
+# at most ~1e4 m), maps t < 0, 0 and t > 0 to −huge, 0 and +huge, and so turns "the UAV is
+# above the footprint" into an unbounded interval and "beside it" into an empty or far one.
+_SEC_V = np.array([1e30, 2.0, 1 / _S3, 1 / _S3, 2.0, 1e30], np.float32)
+_CSC_V = (1 / _SIN_H[list(_V_UNIQUE)]).astype(np.float32)
+_TINY = 1e-30  # stands in for an exactly zero direction component, with the same effect
 
 
 def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched):
@@ -75,57 +54,90 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     ``box_base (Nb, *B)``, ``cyl_radius, cyl_height (Nc, *B)``, ``box_half (Nb, 3, *B)``,
     ``max_range (*B)`` → ``(h (7, *B), v (6, *B))`` (ground not included).
 
-    Component-wise (no length-3 axes), split into the 7 horizontal rays, whose zero vertical
-    component skips the z slab, and the 6 other vertical-plane rays, with a running minimum
-    over obstacles. For a batch the obstacles are a ``lax.scan`` (its body is one fused loop
-    over rays × environments; broadcasting over an obstacle axis instead made XLA:CPU
-    recompute the ray directions' cos/sin per ray–obstacle pair, and unrolled straight-line
-    code got fused into, and recomputed by, every consumer); for one environment the
-    obstacles are an axis (rays × obstacles, then a min: few fusions, little dispatch).
-    The values are exactly those of :func:`cast_rays` on :func:`directions`.
+    Exact analytic casting, organised so that most work is shared between rays:
+
+    * every horizontal ray ``u = cos θ·fwd + sin θ·left`` meets a cylinder where
+      ``t² + 2t(rel·u) + |rel|² − r² = 0``, and ``rel·u = cos θ (rel·fwd) + sin θ (rel·left)``:
+      two projections per obstacle serve all seven rays; a box's slabs use reciprocals of
+      the ray components computed once per environment, not a division per ray–obstacle pair;
+    * every other vertical-plane ray ``(cos φ·fwd, sin φ)`` moves horizontally along the
+      forward line at rate ``cos φ``, so its interval inside the footprint is the forward
+      horizontal ray's interval divided by ``cos φ``, intersected with the obstacle's z slab.
+
+    For a batch the obstacles are a ``lax.scan`` whose body is one fused loop over rays ×
+    environments (broadcasting over an obstacle axis instead made XLA:CPU recompute
+    per-environment values for every ray–obstacle pair); for one environment they are an
+    axis (rays × obstacles, then a min: few fusions, little dispatch).
     """
     nb = yaw.ndim
     nc = cyl_radius.shape[0]
-    one = (1,) * nb
-    o = tuple(pos[i][None] for i in range(3))
-    azimuth = yaw[None] + ANGLES.reshape((7,) + one)
-    c_yaw, s_yaw = jnp.cos(yaw)[None], jnp.sin(yaw)[None]
-    va = ANGLES[jnp.array(_V_UNIQUE)].reshape((6,) + one)
-    dirs = (
-        (jnp.cos(azimuth), jnp.sin(azimuth), None),
-        (jnp.cos(va) * c_yaw, jnp.cos(va) * s_yaw, jnp.broadcast_to(jnp.sin(va), (6,) + one)),
-    )
-    rng = max_range[None]
+    const = lambda v: jnp.asarray(v).reshape(v.shape + (1,) * nb)  # noqa: E731
+    cos_h, sin_h, sec_v, csc_v = map(const, (_COS_H, _SIN_H, _SEC_V, _CSC_V))
+    ox, oy, oz = pos[0], pos[1], pos[2]
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    ux, uy = cos_h * c - sin_h * s, cos_h * s + sin_h * c  # (7, *B) horizontal ray directions
+    inv_ux = 1.0 / jnp.where(ux == 0, _TINY, ux)
+    inv_uy = 1.0 / jnp.where(uy == 0, _TINY, uy)
 
-    # One environment: the obstacles become an axis. A batch: a scan over obstacles.
-    ex = (lambda v: v[:, None]) if not batched else (lambda v: v)  # noqa: E731
-    o_, dirs_ = tuple(ex(v) for v in o), tuple(tuple(None if v is None else ex(v) for v in d) for d in dirs)
-    rng_ = ex(rng)
+    # One environment: the obstacles become a trailing axis of every pair. A batch: a scan.
+    ray = (lambda v: v[:, None]) if not batched else (lambda v: v)  # noqa: E731
+    cos_h, sin_h, sec_v, csc_v, inv_ux, inv_uy = map(ray, (cos_h, sin_h, sec_v, csc_v, inv_ux, inv_uy))
     if batched:
         fold = jnp.minimum
     else:
         fold = lambda b, t: jnp.minimum(b, jnp.min(t, axis=1, initial=jnp.inf))  # noqa: E731
 
+    def nearest(valid, t_in):
+        """Distance to a hit (the ray may start inside: 0), inf for none."""
+        return jnp.where(valid, jnp.maximum(t_in, 0.0), jnp.inf)
+
+    def vertical_fan(f_in, f_out, f_hit, z_lo, z_hi):
+        """The six other vertical-plane rays from the forward line's footprint interval."""
+        t1, t2 = (z_lo - oz) * csc_v, (z_hi - oz) * csc_v
+        t_in = jnp.maximum(f_in * sec_v, jnp.minimum(t1, t2))
+        t_out = jnp.minimum(f_out * sec_v, jnp.maximum(t1, t2))
+        return nearest(f_hit & (t_in <= t_out) & (t_out >= 0), t_in)
+
     def cyl(best, ob):
-        cx, cy, r, h = (v[None] for v in ob)
-        out = []
-        for b, d in zip(best, dirs_, strict=True):
-            t_in, t_out = geometry.cylinder_interval_xyz(o_, d, (cx, cy), r, 0.0, h)
-            out.append(fold(b, geometry.ray_distance(t_in, t_out, rng_)))
-        return tuple(out), None
+        cx, cy, r, h = ob
+        rx, ry = ox - cx, oy - cy
+        along, across = rx * c + ry * s, ry * c - rx * s  # rel · fwd, rel · left
+        cc = rx * rx + ry * ry - r * r
+        # Horizontal rays (|u| = 1): the level z = oz must cross the cylinder, 0 <= oz <= h.
+        half_b = cos_h * along + sin_h * across
+        disc = half_b * half_b - cc
+        root = jnp.sqrt(jnp.maximum(disc, 0.0))
+        level = (oz >= 0.0) & (oz <= h)
+        dh = nearest((disc >= 0) & (root - half_b >= 0) & level, -half_b - root)
+        # The forward line's radial interval, for the vertical-plane rays.
+        disc_f = along * along - cc
+        root_f = jnp.sqrt(jnp.maximum(disc_f, 0.0))
+        dv = vertical_fan(-along - root_f, -along + root_f, disc_f >= 0, 0.0, h)
+        return (fold(best[0], dh), fold(best[1], dv)), None
 
     def box(best, ob):
         bx, by, base, hx, hy, hz = ob
-        lo = (bx - hx, by - hy, base)
-        hi = (bx + hx, by + hy, base + 2 * hz)
-        lo, hi = [v[None] for v in lo], [v[None] for v in hi]
-        out = []
-        for b, d in zip(best, dirs_, strict=True):
-            t_in, t_out = geometry.box_interval_xyz(o_, d, lo, hi)
-            out.append(fold(b, geometry.ray_distance(t_in, t_out, rng_)))
-        return tuple(out), None
+        x_lo, x_hi, y_lo, y_hi = bx - hx - ox, bx + hx - ox, by - hy - oy, by + hy - oy
+        top = base + 2 * hz
+        tx1, tx2, ty1, ty2 = x_lo * inv_ux, x_hi * inv_ux, y_lo * inv_uy, y_hi * inv_uy
+        t_in = jnp.maximum(jnp.minimum(tx1, tx2), jnp.minimum(ty1, ty2))
+        t_out = jnp.minimum(jnp.maximum(tx1, tx2), jnp.maximum(ty1, ty2))
+        level = (oz >= base) & (oz <= top)
+        dh = nearest((t_in <= t_out) & (t_out >= 0) & level, t_in)
+        dv = vertical_fan(t_in[_FORWARD], t_out[_FORWARD], True, base, top)
+        return (fold(best[0], dh), fold(best[1], dv)), None
 
-    best = tuple(jnp.broadcast_to(rng, d[0].shape) for d in dirs)  # nothing within range
+    b = jnp.broadcast_shapes(
+        pos.shape[1:],
+        yaw.shape,
+        xy.shape[2:],
+        box_base.shape[1:],
+        cyl_radius.shape[1:],
+        cyl_height.shape[1:],
+        box_half.shape[2:],
+        max_range.shape,
+    )
+    best = (jnp.full((7,) + b, jnp.inf), jnp.full((6,) + b, jnp.inf))
     cyl_args = (xy[:nc, 0], xy[:nc, 1], cyl_radius, cyl_height)
     box_args = (xy[nc:, 0], xy[nc:, 1], box_base, box_half[:, 0], box_half[:, 1], box_half[:, 2])
     if batched:
@@ -134,18 +146,18 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     else:
         best, _ = cyl(best, cyl_args)
         best, _ = box(best, box_args)
-    return best
+    rng = max_range[None]
+    return jnp.minimum(best[0], rng), jnp.minimum(best[1], rng)
 
 
 def _cast_full(
     pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, sees_ground, batched=False
 ):
     dh, dv = _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched)
-    if sees_ground:
-        dz = jnp.broadcast_to(jnp.sin(ANGLES[jnp.array(_V_UNIQUE)]).reshape((6,) + (1,) * yaw.ndim), dv.shape)
-        down = dz < 0
-        t_ground = jnp.where(down, pos[2][None] / jnp.where(down, -dz, 1.0), max_range[None])
-        dv = jnp.minimum(dv, jnp.clip(t_ground, 0.0, max_range[None]))
+    if sees_ground:  # the ground z <= 0, below the three downward rays
+        csc_down = jnp.asarray(_CSC_V[:3]).reshape((3,) + (1,) * yaw.ndim)
+        t_ground = jnp.maximum(-pos[2][None] * csc_down, 0.0)
+        dv = jnp.concatenate([jnp.minimum(dv[:3], t_ground), dv[3:]])
     return jnp.concatenate([dh, dv[:3], dh[3:4], dv[3:]])
 
 
@@ -157,6 +169,12 @@ _cast_batched = {
 def cast(state: EnvState, params: EnvParams) -> jnp.ndarray:
     """The 14 LIDAR distances (metres) of the UAV in ``state``; d_4 and d_11 are one ray."""
     return _cast_batched[bool(params.lidar_sees_ground)](
-        state.pos, state.yaw, state.obstacle_xy, state.box_base, params.cyl_radius,
-        params.cyl_height, params.box_half, jnp.asarray(params.lidar_range, jnp.float32),
+        state.pos,
+        state.yaw,
+        state.obstacle_xy,
+        state.box_base,
+        params.cyl_radius,
+        params.cyl_height,
+        params.box_half,
+        jnp.asarray(params.lidar_range, jnp.float32),
     )
