@@ -201,10 +201,10 @@ def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     k_xy, k_z = jax.random.split(key)
 
     # Everything that does not depend on the obstacles already placed is computed up front,
-    # for all obstacles at once (the same draws as one key per obstacle inside the loop);
-    # the sequential loop is left with the pairwise gaps only, since a reset is latency-bound.
-    keys = jax.random.split(k_xy, n) if n else jnp.zeros((0, 2), jnp.uint32)
-    u = jax.vmap(lambda k: jax.random.uniform(k, (_CANDIDATES, 2)))(keys)  # (N, K, 2)
+    # for all obstacles at once; the sequential loop is left with the pairwise gaps only,
+    # since a reset is latency-bound. The draws are most of a reset's cost: one flat draw
+    # runs 3x faster under vmap on CPU than a draw shaped (N, K, 2) or one key per obstacle.
+    u = jax.random.uniform(k_xy, (n * _CANDIDATES * 2,)).reshape(n, _CANDIDATES, 2)
     lo, hi = extent, params.world[:2] - extent  # (N, 2)
     cands = lo[:, None] + u * (hi - lo)[:, None]  # (N, K, 2)
     gap_zone = geometry.footprint_gap(
@@ -212,26 +212,23 @@ def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     )  # (N, K, 2)
     zone_free = jnp.all(gap_zone >= params.region_margin, axis=-1)  # (N, K)
 
-    def place(placed, inputs):
-        i, cand, zfree = inputs
+    # Obstacle i checks only the i placed before it (static slices: an unrolled loop).
+    xy = jnp.zeros((0, 2), jnp.float32)
+    oks = [jnp.ones((), bool)]
+    for i in range(n):
         gap_obs = geometry.footprint_gap(
-            cand[:, None], half[i], radius[i], placed[None], half[None], radius[None]
-        )  # (K, N); unplaced obstacles sit at _PARK and never conflict
-        free = jnp.all(gap_obs >= params.obstacle_gap, axis=1) & zfree
+            cands[i, :, None], half[i], radius[i], xy[None], half[None, :i], radius[None, :i]
+        )  # (K, i)
+        free = jnp.all(gap_obs >= params.obstacle_gap, axis=1) & zone_free[i]
         first = jnp.argmax(free)
-        ok = free[first]
-        xy = jnp.where(ok, cand[first], _PARK)
-        return placed.at[i].set(xy), ok
-
-    xy = jnp.full((n, 2), _PARK, dtype=jnp.float32)
-    oks = jnp.ones((1,), bool)
-    if n:
-        xy, oks = jax.lax.scan(place, xy, (jnp.arange(n), cands, zone_free), unroll=True)
+        oks.append(free[first])
+        # An obstacle without a free candidate is parked far outside, where it conflicts with none.
+        xy = jnp.concatenate([xy, jnp.where(free[first], cands[i, first], _PARK)[None]])
     box_h = 2 * params.box_half[:, 2]
     base_lo = jnp.broadcast_to(params.band[0], box_h.shape)
     base_hi = params.world[2] - box_h
     box_base = base_lo + jax.random.uniform(k_z, box_h.shape) * (base_hi - base_lo)
-    return xy, box_base, jnp.all(oks)
+    return xy, box_base, jnp.all(jnp.stack(oks))
 
 
 def check_placeable(params: EnvParams, trials: int = 256, seed: int = 0) -> float:
@@ -246,20 +243,24 @@ def check_placeable(params: EnvParams, trials: int = 256, seed: int = 0) -> floa
 # ---------------------------------------------------------------------------------------
 def reset(key: Array, params: EnvParams) -> tuple[Array, EnvState]:
     """Sample a layout, start, goal and heading; return ``(obs (36,), state)``."""
-    k_layout, k_start, k_goal, k_yaw = jax.random.split(key, 4)
+    k_layout, k_uav = jax.random.split(key)
     if params.layout_seed is not None:
         k_layout = jax.random.PRNGKey(params.layout_seed)
     k_place, k_move = jax.random.split(k_layout)
     xy, box_base, ok = sample_layout(k_place, params)
     # Exactly n_moving obstacles, chosen uniformly, move along the scenario's axis.
-    order = jax.random.permutation(k_move, params.n_obstacles)
-    moving = jnp.zeros(params.n_obstacles, bool).at[order[: params.n_moving]].set(True)
+    if 0 < params.n_moving < params.n_obstacles:
+        order = jax.random.permutation(k_move, params.n_obstacles)
+        moving = jnp.zeros(params.n_obstacles, bool).at[order[: params.n_moving]].set(True)
+    else:  # none or all: no draw needed
+        moving = jnp.full(params.n_obstacles, params.n_moving > 0)
     moving = moving & (xy[:, 0] > _PARK / 2)  # a parked obstacle stays parked
     speed = jnp.where(moving, params.obstacle_speed * params.move_sign, 0.0)
     vel = jnp.zeros((params.n_obstacles, 2)).at[:, params.move_axis].set(speed)
-    pos = params.start_lo + jax.random.uniform(k_start, (3,)) * (params.start_hi - params.start_lo)
-    goal = params.goal_lo + jax.random.uniform(k_goal, (3,)) * (params.goal_hi - params.goal_lo)
-    yaw = jax.random.uniform(k_yaw, (), minval=-jnp.pi, maxval=jnp.pi)
+    u = jax.random.uniform(k_uav, (7,))  # start (3), goal (3), heading: one draw
+    pos = params.start_lo + u[:3] * (params.start_hi - params.start_lo)
+    goal = params.goal_lo + u[3:6] * (params.goal_hi - params.goal_lo)
+    yaw = jnp.pi * (2 * u[6] - 1)
     state = EnvState(
         pos=pos,
         vel=jnp.zeros(3),
@@ -365,49 +366,96 @@ def obstacle_track(xy: Array, vel: Array, times: Array, params: EnvParams):
     return xy_t, vel_t, w, length
 
 
-def _lift(xy: Array) -> Array:
-    """Horizontal centres (..., N, 2) as 3-D points on the ground (..., N, 3)."""
-    return jnp.concatenate([xy, jnp.zeros(xy.shape[:-1] + (1,))], axis=-1)
+def _entry_kernel(
+    o, d, center, scale, offset, box_base, cyl_radius, cyl_height, box_half, uav_radius, batched=False
+):
+    """:func:`_first_entry` written to broadcast over trailing batch axes (see
+    :func:`uavpath.geometry.batch_last`). Shapes, with ``M`` either 1 (shared by every
+    obstacle) or ``N``: ``o, d (K, M, 3, *B)``, ``center (K', N, 2, *B)``, ``scale, offset
+    (K, M, *B)``, ``box_base (Nb, *B)``, ``cyl_radius, cyl_height (Nc, *B)``, ``box_half
+    (Nb, 3, *B)``, ``uav_radius (*B)`` → ``(K, *B)``.
 
-
-def _segment_hits_kernel(q0, q1, box_base, cyl_radius, cyl_height, box_half, uav_radius, batched=False):
-    """:func:`_segment_hits` written to broadcast over trailing batch axes (see
-    :func:`uavpath.geometry.batch_last`): ``q0, q1 (K, N, 3, *B)``, ``box_base (Nb, *B)``,
-    ``cyl_radius, cyl_height (Nc, *B)``, ``box_half (Nb, 3, *B)``, ``uav_radius (*B)`` →
-    ``(K, N, *B)``. Component-wise: no length-3 axis is reduced over."""
-    del batched  # the same code either way (a scan over obstacles measured slower here)
-    nc = cyl_radius.shape[0]
-    r = uav_radius[None, None]
-    comp = lambda q, sl: tuple(q[:, sl, i] for i in range(3))  # noqa: E731
-    cyl, box = slice(0, nc), slice(nc, None)
-    o_c, o_b = comp(q0, cyl), comp(q0, box)
-    d_c = tuple(b - a for a, b in zip(o_c, comp(q1, cyl), strict=True))
-    d_b = tuple(b - a for a, b in zip(o_b, comp(q1, box), strict=True))
-    zero = jnp.zeros((), q0.dtype)
-    c_in, c_out = geometry.cylinder_interval_xyz(
-        o_c, d_c, (zero, zero), cyl_radius[None] + r, -r, cyl_height[None] + r
-    )
-    half = tuple(box_half[None, :, i] for i in range(3))
-    base = box_base[None]
-    lo = (-half[0] - r, -half[1] - r, base - r)
-    hi = (half[0] + r, half[1] + r, base + 2 * half[2] + r)
-    b_in, b_out = geometry.box_interval_xyz(o_b, d_b, lo, hi)
-    return jnp.concatenate(
-        [geometry.segment_entry(c_in, c_out), geometry.segment_entry(b_in, b_out)], axis=1
-    )
-
-
-_segment_hits_batched = geometry.batch_last(_segment_hits_kernel)
-
-
-def _segment_hits(q0: Array, q1: Array, box_base: Array, params: EnvParams) -> Array:
-    """Entry fractions (K, N) of relative segments ``q0 → q1`` into obstacles centred at 0.
-
-    ``q`` (K, N, 3) are UAV positions relative to each obstacle's horizontal centre,
-    cylinders first; obstacles are inflated by the UAV radius.
+    The slab method and the disc quadratic of :mod:`uavpath.geometry`, with the reciprocals
+    of the direction computed once per segment, not a division per segment–obstacle pair.
+    Where every obstacle shares the segments, a batch
+    scans over obstacles with a running minimum; otherwise the obstacles are an axis, then
+    a min.
     """
-    return _segment_hits_batched(
-        q0, q1, box_base, params.cyl_radius, params.cyl_height, params.box_half,
+    nc = cyl_radius.shape[0]
+    r = uav_radius[None]
+
+    def derive(ox, oy, oz, dx, dy, dz, scale, offset):
+        """Everything about a segment that does not depend on the obstacle."""
+        inv = geometry.reciprocal
+        return ox, oy, oz, dx, dy, inv(dx), inv(dy), inv(dz), *geometry.disc_terms(dx, dy), scale, offset
+
+    shared = o.shape[1] == 1  # one segment per substep for every obstacle (none moves)
+    per_pair = derive(*(o[:, :, i] for i in range(3)), *(d[:, :, i] for i in range(3)), scale, offset)
+    cx, cy = center[:, :, 0], center[:, :, 1]
+
+    def entry(t_in, t_out, scale, offset):
+        u = geometry.segment_entry(t_in, t_out)
+        return jnp.where(u < jnp.inf, offset + scale * u, jnp.inf)  # not inf · 0 = NaN
+
+    def cyl(ox, oy, oz, dx, dy, inv_dx, inv_dy, inv_dz, a, inv_a, level, scale, offset, cx, cy, rad, h):
+        del inv_dx, inv_dy
+        r_in, r_out = geometry.disc_interval(ox - cx, oy - cy, dx, dy, rad + r, (a, inv_a, level))
+        z_in, z_out = geometry.slab(oz, inv_dz, -r, h + r)
+        return entry(jnp.maximum(r_in, z_in), jnp.minimum(r_out, z_out), scale, offset)
+
+    def box(
+        ox, oy, oz, dx, dy, inv_dx, inv_dy, inv_dz, a, inv_a, level, scale, offset, cx, cy, base, hx, hy, hz
+    ):
+        del dx, dy, a, inv_a, level
+        x_in, x_out = geometry.slab(ox, inv_dx, cx - hx - r, cx + hx + r)
+        y_in, y_out = geometry.slab(oy, inv_dy, cy - hy - r, cy + hy + r)
+        z_in, z_out = geometry.slab(oz, inv_dz, base - r, base + 2 * hz + r)
+        t_in = jnp.maximum(jnp.maximum(x_in, y_in), z_in)
+        t_out = jnp.minimum(jnp.minimum(x_out, y_out), z_out)
+        return entry(t_in, t_out, scale, offset)
+
+    cyl_obs = (cx[:, :nc], cy[:, :nc], cyl_radius[None], cyl_height[None])
+    box_obs = (cx[:, nc:], cy[:, nc:], box_base[None], *(box_half[None, :, i] for i in range(3)))
+    k_shape = jnp.broadcast_shapes(*(v.shape[:1] + v.shape[2:] for v in per_pair + (cx,)))
+    best = jnp.full(k_shape, jnp.inf)
+    for fn, obs, lo, n in ((cyl, cyl_obs, 0, nc), (box, box_obs, nc, box_base.shape[0])):
+        if n == 0:
+            continue
+        if batched and shared:
+            # A scan over obstacles: the segments are derived once, outside the loop, whose
+            # body is one fused loop over substeps × environments.
+            def body(acc, x, fn=fn):
+                return jnp.minimum(acc, fn(*(v[:, 0] for v in per_pair), *x)), None
+
+            best, _ = jax.lax.scan(body, best, tuple(jnp.moveaxis(v, 1, 0) for v in obs))
+        else:  # obstacles as axis 1 of every pair (measured faster with a segment per pair)
+            pair = per_pair if shared else [v[:, lo : lo + n] for v in per_pair]
+            best = jnp.minimum(best, jnp.min(fn(*pair, *obs), axis=1))
+    return best
+
+
+_entry_batched = geometry.batch_last(_entry_kernel)
+
+
+def _first_entry(o, d, center, scale, offset, box_base, params: EnvParams) -> Array:
+    """Earliest entry (K,) of K straight relative segments into any obstacle.
+
+    Segment k starts at ``o[k]`` and moves by ``d[k]`` relative to the obstacles, whose
+    horizontal centres are ``center[k]`` (all obstacles are inflated by the UAV radius);
+    an entry at fraction ``u`` of segment k counts as ``offset[k] + scale[k] · u``.
+    ``o, d (K, M, 3)`` and ``scale, offset (K, M)`` have ``M = 1`` when every obstacle
+    shares them, ``M = N`` otherwise; ``center (K or 1, N, 2)``. ``inf`` where none is hit.
+    """
+    return _entry_batched(
+        o,
+        d,
+        center,
+        scale,
+        offset,
+        box_base,
+        params.cyl_radius,
+        params.cyl_height,
+        params.box_half,
         jnp.asarray(params.uav_radius, jnp.float32),
     )
 
@@ -422,11 +470,19 @@ def _collision_times(p: Array, state: EnvState, times: Array, params: EnvParams)
       ``(t (K,), xy (N, 2), vel (N, 2))``: entry fractions (inf for none) and the obstacles'
       positions and velocities at the end of the control period.
     """
-    if params.n_moving == 0:
-        xy = state.obstacle_xy
-        q = p[:, None, :] - _lift(xy)[None]  # (K + 1, N, 3)
-        t = _segment_hits(q[:-1], q[1:], state.box_base, params)
-        return jnp.min(t, axis=-1, initial=jnp.inf), xy, state.obstacle_vel
+    n_sub = params.substeps
+    if params.n_moving == 0:  # one segment per substep, shared by every obstacle
+        one = jnp.ones((n_sub, 1))
+        t = _first_entry(
+            p[:-1, None],
+            (p[1:] - p[:-1])[:, None],
+            state.obstacle_xy[None],
+            one,
+            0 * one,
+            state.box_base,
+            params,
+        )
+        return t, state.obstacle_xy, state.obstacle_vel
     xy_t, vel_t, w, length = obstacle_track(state.obstacle_xy, state.obstacle_vel, times, params)
     # A bounce inside substep k splits the relative motion into two straight pieces at s.
     n0, n1 = jnp.floor(w[:-1] / length), jnp.floor(w[1:] / length)
@@ -439,18 +495,19 @@ def _collision_times(p: Array, state: EnvState, times: Array, params: EnvParams)
     forward = state.obstacle_vel[:, ax] >= 0
     wall = jnp.where(forward, wall, params.world[ax] - wall)
     xy_b = xy_t[1:].at[..., ax].set(jnp.where(bounced, wall, xy_t[1:, :, ax]))
-    p_s = p[:-1, None] + s[..., None] * (p[1:] - p[:-1])[:, None]  # (K, N, 3)
-    q0 = p[:-1, None] - _lift(xy_t[:-1])
-    q_s = p_s - _lift(xy_b)
-    q1 = p[1:, None] - _lift(xy_t[1:])
-    u1 = _segment_hits(q0, q_s, state.box_base, params)
-    u2 = _segment_hits(q_s, q1, state.box_base, params)
-    # Map piece fractions back to the substep; `where`, since inf · 0 would give NaN.
+    lift = lambda xy: jnp.concatenate([xy, jnp.zeros(xy.shape[:-1] + (1,))], axis=-1)  # noqa: E731
+    p0, p1 = p[:-1, None], p[1:, None]
+    p_s = p0 + s[..., None] * (p1 - p0)  # (K, N, 3) UAV at the bounce
+    # Relative displacement of each piece: the UAV's minus the obstacle's.
+    d1 = (p_s - p0) - lift(xy_b - xy_t[:-1])
+    d2 = (p1 - p_s) - lift(xy_t[1:] - xy_b)
+    # Each piece starts where its obstacle centre is `center`; the UAV start is shared.
+    o1 = jnp.broadcast_to(p0, d1.shape)
     t = jnp.minimum(
-        jnp.where(jnp.isfinite(u1), u1 * s, jnp.inf),
-        jnp.where(jnp.isfinite(u2), s + u2 * (1 - s), jnp.inf),
+        _first_entry(o1, d1, xy_t[:-1], s, 0 * s, state.box_base, params),
+        _first_entry(p_s, d2, xy_b, 1 - s, s, state.box_base, params),
     )
-    return jnp.min(t, axis=-1, initial=jnp.inf), xy_t[-1], vel_t[-1]
+    return t, xy_t[-1], vel_t[-1]
 
 
 def _exit_times(p0: Array, p1: Array, params: EnvParams) -> Array:
@@ -473,8 +530,12 @@ def _integrate(state: EnvState, a: Array, params: EnvParams) -> tuple[Array, Arr
     fwd, right = heading(yaws)  # (2, K) each
     thrust = params.force_scale * a[:3]  # (forward, right, up)
     force = jnp.stack(
-        [thrust[0] * fwd[0] + thrust[1] * right[0], thrust[0] * fwd[1] + thrust[1] * right[1],
-         jnp.broadcast_to(thrust[2], yaws.shape)], axis=-1
+        [
+            thrust[0] * fwd[0] + thrust[1] * right[0],
+            thrust[0] * fwd[1] + thrust[1] * right[1],
+            jnp.broadcast_to(thrust[2], yaws.shape),
+        ],
+        axis=-1,
     )  # (K, 3)
     v = state.vel
     vels = []
@@ -606,9 +667,7 @@ def clearance(state: EnvState, params: EnvParams) -> Array:
     """Distance from the UAV centre to the nearest obstacle surface (inf without obstacles)."""
     nc = params.n_cylinders
     xy = state.obstacle_xy
-    d_cyl = geometry.point_cylinder_distance(
-        state.pos, xy[:nc], params.cyl_radius, 0.0, params.cyl_height
-    )
+    d_cyl = geometry.point_cylinder_distance(state.pos, xy[:nc], params.cyl_radius, 0.0, params.cyl_height)
     lo, hi = geometry.box_bounds(xy[nc:], params.box_half, state.box_base)
     d_box = geometry.point_box_distance(state.pos, lo, hi)
     return jnp.min(jnp.concatenate([d_cyl, d_box, jnp.full((1,), jnp.inf)]))
@@ -648,9 +707,9 @@ def vector_autoreset_step(
     chunk = min(n, reset_chunk or max(16, n // 32))
     # step ignores its key, so the per-env split (k_step, k_reset) of autoreset_step is done
     # only for the environments that reset (the same keys; a split costs a threefry call).
-    obs, next_states, reward, terminated, truncated, info = jax.vmap(
-        step, in_axes=(0, 0, 0, None)
-    )(keys, states, actions, params)
+    obs, next_states, reward, terminated, truncated, info = jax.vmap(step, in_axes=(0, 0, 0, None))(
+        keys, states, actions, params
+    )
     info = dict(info, final_obs=obs)
 
     def pending(carry):

@@ -8,7 +8,9 @@ out so that its 14 rays share most of the work.
 
 All functions broadcast over leading axes (rays × obstacles, environments, ...), take and
 return float32 arrays, and never produce NaN: a zero direction component is handled
-explicitly rather than through ``1/0``.
+through :func:`reciprocal` rather than ``1/0``. The pieces (:func:`slab`,
+:func:`disc_interval`) take what depends on the direction alone precomputed, so a batch of
+segments tested against many obstacles pays for it once per segment.
 """
 
 from __future__ import annotations
@@ -19,37 +21,51 @@ import jax.numpy as jnp
 Array = jnp.ndarray
 
 _INF = jnp.inf
+_PARALLEL = 1e30  # reciprocal of a zero direction component: finite, and flags the line
 
 
-def _axis_interval(o: Array, d: Array | None, lo: Array, hi: Array) -> tuple[Array, Array]:
-    """Interval of ``t`` with ``lo <= o + t·d <= hi`` along one axis (elementwise).
+def reciprocal(d: Array) -> Array:
+    """``1 / d`` elementwise for :func:`slab`, shareable by every solid a line is tested
+    against; an exactly zero component (either sign) gives ``1e30``."""
+    return 1.0 / jnp.where(d == 0, 1.0 / _PARALLEL, d)
 
-    ``d=None`` stands for a direction component known to be exactly zero (a horizontal
-    LIDAR ray): the same answer as ``d=0``, without the divisions.
-    """
+
+def slab(o: Array, inv_d: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
+    """Interval of ``t`` with ``lo <= o + t·d <= hi`` along one axis, from ``inv_d =
+    reciprocal(d)`` (elementwise, broadcasting). A line parallel to the slab is inside it
+    for all ``t`` or for none (its faces are closed)."""
+    t1, t2 = (lo - o) * inv_d, (hi - o) * inv_d
+    parallel = jnp.abs(inv_d) >= _PARALLEL
     inside = (o >= lo) & (o <= hi)
-    if d is None:
-        return jnp.where(inside, -_INF, _INF), jnp.where(inside, _INF, -_INF)
-    parallel = d == 0
-    safe_d = jnp.where(parallel, 1.0, d)
-    t1 = (lo - o) / safe_d
-    t2 = (hi - o) / safe_d
     t_in = jnp.where(parallel, jnp.where(inside, -_INF, _INF), jnp.minimum(t1, t2))
     t_out = jnp.where(parallel, jnp.where(inside, _INF, -_INF), jnp.maximum(t1, t2))
     return t_in, t_out
 
 
-def _xyz(v: Array) -> tuple[Array, Array, Array]:
-    return v[..., 0], v[..., 1], v[..., 2]
+def disc_terms(dx: Array, dy: Array) -> tuple[Array, Array, Array]:
+    """What :func:`disc_interval` needs of a direction, shareable by many discs:
+    ``(a = dx² + dy², 1/a (1 where a = 0), a == 0)``."""
+    a = dx * dx + dy * dy
+    level = a == 0
+    return a, 1.0 / jnp.where(level, 1.0, a), level
 
 
-def box_interval_xyz(o, d, lo, hi) -> tuple[Array, Array]:
-    """:func:`box_interval` on components: ``o, d, lo, hi`` are ``(x, y, z)`` tuples of
-    broadcastable arrays (``d[i]`` may be ``None`` for an exactly zero component)."""
-    intervals = [_axis_interval(o[i], d[i], lo[i], hi[i]) for i in range(3)]
-    t_in = jnp.maximum(jnp.maximum(intervals[0][0], intervals[1][0]), intervals[2][0])
-    t_out = jnp.minimum(jnp.minimum(intervals[0][1], intervals[1][1]), intervals[2][1])
-    return t_in, t_out
+def disc_interval(rx, ry, dx, dy, radius, terms) -> tuple[Array, Array]:
+    """Interval of ``t`` with ``|r + t·d|_xy <= radius``, for the offset ``r = o − centre``.
+
+    The condition is a quadratic in ``t``; a direction with no horizontal component is
+    inside for all ``t`` or for none. ``terms = disc_terms(dx, dy)``. Empty as ``(inf, −inf)``.
+    """
+    a, inv_a, vertical = terms
+    half_b = rx * dx + ry * dy
+    c = rx * rx + ry * ry - radius * radius
+    disc = half_b * half_b - a * c
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    inside = c <= 0
+    t_in = jnp.where(vertical, jnp.where(inside, -_INF, _INF), (-half_b - root) * inv_a)
+    t_out = jnp.where(vertical, jnp.where(inside, _INF, -_INF), (-half_b + root) * inv_a)
+    miss = ~vertical & (disc < 0)
+    return jnp.where(miss, _INF, t_in), jnp.where(miss, -_INF, t_out)
 
 
 def box_interval(o: Array, d: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
@@ -62,7 +78,11 @@ def box_interval(o: Array, d: Array, lo: Array, hi: Array) -> tuple[Array, Array
     Returns:
       ``(t_in, t_out)``, each of shape ``(...)``; empty when ``t_in > t_out``.
     """
-    return box_interval_xyz(_xyz(o), _xyz(d), _xyz(lo), _xyz(hi))
+    t = [slab(o[..., i], reciprocal(d[..., i]), lo[..., i], hi[..., i]) for i in range(3)]
+    return (
+        jnp.maximum(jnp.maximum(t[0][0], t[1][0]), t[2][0]),
+        jnp.minimum(jnp.minimum(t[0][1], t[1][1]), t[2][1]),
+    )
 
 
 def cylinder_interval(
@@ -70,9 +90,8 @@ def cylinder_interval(
 ) -> tuple[Array, Array]:
     """Interval of the line ``o + t·d`` inside a vertical solid cylinder, caps included.
 
-    The cylinder is ``{|p_xy − center_xy| <= radius, z_lo <= p_z <= z_hi}``. The radial
-    condition is a quadratic in ``t``; the cap condition is a slab; the solid is their
-    intersection.
+    The cylinder is ``{|p_xy − center_xy| <= radius, z_lo <= p_z <= z_hi}``: the intersection
+    of :func:`disc_interval` and the z :func:`slab`.
 
     Args:
       o, d: ``(..., 3)`` line origin and direction.
@@ -81,32 +100,11 @@ def cylinder_interval(
     Returns:
       ``(t_in, t_out)`` of shape ``(...)``.
     """
-    return cylinder_interval_xyz(_xyz(o), _xyz(d), (center_xy[..., 0], center_xy[..., 1]), radius, z_lo, z_hi)
-
-
-def cylinder_interval_xyz(o, d, center_xy, radius, z_lo, z_hi, c=None) -> tuple[Array, Array]:
-    """:func:`cylinder_interval` on components: ``o``, ``d`` are ``(x, y, z)`` tuples and
-    ``center_xy`` an ``(x, y)`` tuple of broadcastable arrays (``d[2]`` may be ``None`` for a
-    horizontal line). ``c``, if given, is ``|o_xy − center_xy|² − radius²`` precomputed (it
-    does not depend on the direction, so many rays can share it)."""
-    # Component-wise, not reductions over a length-3 axis: XLA then fuses the whole
-    # computation into one vectorised loop (2.5x faster under vmap on CPU).
-    rx, ry = o[0] - center_xy[0], o[1] - center_xy[1]
-    dx, dy = d[0], d[1]
-    a = dx * dx + dy * dy
-    half_b = rx * dx + ry * dy
-    if c is None:
-        c = rx * rx + ry * ry - radius * radius
-    disc = half_b * half_b - a * c
-    vertical = a == 0
-    safe_a = jnp.where(vertical, 1.0, a)
-    root = jnp.sqrt(jnp.maximum(disc, 0.0))
-    r_in = (-half_b - root) / safe_a
-    r_out = (-half_b + root) / safe_a
-    # A vertical line is inside the disc for all t or for none.
-    r_in = jnp.where(vertical, jnp.where(c <= 0, -_INF, _INF), jnp.where(disc >= 0, r_in, _INF))
-    r_out = jnp.where(vertical, jnp.where(c <= 0, _INF, -_INF), jnp.where(disc >= 0, r_out, -_INF))
-    z_in, z_out = _axis_interval(o[2], d[2], z_lo, z_hi)
+    dx, dy = d[..., 0], d[..., 1]
+    r_in, r_out = disc_interval(
+        o[..., 0] - center_xy[..., 0], o[..., 1] - center_xy[..., 1], dx, dy, radius, disc_terms(dx, dy)
+    )
+    z_in, z_out = slab(o[..., 2], reciprocal(d[..., 2]), z_lo, z_hi)
     return jnp.maximum(r_in, z_in), jnp.minimum(r_out, z_out)
 
 

@@ -39,13 +39,11 @@ _COS_H = np.array([0.0, 0.5, _S3, 1.0, _S3, 0.5, 0.0], np.float32)  # cos θ, θ
 _SIN_H = np.array([-1.0, -_S3, -0.5, 0.0, 0.5, _S3, 1.0], np.float32)
 _FORWARD = 3  # θ = 0: the horizontal forward ray d_4 (= d_11)
 _V_UNIQUE = (0, 1, 2, 4, 5, 6)  # vertical-plane rays other than the shared forward one
-# 1/cos φ and 1/sin φ of those rays. A straight-down or straight-up ray (cos φ = 0) stretches
-# the forward line's interval by "infinity": 1e30 keeps every product finite (|interval| is
-# at most ~1e4 m), maps t < 0, 0 and t > 0 to −huge, 0 and +huge, and so turns "the UAV is
-# above the footprint" into an unbounded interval and "beside it" into an empty or far one.
-_SEC_V = np.array([1e30, 2.0, 1 / _S3, 1 / _S3, 2.0, 1e30], np.float32)
+# 1/cos φ and 1/sin φ of those rays; the straight-down and straight-up rays (cos φ = 0) have
+# no horizontal motion and take the footprint test instead of 1/cos φ.
+_SEC_V = np.array([1.0, 2.0, 1 / _S3, 1 / _S3, 2.0, 1.0], np.float32)  # 1: unused
+_UPRIGHT = np.array([True, False, False, False, False, True])
 _CSC_V = (1 / _SIN_H[list(_V_UNIQUE)]).astype(np.float32)
-_TINY = 1e-30  # stands in for an exactly zero direction component, with the same effect
 
 
 def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched):
@@ -72,16 +70,17 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     nb = yaw.ndim
     nc = cyl_radius.shape[0]
     const = lambda v: jnp.asarray(v).reshape(v.shape + (1,) * nb)  # noqa: E731
-    cos_h, sin_h, sec_v, csc_v = map(const, (_COS_H, _SIN_H, _SEC_V, _CSC_V))
+    cos_h, sin_h, sec_v, csc_v, upright = map(const, (_COS_H, _SIN_H, _SEC_V, _CSC_V, _UPRIGHT))
     ox, oy, oz = pos[0], pos[1], pos[2]
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     ux, uy = cos_h * c - sin_h * s, cos_h * s + sin_h * c  # (7, *B) horizontal ray directions
-    inv_ux = 1.0 / jnp.where(ux == 0, _TINY, ux)
-    inv_uy = 1.0 / jnp.where(uy == 0, _TINY, uy)
+    inv_ux, inv_uy = geometry.reciprocal(ux), geometry.reciprocal(uy)
 
     # One environment: the obstacles become a trailing axis of every pair. A batch: a scan.
     ray = (lambda v: v[:, None]) if not batched else (lambda v: v)  # noqa: E731
-    cos_h, sin_h, sec_v, csc_v, inv_ux, inv_uy = map(ray, (cos_h, sin_h, sec_v, csc_v, inv_ux, inv_uy))
+    cos_h, sin_h, sec_v, csc_v, upright, inv_ux, inv_uy = map(
+        ray, (cos_h, sin_h, sec_v, csc_v, upright, inv_ux, inv_uy)
+    )
     if batched:
         fold = jnp.minimum
     else:
@@ -93,9 +92,12 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
 
     def vertical_fan(f_in, f_out, f_hit, z_lo, z_hi):
         """The six other vertical-plane rays from the forward line's footprint interval."""
+        above = (f_in <= 0) & (f_out >= 0)  # the UAV is over the footprint (closed)
+        xy_in = jnp.where(upright, jnp.where(above, -jnp.inf, jnp.inf), f_in * sec_v)
+        xy_out = jnp.where(upright, jnp.where(above, jnp.inf, -jnp.inf), f_out * sec_v)
         t1, t2 = (z_lo - oz) * csc_v, (z_hi - oz) * csc_v
-        t_in = jnp.maximum(f_in * sec_v, jnp.minimum(t1, t2))
-        t_out = jnp.minimum(f_out * sec_v, jnp.maximum(t1, t2))
+        t_in = jnp.maximum(xy_in, jnp.minimum(t1, t2))
+        t_out = jnp.minimum(xy_out, jnp.maximum(t1, t2))
         return nearest(f_hit & (t_in <= t_out) & (t_out >= 0), t_in)
 
     def cyl(best, ob):
@@ -117,11 +119,10 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
 
     def box(best, ob):
         bx, by, base, hx, hy, hz = ob
-        x_lo, x_hi, y_lo, y_hi = bx - hx - ox, bx + hx - ox, by - hy - oy, by + hy - oy
         top = base + 2 * hz
-        tx1, tx2, ty1, ty2 = x_lo * inv_ux, x_hi * inv_ux, y_lo * inv_uy, y_hi * inv_uy
-        t_in = jnp.maximum(jnp.minimum(tx1, tx2), jnp.minimum(ty1, ty2))
-        t_out = jnp.minimum(jnp.maximum(tx1, tx2), jnp.maximum(ty1, ty2))
+        x_in, x_out = geometry.slab(ox, inv_ux, bx - hx, bx + hx)
+        y_in, y_out = geometry.slab(oy, inv_uy, by - hy, by + hy)
+        t_in, t_out = jnp.maximum(x_in, y_in), jnp.minimum(x_out, y_out)
         level = (oz >= base) & (oz <= top)
         dh = nearest((t_in <= t_out) & (t_out >= 0) & level, t_in)
         dv = vertical_fan(t_in[_FORWARD], t_out[_FORWARD], True, base, top)
