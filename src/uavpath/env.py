@@ -366,6 +366,11 @@ def obstacle_track(xy: Array, vel: Array, times: Array, params: EnvParams):
     return xy_t, vel_t, w, length
 
 
+def _lift(xy: Array) -> Array:
+    """Horizontal displacements (..., 2) as 3-D ones on the ground plane (..., 3)."""
+    return jnp.concatenate([xy, jnp.zeros(xy.shape[:-1] + (1,))], axis=-1)
+
+
 def _entry_kernel(
     o, d, center, scale, offset, box_base, cyl_radius, cyl_height, box_half, uav_radius, batched=False
 ):
@@ -384,13 +389,21 @@ def _entry_kernel(
     nc = cyl_radius.shape[0]
     r = uav_radius[None]
 
-    def derive(ox, oy, oz, dx, dy, dz, scale, offset):
-        """Everything about a segment that does not depend on the obstacle."""
-        inv = geometry.reciprocal
-        return ox, oy, oz, dx, dy, inv(dx), inv(dy), inv(dz), *geometry.disc_terms(dx, dy), scale, offset
-
     shared = o.shape[1] == 1  # one segment per substep for every obstacle (none moves)
-    per_pair = derive(*(o[:, :, i] for i in range(3)), *(d[:, :, i] for i in range(3)), scale, offset)
+    # Everything about a segment that does not depend on the obstacle, computed once.
+    dx, dy, dz = (d[:, :, i] for i in range(3))
+    inv = geometry.reciprocal
+    per_pair = (
+        *(o[:, :, i] for i in range(3)),
+        dx,
+        dy,
+        inv(dx),
+        inv(dy),
+        inv(dz),
+        *geometry.disc_terms(dx, dy),
+        scale,
+        offset,
+    )
     cx, cy = center[:, :, 0], center[:, :, 1]
 
     def entry(t_in, t_out, scale, offset):
@@ -478,7 +491,7 @@ def _collision_times(p: Array, state: EnvState, times: Array, params: EnvParams)
             (p[1:] - p[:-1])[:, None],
             state.obstacle_xy[None],
             one,
-            0 * one,
+            jnp.zeros_like(one),
             state.box_base,
             params,
         )
@@ -495,16 +508,15 @@ def _collision_times(p: Array, state: EnvState, times: Array, params: EnvParams)
     forward = state.obstacle_vel[:, ax] >= 0
     wall = jnp.where(forward, wall, params.world[ax] - wall)
     xy_b = xy_t[1:].at[..., ax].set(jnp.where(bounced, wall, xy_t[1:, :, ax]))
-    lift = lambda xy: jnp.concatenate([xy, jnp.zeros(xy.shape[:-1] + (1,))], axis=-1)  # noqa: E731
     p0, p1 = p[:-1, None], p[1:, None]
     p_s = p0 + s[..., None] * (p1 - p0)  # (K, N, 3) UAV at the bounce
     # Relative displacement of each piece: the UAV's minus the obstacle's.
-    d1 = (p_s - p0) - lift(xy_b - xy_t[:-1])
-    d2 = (p1 - p_s) - lift(xy_t[1:] - xy_b)
+    d1 = (p_s - p0) - _lift(xy_b - xy_t[:-1])
+    d2 = (p1 - p_s) - _lift(xy_t[1:] - xy_b)
     # Each piece starts where its obstacle centre is `center`; the UAV start is shared.
     o1 = jnp.broadcast_to(p0, d1.shape)
     t = jnp.minimum(
-        _first_entry(o1, d1, xy_t[:-1], s, 0 * s, state.box_base, params),
+        _first_entry(o1, d1, xy_t[:-1], s, jnp.zeros_like(s), state.box_base, params),
         _first_entry(p_s, d2, xy_b, 1 - s, s, state.box_base, params),
     )
     return t, xy_t[-1], vel_t[-1]
