@@ -9,7 +9,9 @@ and XLA removed the LIDAR and reward as dead code: those figures were about 2x t
 The Gymnasium adapter is timed the same way with a fixed action (one env, numpy in and out),
 next to the floor of any single-env jitted call on this backend: a trivial jitted function
 with the adapter's inputs and outputs (flat state and action in, flat state and packed row
-out). Prints a Markdown table with the machine and the load average before and after;
+out). With ``--devices 1,2`` each batch is also split over 2 devices, one per core
+(:mod:`uavpath.sharding`; a figure in parentheses is the device count used when N does not
+divide). Prints a Markdown table with the machine and the load average before and after;
 timings on a loaded machine are noisy, so compare variants within one run.
 """
 
@@ -26,43 +28,49 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavpath import env as core
+from uavpath import rng, sharding
 from uavpath.gym_env import UAVPathEnv
 
 
-def scan_rollout(params: core.EnvParams, n_envs: int, n_steps: int):
-    """A jitted function ``key -> final states`` running ``n_steps`` steps of ``n_envs`` envs."""
+def scan_rollout(params: core.EnvParams, n_envs: int, n_steps: int, devices: int = 1):
+    """A jitted function ``keys (n_envs, 2) -> per-env results`` running ``n_steps`` autoreset
+    steps of ``n_envs`` envs, split over ``devices`` devices (:mod:`uavpath.sharding`)."""
     v_reset = jax.vmap(core.reset, in_axes=(0, None))
+    # uavpath.rng: jax.random's numbers, without the loop XLA:CPU runs its hash in.
+    v_split = jax.vmap(lambda k: rng.split(k, 3))
+    v_uniform = jax.vmap(lambda k: rng.uniform(k, (core.ACTION_SIZE,), minval=-1, maxval=1))
 
-    def run(key):
-        k_reset, k_run = jax.random.split(key)
-        _, states = v_reset(jax.random.split(k_reset, n_envs), params)
+    def run(keys, params):
+        _, states = v_reset(keys, params)
 
-        def body(carry, key):
-            states, done_count, checksum = carry
-            k_act, k_step = jax.random.split(key)
-            actions = jax.random.uniform(k_act, (n_envs, core.ACTION_SIZE), minval=-1, maxval=1)
+        def body(carry, _):
+            keys, states, done_count, checksum = carry
+            k = v_split(keys)  # one stream per environment: next key, action key, step key
             obs, states, reward, term, trunc, _ = core.vector_autoreset_step(
-                jax.random.split(k_step, n_envs), states, actions, params
+                k[:, 2], states, v_uniform(k[:, 1]), params
             )
             # Consume what a learner consumes: unused outputs would be dead code to XLA,
             # which then skips the LIDAR and the reward altogether.
-            checksum = checksum + jnp.sum(obs) + jnp.sum(reward)
-            return (states, done_count + jnp.sum(term | trunc), checksum), None
+            checksum = checksum + jnp.sum(obs, axis=1) + reward
+            return (k[:, 0], states, done_count + (term | trunc), checksum), None
 
-        carry = (states, 0, jnp.zeros(()))
-        (states, done, checksum), _ = jax.lax.scan(body, carry, jax.random.split(k_run, n_steps))
+        zeros = jnp.zeros(keys.shape[0])
+        carry = (keys, states, zeros.astype(jnp.int32), zeros)
+        (_, states, done, checksum), _ = jax.lax.scan(body, carry, None, length=n_steps)
         return states.pos, done, checksum
 
-    return jax.jit(run)
+    return jax.jit(sharding.split_envs(run, n_envs, replicated=(1,), devices=devices))
 
 
-def time_scan(params, n_envs: int, n_steps: int, repeats: int) -> float:
-    run = scan_rollout(params, n_envs, n_steps)
-    jax.block_until_ready(run(jax.random.PRNGKey(0)))  # compile and warm up
+def time_scan(params, n_envs: int, n_steps: int, repeats: int, devices: int = 1) -> float:
+    run = scan_rollout(params, n_envs, n_steps, devices)
+    keys = lambda r: jax.random.split(jax.random.PRNGKey(r), n_envs)  # noqa: E731
+    jax.block_until_ready(run(keys(0), params))  # compile and warm up
     rates = []
     for r in range(repeats):
+        k = jax.block_until_ready(keys(r + 1))
         t = time.perf_counter()
-        jax.block_until_ready(run(jax.random.PRNGKey(r + 1)))
+        jax.block_until_ready(run(k, params))
         rates.append(n_envs * n_steps / (time.perf_counter() - t))
     return statistics.median(rates)
 
@@ -108,28 +116,37 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", default="E1,E4,E8")
     ap.add_argument("--envs", default="1,64,1024,8192")
+    ap.add_argument(
+        "--devices", default=f"1,{os.cpu_count()}", help="device counts to split the envs over (one per core)"
+    )
     ap.add_argument("--steps", type=int, default=0, help="scan length (default: ~2M env-steps)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--gym-steps", type=int, default=2000)
     args = ap.parse_args()
+    device_counts = sorted({int(d) for d in args.devices.split(",")})
+    sharding.use_cpu_cores(max(device_counts))  # before JAX runs anything
     print(
         f"# env throughput — {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, jax {jax.__version__}, backend {jax.default_backend()}, "
-        f"load average {os.getloadavg()[0]:.2f}\n"
+        f"{jax.local_device_count()} devices, load average {os.getloadavg()[0]:.2f}\n"
     )
     sizes = [int(n) for n in args.envs.split(",")]
     columns = [f"N={n} (steps/s)" for n in sizes] + ["gym adapter (µs/step)", "trivial jit floor (µs)"]
-    print("| scenario | " + " | ".join(columns) + " |")
-    print("|---|" + "---:|" * (len(sizes) + 2))
+    print("| scenario | devices | " + " | ".join(columns) + " |")
+    print("|---|---:|" + "---:|" * (len(sizes) + 2))
     for name in args.scenarios.split(","):
         params = core.make_params(name)
-        row = []
-        for n in sizes:
-            n_steps = args.steps or max(50, min(2000, 2_000_000 // n))
-            row.append(f"{time_scan(params, n, n_steps, args.repeats):,.0f}")
         gym_us = time_gym(name, args.gym_steps, args.repeats)
         floor_us = time_floor(name, args.gym_steps, args.repeats)
-        print(f"| {name} | " + " | ".join(row) + f" | {gym_us:.1f} | {floor_us:.1f} |", flush=True)
+        for d in device_counts:
+            row = []
+            for n in sizes:
+                n_steps = args.steps or max(50, min(2000, 2_000_000 // n))
+                used = sharding.device_share(n, d)
+                rate = time_scan(params, n, n_steps, args.repeats, d)
+                row.append(f"{rate:,.0f}" + ("" if used == d else f" ({used})"))
+            gym = f"{gym_us:.1f} | {floor_us:.1f}" if d == device_counts[0] else " | "
+            print(f"| {name} | {d} | " + " | ".join(row) + f" | {gym} |", flush=True)
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -54,9 +54,7 @@ def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
 
 
 # --- observations ------------------------------------------------------------------------
-@pytest.mark.parametrize(
-    "name, frame", [("E0", "body"), ("E4", "world"), ("E6", "body"), ("E8", "world")]
-)
+@pytest.mark.parametrize("name, frame", [("E0", "body"), ("E4", "world"), ("E6", "body"), ("E8", "world")])
 def test_observations_stay_in_declared_space(name, frame):
     params = env.make_params(name, obs_frame=frame, max_steps=40)
     low, high = env.observation_bounds(params)
@@ -71,8 +69,9 @@ def test_observations_stay_in_declared_space(name, frame):
 
 def test_observation_components_by_hand():
     params = env.make_params("E0", obs_frame="world", lidar_sees_ground=False)
-    state = hand_state(params, pos=(100.0, 50.0, 40.0), yaw=math.pi / 2, goal=(300.0, 50.0, 60.0),
-                       vel=(0.0, 10.0, -4.0))
+    state = hand_state(
+        params, pos=(100.0, 50.0, 40.0), yaw=math.pi / 2, goal=(300.0, 50.0, 60.0), vel=(0.0, 10.0, -4.0)
+    )
     obs, dist = env.observe(state, params)
     obs = np.asarray(obs)
     assert np.all(obs[:14] == 0) and np.allclose(obs[14:28], 1.0)  # nothing in range
@@ -89,8 +88,13 @@ def test_observation_components_by_hand():
 
 def test_goal_angle_is_unsigned_and_in_range():
     params = env.make_params("E0")
-    for yaw, expect in [(0.0, 0.0), (math.pi / 2, math.pi / 2), (-math.pi / 2, math.pi / 2),
-                        (math.pi, math.pi), (math.pi / 4, math.pi / 4)]:
+    for yaw, expect in [
+        (0.0, 0.0),
+        (math.pi / 2, math.pi / 2),
+        (-math.pi / 2, math.pi / 2),
+        (math.pi, math.pi),
+        (math.pi / 4, math.pi / 4),
+    ]:
         state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=yaw, goal=(200.0, 100.0, 50.0))
         assert float(env.goal_angle(state)) == pytest.approx(expect, abs=1e-5)
 
@@ -140,7 +144,26 @@ def test_vmap_equals_single_runs():
             assert bool(te_v[i]) == bool(te) and bool(tr_v[i]) == bool(tr)
 
 
-def test_vector_autoreset_equals_vmapped_autoreset():
+def test_first_tries_give_the_same_layout():
+    # Resets place with a prefix of each obstacle's candidate sequence first: where that
+    # succeeds the layout must be the full sampler's, bit for bit.
+    params = env.make_params("E4")
+    keys = jax.random.split(jax.random.PRNGKey(3), 300)
+    full = jax.jit(jax.vmap(lambda k: env.sample_layout(k, params)))(keys)
+    few = jax.jit(jax.vmap(lambda k: env.sample_layout(k, params, 4)))(keys)
+    ok = np.asarray(few[2])
+    assert 0 < ok.sum() < len(ok)  # both cases occur with 4 tries on E4
+    for x, y in zip(full[:2], few[:2], strict=True):
+        np.testing.assert_array_equal(np.asarray(x)[ok], np.asarray(y)[ok])
+    assert np.asarray(full[2]).all()
+
+
+@pytest.mark.parametrize("first_try, step_block", [(16, 1024), (1, 1024), (16, 16)])
+def test_vector_autoreset_equals_vmapped_autoreset(monkeypatch, first_try, step_block):
+    # (1, _): almost every reset chunk needs the full placement; (_, 16): 40 envs step in
+    # blocks of 16 with a remainder of 8.
+    monkeypatch.setattr(env, "_FIRST_TRY", first_try)
+    monkeypatch.setattr(env, "_STEP_BLOCK", step_block)
     params = env.make_params("E5", max_steps=10)
     n = 40
     keys = jax.random.split(jax.random.PRNGKey(5), n)
@@ -156,8 +179,9 @@ def test_vector_autoreset_equals_vmapped_autoreset():
         ob, states_b, rb, teb, trb, ib = ref(step_keys, states_b, actions, params)
         resets += int(np.sum(np.asarray(tea | tra)))
         # Same values; the two programs may round the last float bit differently.
-        for x, y in zip(jax.tree.leaves((oa, states_a, ra, ia)), jax.tree.leaves((ob, states_b, rb, ib)),
-                        strict=True):
+        for x, y in zip(
+            jax.tree.leaves((oa, states_a, ra, ia)), jax.tree.leaves((ob, states_b, rb, ib)), strict=True
+        ):
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-5)
     assert resets > 3 * 10  # several while-loop rounds of 3 were needed
 
@@ -185,8 +209,9 @@ def one_pillar(distance_right: float):
     pos = (200.0, 200.0, 50.0)
     # Heading +x: right is −y. The pillar centre is distance_right + radius to the right.
     xy = jnp.asarray([[200.0, 200.0 - distance_right - 5.0]], jnp.float32)
-    return params, hand_state(params, pos=pos, yaw=0.0, goal=(380.0, 200.0, 50.0), obstacle_xy=xy,
-                              obstacle_vel=jnp.zeros((1, 2)))
+    return params, hand_state(
+        params, pos=pos, yaw=0.0, goal=(380.0, 200.0, 50.0), obstacle_xy=xy, obstacle_vel=jnp.zeros((1, 2))
+    )
 
 
 def test_paper_reward_terms_by_hand():
@@ -234,8 +259,7 @@ def test_success_bonus_and_sphere_of_diameter_20():
     outside = hand_state(params, pos=(300.0, 289.0, 50.0), yaw=math.pi / 2, goal=goal)
     _, _, _, term, _, info = env.step(KEY, outside, HOVER, params)
     assert not bool(term)  # 11 m from the centre: outside the 20 m sphere
-    arriving = hand_state(params, pos=(300.0, 285.0, 50.0), yaw=math.pi / 2, goal=goal,
-                          vel=(0.0, 20.0, 0.0))
+    arriving = hand_state(params, pos=(300.0, 285.0, 50.0), yaw=math.pi / 2, goal=goal, vel=(0.0, 20.0, 0.0))
     _, new, _, term, _, info = env.step(KEY, arriving, jnp.asarray([1.0, 0, 0, 0]), params)
     assert bool(term) and bool(info["success"])
     assert float(info["reward_terms"]["distance"]) == 5.0
@@ -246,8 +270,9 @@ def test_success_bonus_and_sphere_of_diameter_20():
 def test_progress_reward_is_the_default_and_pays_distance_closed():
     assert env.make_params("E0").reward == "progress"
     params = env.make_params("E0", reward="progress")
-    state = hand_state(params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0),
-                       vel=(10.0, 0.0, 0.0))
+    state = hand_state(
+        params, pos=(100.0, 100.0, 50.0), yaw=0.0, goal=(300.0, 100.0, 50.0), vel=(10.0, 0.0, 0.0)
+    )
     _, new, reward, _, _, info = env.step(KEY, state, jnp.asarray([1.0, 0, 0, 0]), params)
     closed = 200.0 - float(jnp.linalg.norm(new.goal - new.pos))
     terms = info["reward_terms"]

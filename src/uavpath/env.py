@@ -23,14 +23,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath import geometry, lidar
+from uavpath import geometry, lidar, rng
 from uavpath.scenario import DIRECTIONS, Scenario, get
 
 Array = jax.Array
 OBS_SIZE = 36
 ACTION_SIZE = 4
 _PARK = -1.0e4  # where an obstacle that could not be placed is put: far outside the world
-_CANDIDATES = 32  # placement tries per obstacle (no failure in 20k E4 layouts)
+_CANDIDATES = 32  # placement tries per obstacle (1 E4 layout in 100k fails)
+# Finished episodes reset with the first 16 tries of every obstacle's sequence, which is the
+# same layout whenever all obstacles place within them (all but 0.5% of E4 layouts); the rest
+# are redone with all 32. Halves a reset's placement work.
+_FIRST_TRY = 16
+# Batches larger than this step in blocks of it: the intermediates of a bigger block fall
+# out of cache (measured 10% faster at N=8192, and the same at 256, 512 and 1024).
+_STEP_BLOCK = 1024
 
 
 def _static(default: Any = dataclasses.MISSING) -> Any:
@@ -180,13 +187,15 @@ def obstacle_extent(params: EnvParams) -> Array:
     return half + radius[:, None]
 
 
-def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
+def sample_layout(key: Array, params: EnvParams, tries: int = _CANDIDATES) -> tuple[Array, Array, Array]:
     """Place every obstacle uniformly at random without overlap, sequentially.
 
     Each obstacle tries ``_CANDIDATES`` uniform positions inside the world and takes the
     first that keeps ``obstacle_gap`` from every obstacle already placed and
     ``region_margin`` from the start and goal regions. Box base heights are uniform in
-    ``[band_low, world_height − height]`` ("positioned in mid-air").
+    ``[band_low, world_height − height]`` ("positioned in mid-air"). With ``tries`` below
+    ``_CANDIDATES`` only the first ``tries`` of each sequence are looked at: the same layout
+    when ``ok``, since the candidates are the same numbers.
 
     Returns:
       ``(xy (N, 2), box_base (Nb,), ok ())``; an obstacle with no free candidate is parked far
@@ -198,13 +207,14 @@ def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     extent = half + radius[:, None]
     zones_c = jnp.stack([(params.start_lo + params.start_hi)[:2], (params.goal_lo + params.goal_hi)[:2]]) / 2
     zones_h = jnp.stack([(params.start_hi - params.start_lo)[:2], (params.goal_hi - params.goal_lo)[:2]]) / 2
-    k_xy, k_z = jax.random.split(key)
+    k_xy, k_z = rng.split(key)
 
     # Everything that does not depend on the obstacles already placed is computed up front,
     # for all obstacles at once; the sequential loop is left with the pairwise gaps only,
-    # since a reset is latency-bound. The draws are most of a reset's cost: one flat draw
-    # runs 3x faster under vmap on CPU than a draw shaped (N, K, 2) or one key per obstacle.
-    u = jax.random.uniform(k_xy, (n * _CANDIDATES * 2,)).reshape(n, _CANDIDATES, 2)
+    # since a reset is latency-bound. The draws come from uavpath.rng: jax.random's numbers
+    # without the loop XLA:CPU runs its hash in, which had cost half of a reset.
+    index = (jnp.arange(n)[:, None, None] * _CANDIDATES + jnp.arange(tries)[:, None]) * 2 + jnp.arange(2)
+    u = rng.unit_float(rng.bits_at(k_xy, index.astype(jnp.uint32)))  # rng.uniform(k_xy, (n·32·2,))[index]
     lo, hi = extent, params.world[:2] - extent  # (N, 2)
     cands = lo[:, None] + u * (hi - lo)[:, None]  # (N, K, 2)
     gap_zone = geometry.footprint_gap(
@@ -227,7 +237,7 @@ def sample_layout(key: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     box_h = 2 * params.box_half[:, 2]
     base_lo = jnp.broadcast_to(params.band[0], box_h.shape)
     base_hi = params.world[2] - box_h
-    box_base = base_lo + jax.random.uniform(k_z, box_h.shape) * (base_hi - base_lo)
+    box_base = base_lo + rng.uniform(k_z, box_h.shape) * (base_hi - base_lo)
     return xy, box_base, jnp.all(jnp.stack(oks))
 
 
@@ -243,11 +253,16 @@ def check_placeable(params: EnvParams, trials: int = 256, seed: int = 0) -> floa
 # ---------------------------------------------------------------------------------------
 def reset(key: Array, params: EnvParams) -> tuple[Array, EnvState]:
     """Sample a layout, start, goal and heading; return ``(obs (36,), state)``."""
-    k_layout, k_uav = jax.random.split(key)
+    return _reset(key, params, _CANDIDATES)
+
+
+def _reset(key: Array, params: EnvParams, tries: int) -> tuple[Array, EnvState]:
+    """:func:`reset` with ``tries`` placement tries per obstacle (see :func:`sample_layout`)."""
+    k_layout, k_uav = rng.split(key)
     if params.layout_seed is not None:
         k_layout = jax.random.PRNGKey(params.layout_seed)
-    k_place, k_move = jax.random.split(k_layout)
-    xy, box_base, ok = sample_layout(k_place, params)
+    k_place, k_move = rng.split(k_layout)
+    xy, box_base, ok = sample_layout(k_place, params, tries)
     # Exactly n_moving obstacles, chosen uniformly, move along the scenario's axis.
     if 0 < params.n_moving < params.n_obstacles:
         order = jax.random.permutation(k_move, params.n_obstacles)
@@ -257,7 +272,7 @@ def reset(key: Array, params: EnvParams) -> tuple[Array, EnvState]:
     moving = moving & (xy[:, 0] > _PARK / 2)  # a parked obstacle stays parked
     speed = jnp.where(moving, params.obstacle_speed * params.move_sign, 0.0)
     vel = jnp.zeros((params.n_obstacles, 2)).at[:, params.move_axis].set(speed)
-    u = jax.random.uniform(k_uav, (7,))  # start (3), goal (3), heading: one draw
+    u = rng.uniform(k_uav, (7,))  # start (3), goal (3), heading: one draw
     pos = params.start_lo + u[:3] * (params.start_hi - params.start_lo)
     goal = params.goal_lo + u[3:6] * (params.goal_hi - params.goal_lo)
     yaw = jnp.pi * (2 * u[6] - 1)
@@ -693,7 +708,7 @@ def autoreset_step(key: Array, state: EnvState, action: Array, params: EnvParams
     ``vmap`` the reset is computed for every environment; for batches prefer
     :func:`vector_autoreset_step`, which resets only the finished ones.
     """
-    k_step, k_reset = jax.random.split(key)
+    k_step, k_reset = rng.split(key)
     obs, next_state, reward, terminated, truncated, info = step(k_step, state, action, params)
     done = terminated | truncated
     obs_reset, state_reset = reset(k_reset, params)
@@ -710,7 +725,10 @@ def vector_autoreset_step(
 
     Gives exactly ``vmap(autoreset_step)(keys, states, actions, params)`` but samples new
     layouts only for the environments whose episode ended, ``reset_chunk`` at a time in a
-    ``while_loop`` (0: N // 32, at least 16), since a reset costs far more than a step.
+    ``while_loop`` (0: N // 32, at least 16), since a reset costs far more than a step. A
+    chunk first places obstacles with the first ``_FIRST_TRY`` candidates of each; only when
+    one of its layouts fails that way is the chunk redone with all of them (the same
+    layouts either way). Batches above ``_STEP_BLOCK`` environments step block by block.
 
     Args:
       keys: (N, 2) one PRNG key per environment; states, actions: batched over N.
@@ -719,9 +737,14 @@ def vector_autoreset_step(
     chunk = min(n, reset_chunk or max(16, n // 32))
     # step ignores its key, so the per-env split (k_step, k_reset) of autoreset_step is done
     # only for the environments that reset (the same keys; a split costs a threefry call).
-    obs, next_states, reward, terminated, truncated, info = jax.vmap(step, in_axes=(0, 0, 0, None))(
-        keys, states, actions, params
-    )
+    if n > _STEP_BLOCK:
+        obs, next_states, reward, terminated, truncated, info = jax.lax.map(
+            lambda x: step(*x, params), (keys, states, actions), batch_size=_STEP_BLOCK
+        )
+    else:
+        obs, next_states, reward, terminated, truncated, info = jax.vmap(step, in_axes=(0, 0, 0, None))(
+            keys, states, actions, params
+        )
     info = dict(info, final_obs=obs)
 
     def pending(carry):
@@ -730,8 +753,16 @@ def vector_autoreset_step(
     def reset_some(carry):
         obs, st, todo = carry
         idx = jnp.nonzero(todo, size=chunk, fill_value=n)[0]
-        k_reset = jax.vmap(jax.random.split)(keys[jnp.minimum(idx, n - 1)])[:, 1]
-        obs_r, st_r = jax.vmap(reset, in_axes=(0, None))(k_reset, params)
+        k_reset = jax.vmap(rng.split)(keys[jnp.minimum(idx, n - 1)])[:, 1]
+        obs_r, st_r = jax.vmap(lambda k: _reset(k, params, _FIRST_TRY))(k_reset)
+        retry = jnp.any(~st_r.layout_ok & (idx < n))
+        # A while_loop of at most one turn, not a cond: under a vmap over seeds a cond would
+        # run both branches every time; this runs the full placement only when one needs it.
+        obs_r, st_r, _ = jax.lax.while_loop(
+            lambda c: c[2],
+            lambda c: (*jax.vmap(reset, in_axes=(0, None))(k_reset, params), False),
+            (obs_r, st_r, retry),
+        )
         put = lambda a, b: a.at[idx].set(b, mode="drop")  # noqa: E731
         return put(obs, obs_r), jax.tree.map(put, st, st_r), todo.at[idx].set(False, mode="drop")
 

@@ -12,6 +12,7 @@ packed array per step, so a step costs one jitted call and one transfer.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium
@@ -23,6 +24,7 @@ from gymnasium.vector.utils import batch_space
 from jax.flatten_util import ravel_pytree
 
 from uavpath import env as core
+from uavpath import sharding
 from uavpath.scenario import Scenario
 
 _OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
@@ -79,9 +81,7 @@ class UAVPathEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
-    def __init__(
-        self, scenario: str | Scenario = "E1", render_mode: str | None = None, **env_changes: Any
-    ):
+    def __init__(self, scenario: str | Scenario = "E1", render_mode: str | None = None, **env_changes: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.params = core.make_params(scenario, **env_changes)
@@ -170,6 +170,11 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
     When an episode ends, the returned observation is already the first of the next
     episode; the true last observation is ``infos["final_obs"]`` (rows flagged by
     ``infos["_final_obs"]``), as in Gymnasium's ``AutoresetMode.SAME_STEP``.
+
+    ``devices``: split the environments over this many JAX devices (default: as many of
+    the local devices as divide ``num_envs``). On CPU there is one device unless
+    :func:`uavpath.sharding.use_cpu_cores` ran first; then each core steps its share, about
+    2x faster on 2 cores. The results are the same either way.
     """
 
     metadata = {
@@ -177,7 +182,13 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
         "autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
     }
 
-    def __init__(self, num_envs: int = 1, scenario: str | Scenario = "E1", **env_changes: Any):
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str | Scenario = "E1",
+        devices: int | None = None,
+        **env_changes: Any,
+    ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         env_changes.pop("render_mode", None)
@@ -187,20 +198,22 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
         self.single_observation_space, self.single_action_space = _spaces(self.params)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        params = self.params
+        self.devices = sharding.device_share(num_envs, devices)
 
-        def reset_all(keys):
-            return jax.vmap(core.reset, in_axes=(0, None))(keys, params)
+        def step_some(keys, states, actions, params):
+            obs, states, reward, term, trunc, info = core.vector_autoreset_step(keys, states, actions, params)
+            return states, _pack(obs, reward, term, trunc, info, states.pos), info["final_obs"]
+
+        split = functools.partial(sharding.split_envs, n_envs=num_envs, devices=self.devices)
+        reset_some = split(jax.vmap(core.reset, in_axes=(0, None)), replicated=(1,))
+        step_some = split(step_some, replicated=(3,))
+        params = self.params
 
         def step_all(key, states, actions):
             keys = jax.random.split(key, num_envs + 1)
-            obs, states, reward, term, trunc, info = jax.vmap(
-                core.autoreset_step, in_axes=(0, 0, 0, None)
-            )(keys[1:], states, actions, params)
-            packed = _pack(obs, reward, term, trunc, info, states.pos)
-            return keys[0], states, packed, info["final_obs"]
+            return keys[0], *step_some(keys[1:], states, actions, params)
 
-        self._reset_all = jax.jit(reset_all)
+        self._reset_all = jax.jit(lambda keys: reset_some(keys, params))
         self._step_all = jax.jit(step_all)
         self._key: jax.Array | None = None
         self._states = None

@@ -20,7 +20,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from uavpath.env import EnvParams, EnvState
 
 N_RAYS = 14
-ANGLES = jnp.deg2rad(jnp.arange(-90.0, 91.0, 30.0))  # (7,)
+# numpy, not jnp: importing uavpath must not start the JAX backend (see uavpath.sharding).
+ANGLES = np.deg2rad(np.arange(-90.0, 91.0, 30.0)).astype(np.float32)  # (7,)
 
 
 def directions(yaw: jnp.ndarray) -> jnp.ndarray:
