@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavpath import cpu, rng, sharding
 from uavpath import env as core
-from uavpath import rng, sharding
 from uavpath.gym_env import UAVPathEnv
 
 
@@ -122,13 +122,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=0, help="scan length (default: ~2M env-steps)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--gym-steps", type=int, default=2000)
+    ap.add_argument("--sync-dispatch", action="store_true", help="uavpath.cpu.synchronous_dispatch()")
     args = ap.parse_args()
     device_counts = sorted({int(d) for d in args.devices.split(",")})
-    sharding.use_cpu_cores(max(device_counts))  # before JAX runs anything
+    cpu.use_cores(max(device_counts))  # before JAX runs anything
+    if args.sync_dispatch:
+        cpu.synchronous_dispatch()
     print(
         f"# env throughput — {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, jax {jax.__version__}, backend {jax.default_backend()}, "
-        f"{jax.local_device_count()} devices, load average {os.getloadavg()[0]:.2f}\n"
+        f"{jax.local_device_count()} devices, "
+        f"{'synchronous' if args.sync_dispatch else 'asynchronous'} dispatch, "
+        f"load average {os.getloadavg()[0]:.2f}\n"
     )
     sizes = [int(n) for n in args.envs.split(",")]
     columns = [f"N={n} (steps/s)" for n in sizes] + ["gym adapter (µs/step)", "trivial jit floor (µs)"]

@@ -158,13 +158,15 @@ def test_first_tries_give_the_same_layout():
     assert np.asarray(full[2]).all()
 
 
-@pytest.mark.parametrize("first_try, step_block", [(16, 1024), (1, 1024), (16, 16)])
-def test_vector_autoreset_equals_vmapped_autoreset(monkeypatch, first_try, step_block):
-    # (1, _): almost every reset chunk needs the full placement; (_, 16): 40 envs step in
-    # blocks of 16 with a remainder of 8.
+@pytest.mark.parametrize(
+    "name, first_try, step_block", [("E5", 16, 1024), ("E5", 1, 1024), ("E5", 16, 16), ("E1", 16, 8)]
+)
+def test_vector_autoreset_equals_vmapped_autoreset(monkeypatch, name, first_try, step_block):
+    # first_try 1: almost every reset chunk needs the full placement; step_block 16: 40 envs
+    # step in blocks of 16 with a remainder of 8; E1 has no boxes (zero-size state leaves).
     monkeypatch.setattr(env, "_FIRST_TRY", first_try)
     monkeypatch.setattr(env, "_STEP_BLOCK", step_block)
-    params = env.make_params("E5", max_steps=10)
+    params = env.make_params(name, max_steps=10)
     n = 40
     keys = jax.random.split(jax.random.PRNGKey(5), n)
     _, states_a = jax.vmap(env.reset, in_axes=(0, None))(keys, params)

@@ -9,13 +9,13 @@ import textwrap
 import jax
 import pytest
 
-from uavpath import sharding
+from uavpath import cpu, sharding
 
 SCRIPT = textwrap.dedent(
     """
     import jax, numpy as np, pytest
-    from uavpath import sharding
-    assert sharding.use_cpu_cores(2) == 2
+    from uavpath import cpu, sharding
+    assert cpu.use_cores(2) == 2
     import jax.numpy as jnp
     from uavpath import env
     from uavpath.gym_env import UAVPathVectorEnv
@@ -47,9 +47,9 @@ SCRIPT = textwrap.dedent(
     assert sharding.device_share(12, devices=1) == 1
     with pytest.raises(ValueError, match="devices"):
         sharding.device_share(12, devices=3)
-    with pytest.raises(RuntimeError, match="already started with 2"):
-        sharding.use_cpu_cores(1)
-    assert sharding.use_cpu_cores(2) == 2  # asking again for what it has is fine
+    with pytest.raises(RuntimeError, match="already started with 2 CPU"):
+        cpu.use_cores(1)
+    assert cpu.use_cores(2) == 2  # asking again for what it has is fine
 
     # The vector env steps the same worlds on 1 and on 2 devices.
     outs = []
@@ -73,18 +73,25 @@ def test_split_envs_equals_one_device():
     assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), proc.stderr[-3000:]
 
 
+def test_synchronous_dispatch_after_start_says_why():
+    jax.devices()
+    if jax.config.read("jax_cpu_enable_async_dispatch"):
+        with pytest.raises(RuntimeError, match="already started with asynchronous dispatch"):
+            cpu.synchronous_dispatch()
+
+
 def test_one_device_is_a_no_op():
     jax.devices()  # the backend runs: its device count is fixed from here on
     have = jax.local_device_count()
-    assert sharding.use_cpu_cores(have) == have
+    assert cpu.use_cores(have) == have
     fn = lambda x: x  # noqa: E731
     if have == 1:
         assert sharding.split_envs(fn, 8) is fn
         with pytest.raises(RuntimeError, match="already started"):
-            sharding.use_cpu_cores(have + 1)
+            cpu.use_cores(have + 1)
 
 
 @pytest.mark.parametrize("bad", [0, -2, 1.5, True])
-def test_use_cpu_cores_rejects_bad_counts(bad):
+def test_use_cores_rejects_bad_counts(bad):
     with pytest.raises(ValueError, match="positive integer"):
-        sharding.use_cpu_cores(bad)
+        cpu.use_cores(bad)

@@ -718,6 +718,21 @@ def autoreset_step(key: Array, state: EnvState, action: Array, params: EnvParams
     return pick(obs_reset, obs), out_state, reward, terminated, truncated, info
 
 
+def _in_blocks(f, xs, n: int):
+    """``f(*xs)`` for a batched ``f``, run ``_STEP_BLOCK`` rows at a time (``lax.map``)."""
+    if n <= _STEP_BLOCK:
+        return f(*xs)
+    blocks, rest = divmod(n, _STEP_BLOCK)
+    cut = blocks * _STEP_BLOCK
+    # Explicit shapes, not lax.map's batch_size: a leaf may have a zero-size axis (no boxes).
+    head = jax.tree.map(lambda x: x[:cut].reshape((blocks, _STEP_BLOCK) + x.shape[1:]), xs)
+    out = jax.tree.map(lambda y: y.reshape((cut,) + y.shape[2:]), jax.lax.map(lambda x: f(*x), head))
+    if rest:
+        tail = f(*jax.tree.map(lambda x: x[cut:], xs))
+        out = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), out, tail)
+    return out
+
+
 def vector_autoreset_step(
     keys: Array, states: EnvState, actions: Array, params: EnvParams, reset_chunk: int = 0
 ):
@@ -737,14 +752,9 @@ def vector_autoreset_step(
     chunk = min(n, reset_chunk or max(16, n // 32))
     # step ignores its key, so the per-env split (k_step, k_reset) of autoreset_step is done
     # only for the environments that reset (the same keys; a split costs a threefry call).
-    if n > _STEP_BLOCK:
-        obs, next_states, reward, terminated, truncated, info = jax.lax.map(
-            lambda x: step(*x, params), (keys, states, actions), batch_size=_STEP_BLOCK
-        )
-    else:
-        obs, next_states, reward, terminated, truncated, info = jax.vmap(step, in_axes=(0, 0, 0, None))(
-            keys, states, actions, params
-        )
+    obs, next_states, reward, terminated, truncated, info = _in_blocks(
+        jax.vmap(lambda k, s, a: step(k, s, a, params)), (keys, states, actions), n
+    )
     info = dict(info, final_obs=obs)
 
     def pending(carry):

@@ -13,6 +13,7 @@ packed array per step, so a step costs one jitted call and one transfer.
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any
 
 import gymnasium
@@ -49,14 +50,14 @@ def _pack(obs, reward, terminated, truncated, info, pos) -> jax.Array:
     return jnp.concatenate([obs, packed, pos], axis=-1)
 
 
-def _unpack_info(row: np.ndarray) -> dict[str, Any]:
-    """Info dict from the scalar part of a packed row (after obs, reward, flags)."""
+def _unpack_info(row: list[float]) -> dict[str, Any]:
+    """Info dict from the scalar part of a packed row (after obs, reward, flags) as a list."""
     i = 3
-    info: dict[str, Any] = {k: bool(row[i + j]) for j, k in enumerate(_OUTCOMES)}
+    info: dict[str, Any] = {k: row[i + j] > 0.5 for j, k in enumerate(_OUTCOMES)}
     i += len(_OUTCOMES)
-    info["reward_terms"] = {k: float(row[i + j]) for j, k in enumerate(_TERMS)}
+    info["reward_terms"] = dict(zip(_TERMS, row[i : i + len(_TERMS)], strict=True))
     i += len(_TERMS)
-    info.update({k: float(row[i + j]) for j, k in enumerate(_EXTRAS)})
+    info.update(zip(_EXTRAS, row[i : i + len(_EXTRAS)], strict=True))
     return info
 
 
@@ -65,6 +66,10 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     a = np.asarray(action, dtype=np.float32)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    # A sum of Python floats (float64) cannot overflow from float32 values: inf or NaN only
+    # where an action is. Faster than np.isfinite for one action.
+    if a.size <= 16 and math.isfinite(sum(a.ravel().tolist())):
+        return a
     if not np.all(np.isfinite(a)):
         raise ValueError(f"action must be finite, got {a.tolist()}")
     return a
@@ -134,15 +139,15 @@ class UAVPathEnv(gymnasium.Env):
         self._flat, packed = self._step_flat(self._flat, a)
         row = np.asarray(packed)
         obs = row[: core.OBS_SIZE]
-        rest = row[core.OBS_SIZE :]
+        rest = row[core.OBS_SIZE : core.OBS_SIZE + _N_SCALARS].tolist()  # Python floats at once
         info = _unpack_info(rest)
-        terminated, truncated = bool(rest[1]), bool(rest[2])
+        terminated, truncated = rest[1] > 0.5, rest[2] > 0.5
         if terminated or truncated:
             info["is_success"] = info["success"]  # the key Stable-Baselines3 logs
-        self._trail.append(rest[_N_SCALARS:].copy())
+        self._trail.append(row[core.OBS_SIZE + _N_SCALARS :].copy())
         if self.render_mode == "human":
             self.render()
-        return obs, float(rest[0]), terminated, truncated, info
+        return obs, rest[0], terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -173,7 +178,7 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
 
     ``devices``: split the environments over this many JAX devices (default: as many of
     the local devices as divide ``num_envs``). On CPU there is one device unless
-    :func:`uavpath.sharding.use_cpu_cores` ran first; then each core steps its share, about
+    :func:`uavpath.cpu.use_cores` ran first; then each core steps its share, about
     2x faster on 2 cores. The results are the same either way.
     """
 

@@ -1,13 +1,14 @@
-"""Spread a batch of environments over the CPU's cores: one JAX device per core.
+"""Spread a batch of environments over devices: on CPU, one JAX device per core.
 
 XLA:CPU runs one program's fused loops on one core at a time; on the environment's shapes
 its intra-op threads keep a second core busy without making the program faster (measured on
 2 cores: 1.7 cores used, the same env-steps/s as one core). Given one host device per core,
-the environment axis can instead be split across devices with ``shard_map``: every device
+(:func:`uavpath.cpu.use_cores`), the environment axis can instead be split across
+devices with ``shard_map``: every device
 steps its share of the environments as its own program, side by side, about 2x on 2 cores.
 
-    import uavpath.sharding
-    uavpath.sharding.use_cpu_cores()            # first, before JAX runs anything
+    import uavpath.cpu, uavpath.sharding
+    uavpath.cpu.use_cores()                     # first, before JAX runs anything
     step = uavpath.sharding.split_envs(jax.vmap(env.step, in_axes=(0, 0, 0, None)), 1024,
                                        replicated=(3,))
 
@@ -17,7 +18,6 @@ computed by the same code, only on another device.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -26,33 +26,6 @@ import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
 AXIS = "envs"
-
-
-def use_cpu_cores(n: int | None = None) -> int:
-    """Ask XLA:CPU for ``n`` host devices (default: one per core) and return the device count.
-
-    Must be called before JAX runs its first operation: the count is fixed when the backend
-    starts. Later it only succeeds if the backend already has ``n`` devices.
-
-    Raises:
-      ValueError: ``n`` is not a positive integer.
-      RuntimeError: JAX has already started with another number of devices.
-    """
-    if n is None:
-        n = os.cpu_count() or 1
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    try:
-        jax.config.update("jax_num_cpu_devices", n)
-    except RuntimeError as err:
-        have = jax.local_device_count()
-        if have != n:
-            raise RuntimeError(
-                f"use_cpu_cores({n}): JAX has already started with {have} device(s); call it right "
-                "after `import jax`, before any JAX operation (or set "
-                f"XLA_FLAGS=--xla_force_host_platform_device_count={n})"
-            ) from err
-    return jax.local_device_count()
 
 
 def device_share(n_envs: int, devices: int | None = None) -> int:
