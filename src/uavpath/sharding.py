@@ -2,18 +2,19 @@
 
 XLA:CPU runs one program's fused loops on one core at a time; on the environment's shapes
 its intra-op threads keep a second core busy without making the program faster (measured on
-2 cores: 1.7 cores used, the same env-steps/s as one core). Given one host device per core,
-(:func:`uavpath.cpu.use_cores`), the environment axis can instead be split across
-devices with ``shard_map``: every device
-steps its share of the environments as its own program, side by side, about 2x on 2 cores.
+2 cores: 1.7 cores used, the same env-steps/s as one core). Given one host device per core
+(:func:`uavpath.cpu.use_cores`), the environment axis can instead be split across devices
+with ``shard_map``: every device steps its share of the environments as its own program,
+side by side, about 2x on 2 cores.
 
     import uavpath.cpu, uavpath.sharding
     uavpath.cpu.use_cores()                     # first, before JAX runs anything
     step = uavpath.sharding.split_envs(jax.vmap(env.step, in_axes=(0, 0, 0, None)), 1024,
                                        replicated=(3,))
 
-Environments are independent, so the split changes no result: each environment's values are
-computed by the same code, only on another device.
+Environments are independent, so the split changes no result beyond float rounding: each
+environment's values come from the same code on another device (XLA may round the last
+bit differently at another batch size).
 """
 
 from __future__ import annotations
