@@ -62,5 +62,9 @@ def test_typed_keys():
     np.testing.assert_array_equal(rng.uniform(k, (9,)), jax.random.uniform(k, (9,)))
     other = jax.random.key(5, impl="rbg")  # not threefry: handed to jax.random
     np.testing.assert_array_equal(rng.uniform(other, (9,)), jax.random.uniform(other, (9,)))
+    np.testing.assert_array_equal(rng.bits(other, (9,)), jax.random.bits(other, (9,)))
+    np.testing.assert_array_equal(
+        jax.random.key_data(rng.split(other)), jax.random.key_data(jax.random.split(other))
+    )
     with pytest.raises(TypeError, match="threefry"):
         rng.bits_at(other, jnp.arange(3, dtype=jnp.uint32))

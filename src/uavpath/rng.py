@@ -48,30 +48,35 @@ def _typed(key: jax.Array) -> bool:
     return jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
 
 
-def _threefry_key(key: jax.Array) -> bool:
-    return not _typed(key) or str(jax.random.key_impl(key)) == "threefry2x32"
+def _raw(key: jax.Array) -> jax.Array | None:
+    """The uint32[2] data of a raw or typed threefry key; None for another PRNG's key."""
+    if not _typed(key):
+        return key
+    return jax.random.key_data(key) if str(jax.random.key_impl(key)) == "threefry2x32" else None
 
 
 def split(key: jax.Array, num: int = 2) -> jax.Array:
     """``jax.random.split(key, num)``: ``num`` new keys, (num, 2) uint32 for a raw key."""
-    if not _threefry_key(key):
+    raw = _raw(key)
+    if raw is None:
         return jax.random.split(key, num)
-    raw = jax.random.key_data(key) if _typed(key) else key
     new = jnp.stack(threefry(raw, jnp.arange(num, dtype=jnp.uint32)), axis=-1)
     return jax.random.wrap_key_data(new, impl="threefry2x32") if _typed(key) else new
 
 
 def bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     """``jax.random.bits(key, shape)``: uniform uint32 of ``shape``."""
+    if _raw(key) is None:
+        return jax.random.bits(key, shape)
     return bits_at(key, jnp.arange(math.prod(shape), dtype=jnp.uint32).reshape(shape))
 
 
 def bits_at(key: jax.Array, index: jax.Array) -> jax.Array:
     """The entries at flat positions ``index`` (uint32) of ``bits(key, shape)``, for any
     ``shape`` with more entries: a part of a draw without computing the rest."""
-    if not _threefry_key(key):
+    raw = _raw(key)
+    if raw is None:
         raise TypeError(f"bits_at needs a threefry key, got {jax.random.key_impl(key)}")
-    raw = jax.random.key_data(key) if _typed(key) else key
     x0, x1 = threefry(raw, index)
     return x0 ^ x1
 
@@ -84,7 +89,7 @@ def unit_float(bits: jax.Array) -> jax.Array:
 
 def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0) -> jax.Array:
     """``jax.random.uniform(key, shape, float32, minval, maxval)``: float32 in [minval, maxval)."""
-    if not _threefry_key(key):
+    if _raw(key) is None:
         return jax.random.uniform(key, shape, jnp.float32, minval, maxval)
     lo, hi = np.float32(minval), np.float32(maxval)
     return jnp.maximum(lo, unit_float(bits(key, shape)) * (hi - lo) + lo)
