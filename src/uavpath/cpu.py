@@ -55,8 +55,9 @@ def _cpu_devices() -> int:
 def synchronous_dispatch() -> None:
     """Run jitted CPU calls on the calling thread (``jax_cpu_enable_async_dispatch=False``).
 
-    Measured on 2 cores: a Gymnasium step of E4 costs about 45 µs of jitted call instead of
-    about 75 µs (``benchmarks/env_throughput.py --sync-dispatch``). Long scans gain nothing.
+    Measured on 2 cores, a Gymnasium step of E4 took 62.7 µs with it and 144.3 µs without
+    (``benchmarks/env_throughput.py`` with and without ``--sync-dispatch``, see the README).
+    Long scans gain nothing.
 
     Raises:
       RuntimeError: JAX has already started with asynchronous dispatch.

@@ -30,13 +30,15 @@ Array = jax.Array
 OBS_SIZE = 36
 ACTION_SIZE = 4
 _PARK = -1.0e4  # where an obstacle that could not be placed is put: far outside the world
-_CANDIDATES = 32  # placement tries per obstacle (1 E4 layout in 100k fails)
+# Placement tries per obstacle. Of 100k E4 layouts (check_placeable with trials=20000,
+# seeds 0-4), 1 fails with 32 tries and 0.57% with the first 16.
+_CANDIDATES = 32
 # Finished episodes reset with the first 16 tries of every obstacle's sequence, which is the
-# same layout whenever all obstacles place within them (all but 0.5% of E4 layouts); the rest
-# are redone with all 32. Halves a reset's placement work.
+# same layout whenever all obstacles place within them; the rest are redone with all 32.
+# Halves a reset's placement work.
 _FIRST_TRY = 16
-# Batches larger than this step in blocks of it: the intermediates of a bigger block fall
-# out of cache (measured 10% faster at N=8192, and the same at 256, 512 and 1024).
+# Batches larger than this step in blocks of it, so that a block's intermediates stay in
+# cache (compare N=1024 and N=8192 in benchmarks/env_throughput.py).
 _STEP_BLOCK = 1024
 
 
@@ -241,10 +243,11 @@ def sample_layout(key: Array, params: EnvParams, tries: int = _CANDIDATES) -> tu
     return xy, box_base, jnp.all(jnp.stack(oks))
 
 
-def check_placeable(params: EnvParams, trials: int = 256, seed: int = 0) -> float:
-    """Fraction of ``trials`` sampled layouts in which every obstacle found a place."""
+def check_placeable(params: EnvParams, trials: int = 256, seed: int = 0, tries: int = _CANDIDATES) -> float:
+    """Fraction of ``trials`` sampled layouts in which every obstacle found a place within
+    ``tries`` candidates (see :func:`sample_layout`)."""
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
-    oks = jax.jit(jax.vmap(lambda k: sample_layout(k, params)[2]))(keys)
+    oks = jax.jit(jax.vmap(lambda k: sample_layout(k, params, tries)[2]))(keys)
     return float(np.mean(np.asarray(oks)))
 
 

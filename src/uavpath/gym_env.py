@@ -205,13 +205,13 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.devices = sharding.device_share(num_envs, devices)
 
-        def step_some(keys, states, actions, params):
+        def step_share(keys, states, actions, params):  # one device's share of the envs
             obs, states, reward, term, trunc, info = core.vector_autoreset_step(keys, states, actions, params)
             return states, _pack(obs, reward, term, trunc, info, states.pos), info["final_obs"]
 
         split = functools.partial(sharding.split_envs, n_envs=num_envs, devices=self.devices)
         reset_some = split(jax.vmap(core.reset, in_axes=(0, None)), replicated=(1,))
-        step_some = split(step_some, replicated=(3,))
+        step_some = split(step_share, replicated=(3,))
         params = self.params
 
         def step_all(key, states, actions):

@@ -20,7 +20,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from uavpath.env import EnvParams, EnvState
 
 N_RAYS = 14
-# numpy, not jnp: importing uavpath must not start the JAX backend (see uavpath.sharding).
+# numpy, not jnp: importing uavpath must not start the JAX backend (see uavpath.cpu).
 ANGLES = np.deg2rad(np.arange(-90.0, 91.0, 30.0)).astype(np.float32)  # (7,)
 
 

@@ -1,11 +1,11 @@
 """Spread a batch of environments over devices: on CPU, one JAX device per core.
 
 XLA:CPU runs one program's fused loops on one core at a time; on the environment's shapes
-its intra-op threads keep a second core busy without making the program faster (measured on
-2 cores: 1.7 cores used, the same env-steps/s as one core). Given one host device per core
-(:func:`uavpath.cpu.use_cores`), the environment axis can instead be split across devices
-with ``shard_map``: every device steps its share of the environments as its own program,
-side by side, about 2x on 2 cores.
+its intra-op threads keep a second core busy for little (pinned to one core with ``taskset
+-c 0``, ``benchmarks/env_throughput.py --devices 1`` makes about 90% of the env-steps/s).
+Given one host device per core (:func:`uavpath.cpu.use_cores`), the environment axis can
+instead be split across devices with ``shard_map``: every device steps its share of the
+environments as its own program, side by side, about 2x on 2 cores.
 
     import uavpath.cpu, uavpath.sharding
     uavpath.cpu.use_cores()                     # first, before JAX runs anything
