@@ -271,6 +271,28 @@ def test_moving_obstacle_sweeping_through_a_hovering_uav(uav_y, wall_y, speed, h
     np.testing.assert_allclose(new.pos, pos, atol=1e-4)  # hovering: it never moved
 
 
+@pytest.mark.parametrize("gap", [2.0, 5.0, 9.0])
+def test_terminal_collision_stops_the_obstacles_at_the_contact(gap):
+    # E8: a hovering UAV `gap` m ahead (in -y) of a cylinder's surface moving at 20 m/s. The
+    # cylinder reaches it within the 0.5 s period; the terminal state must be the contact
+    # itself, UAV and obstacles alike: the centre 1 uav_radius from the surface, not inside.
+    params = env.make_params("E8")
+    n = params.n_obstacles
+    r = float(params.cyl_radius[0])
+    far = np.column_stack([np.linspace(20.0, 380.0, n), np.full(n, 380.0)])
+    far[0] = (200.0, 50.0 + r + gap)
+    ovel = np.zeros((n, 2))
+    ovel[0] = (0.0, -20.0)
+    state = place(params, [200.0, 50.0, 30.0], xy=far, ovel=ovel)
+    obs, new, _, terminated, _, info = step(jax.random.PRNGKey(0), state, jnp.zeros(4), params)
+    assert bool(info["collision"]) and bool(terminated)
+    uav_r = float(params.uav_radius)
+    np.testing.assert_allclose(float(info["clearance"]), uav_r, atol=2e-3)
+    np.testing.assert_allclose(float(new.obstacle_xy[0, 1]), 50.0 + r + uav_r, atol=2e-3)
+    assert float(new.obstacle_vel[0, 1]) == -20.0
+    assert float(jnp.min(obs[14:28])) > 0.0  # LIDAR distances: the UAV is outside the obstacle
+
+
 # ---------------------------------------------------------------------------------------
 # Outcome flags
 # ---------------------------------------------------------------------------------------

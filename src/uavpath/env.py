@@ -606,7 +606,7 @@ def step(
     The period is integrated in ``substeps`` semi-implicit Euler steps; each straight substep
     segment is swept against every obstacle (moving ones in their own frame), the goal
     sphere and the world box, all substeps at once. The first event ends the episode at the
-    point where it happened.
+    point and the time where it happened: the UAV and the moving obstacles stop there.
 
     Returns ``(obs, state, reward, terminated, truncated, info)``; ``info`` holds the
     outcome flags ``success``, ``collision``, ``out_of_bounds``, ``timeout`` (mutually
@@ -637,6 +637,11 @@ def step(
     seg = jnp.linalg.norm(pos[1:] - pos[:-1], axis=-1)
     travelled = jnp.sum(jnp.where(jnp.arange(n_sub) < last, seg, 0.0)) + t_k * seg[last]
     end = pos[last] + t_k * (pos[last + 1] - pos[last])
+    if params.n_moving:  # the episode ends at the event: obstacles stop there too
+        t_event = times[last] + t_k * (times[last + 1] - times[last])
+        xy_event, vel_event, _, _ = obstacle_track(state.obstacle_xy, state.obstacle_vel, t_event[None], params)
+        xy = jnp.where(happened, xy_event[0], xy)
+        ovel = jnp.where(happened, vel_event[0], ovel)
 
     time = state.time + 1
     new_state = dataclasses.replace(
