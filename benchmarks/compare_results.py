@@ -5,7 +5,7 @@
 
 Prints a Markdown table: per evaluation scenario, the mean over seeds with its 95% bootstrap
 interval in each folder, the difference B − A with its interval and the verdict of "B is
-better than A" (``uavpath.stats.verdict``), then the same over all scenarios (mean over
+better than A" (``uavpath.experiments.stats.verdict``), then the same over all scenarios (mean over
 scenarios per seed) and the training wall time per trial. Both folders should share seeds and
 evaluation worlds (same benchmark protocol), as `benchmarks/network-size.toml` does.
 """
@@ -16,7 +16,7 @@ import argparse
 
 import numpy as np
 
-from uavpath import report, stats
+from uavpath.experiments import report, stats
 
 
 def main() -> None:

@@ -5,18 +5,17 @@
 
 For each scenario and batch size N, a jitted ``lax.scan`` of ``--steps`` autoreset steps with
 uniform random actions runs ``--repeats`` times after a warm-up; the median is reported. The
-scan sums every observation and reward, as a learner would read them (it once did not,
-and XLA removed the LIDAR and reward as dead code: those figures were about 2x too high).
-The Gymnasium adapter, as ``gymnasium.make`` returns it (with Gymnasium's wrappers), is timed
-with a fixed action (one env, numpy in and out), next to the floor of any single-env jitted call on this backend: a trivial jitted function
-with the adapter's inputs and outputs (flat state and action in, flat state and packed row
-out). With ``--devices 1,2`` each batch is also split over 2 devices, one per core
-(:mod:`uavpath.sharding`; a figure in parentheses is the device count used when N does not
-divide). Dispatch is synchronous, as creating an adapter makes it, unless ``--async-dispatch``
-(JAX's default; only single-device calls differ). Prints a Markdown table with the machine
-and the load average before and after; timings on a loaded machine are noisy, so compare
-variants within one run.
-"""
+scan sums every observation and reward, as a learner would read them (it once did not, and XLA
+removed the LIDAR and reward as dead code: those figures were about 2x too high). The Gymnasium
+adapter, as ``gymnasium.make`` returns it (with Gymnasium's wrappers), is timed with a fixed
+action (one env, numpy in and out), next to the floor of any single-env jitted call on this
+backend: a trivial jitted function with the adapter's inputs and outputs (flat state and action
+in, flat state and packed row out). With ``--devices 1,2`` each batch is also split over 2
+devices, one per core (:mod:`uavpath.world.sharding`; a figure in parentheses is the device
+count used when N does not divide). Dispatch is synchronous, as creating an adapter makes it,
+unless ``--async-dispatch`` (JAX's default; only single-device calls differ). Prints a Markdown
+table with the machine and the load average before and after; timings on a loaded machine are
+noisy, so compare variants within one run."""
 
 from __future__ import annotations
 
@@ -31,16 +30,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath import cpu, rng, sharding
-from uavpath import env as core
-from uavpath.gym_env import UAVPathEnv
+from uavpath.world import cpu, rng, sharding
+from uavpath.world import env as core
+from uavpath.world.gym_env import UAVPathEnv
 
 
 def scan_rollout(params: core.EnvParams, n_envs: int, n_steps: int, devices: int = 1):
     """A jitted function ``keys (n_envs, 2) -> per-env results`` running ``n_steps`` autoreset
-    steps of ``n_envs`` envs, split over ``devices`` devices (:mod:`uavpath.sharding`)."""
+    steps of ``n_envs`` envs, split over ``devices`` devices (:mod:`uavpath.world.sharding`)."""
     v_reset = jax.vmap(core.reset, in_axes=(0, None))
-    # uavpath.rng: jax.random's numbers, without the loop XLA:CPU runs its hash in.
+    # uavpath.world.rng: jax.random's numbers, without the loop XLA:CPU runs its hash in.
     v_split = jax.vmap(lambda k: rng.split(k, 3))
     v_uniform = jax.vmap(lambda k: rng.uniform(k, (core.ACTION_SIZE,), minval=-1, maxval=1))
 

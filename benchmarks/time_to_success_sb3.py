@@ -8,7 +8,7 @@ policy delay 2, target noise 0.2 clipped at 0.5) with our defaults for what Tabl
 open (10,000 random warm-up steps, Gaussian exploration σ 0.1), through the Gymnasium adapter
 ``UAVPathEnv("E1")``. Every ``--every`` env steps it pauses for a greedy test of ``--episodes``
 episodes on exactly the worlds our trials test on (the same held-out keys as
-``uavpath.evaluate.evaluate_run`` for seed ``--seed``), and prints the training wall time so
+``uavpath.experiments.evaluate.evaluate_run`` for seed ``--seed``), and prints the training wall time so
 far, the env steps and the success rate, then the time at which SR first reached the
 threshold (the paper's 82.55 %), if it did.
 """
@@ -27,8 +27,8 @@ def greedy_success_rate(model, scenario: str, seed: int, episodes: int) -> float
     import jax
     import numpy as np
 
-    from uavpath import env as core
-    from uavpath import evaluate
+    from uavpath.experiments import evaluate
+    from uavpath.world import env as core
 
     params = core.make_params(scenario)
     # the split of evaluate.rollout, so that the worlds are those our trials are tested on
@@ -65,7 +65,7 @@ def main() -> None:
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from uavpath.gym_env import UAVPathEnv
+    from uavpath.world.gym_env import UAVPathEnv
 
     torch.set_num_threads(args.threads)
     model = TD3(

@@ -59,7 +59,7 @@ def _sb3(steps: int, repeats: int) -> float:
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from uavpath.gym_env import UAVPathEnv
+    from uavpath.world.gym_env import UAVPathEnv
 
     torch.set_num_threads(os.cpu_count() or 1)
     env = UAVPathEnv("E1")

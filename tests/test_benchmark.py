@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from uavpath import benchmark, cli
-from uavpath.config import ConfigError
+from uavpath import cli
+from uavpath.experiments import benchmark
+from uavpath.validate import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "benchmarks" / "smoke.toml"

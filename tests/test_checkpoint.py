@@ -21,8 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavpath import checkpoint
-from uavpath.checkpoint import CHECKPOINT_FILE, CheckpointError, GracefulInterrupt
+from uavpath.experiments import checkpoint
+from uavpath.experiments.checkpoint import CHECKPOINT_FILE, CheckpointError, GracefulInterrupt
 
 
 class Opt(NamedTuple):
@@ -303,7 +303,7 @@ WRITER = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from uavpath import checkpoint
+    from uavpath.experiments import checkpoint
 
     path = sys.argv[1]
     for step in range(1, 10**6):

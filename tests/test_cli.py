@@ -10,7 +10,7 @@ import imageio.v3 as iio
 import pytest
 
 from uavpath import cli
-from uavpath.scenario import PRESETS
+from uavpath.world.scenario import PRESETS
 
 
 def test_scenarios_lists_every_preset(capsys):

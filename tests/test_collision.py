@@ -10,8 +10,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from uavpath import env
-from uavpath.scenario import PRESETS, Motion, ObstacleGroup, Scenario
+from uavpath.world import env
+from uavpath.world.scenario import PRESETS, Motion, ObstacleGroup, Scenario
 
 f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
 step = jax.jit(env.step)

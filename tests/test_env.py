@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavpath import env
-from uavpath.scenario import ObstacleGroup, Scenario
+from uavpath.world import env
+from uavpath.world.scenario import ObstacleGroup, Scenario
 
 KEY = jax.random.PRNGKey(0)
 HOVER = jnp.zeros(4)

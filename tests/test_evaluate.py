@@ -6,9 +6,9 @@ import jax
 import numpy as np
 import pytest
 
-from uavpath import env as core
-from uavpath import evaluate
 from uavpath.agents import PRESETS, networks, td3
+from uavpath.experiments import evaluate
+from uavpath.world import env as core
 
 _step = jax.jit(core.step)
 

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavpath import geometry
+from uavpath.world import geometry
 
 INF = np.inf
 coord = st.floats(-5.0, 5.0, allow_nan=False)

@@ -13,7 +13,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import uavpath  # noqa: F401  (registers the environments)
-from uavpath.gym_env import UAVPathEnv, UAVPathVectorEnv
+from uavpath.world.gym_env import UAVPathEnv, UAVPathVectorEnv
 
 
 @pytest.fixture(scope="module")

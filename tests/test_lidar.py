@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from uavpath import env, lidar
+from uavpath.world import env, lidar
 
 RANGE = 50.0
 STEP = 0.01  # march resolution (m)

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import proj3d
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from uavpath import env, render
+from uavpath.world import env, render
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uavpath.agents import replay
-from uavpath.config import ConfigError
+from uavpath.validate import ConfigError
 
 OBS, ACT = 3, 2
 

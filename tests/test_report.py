@@ -9,7 +9,7 @@ import re
 import pytest
 from fixtures.make_results import build, trial_id, write_benchmark, write_trial
 
-from uavpath import paper, report
+from uavpath.experiments import paper, report
 
 # itd3 seeds 0-2; ddpg seed 2 fails and td3 seed 2 never finishes.
 MAIN = {

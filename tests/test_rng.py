@@ -1,4 +1,4 @@
-"""uavpath.rng returns jax.random's numbers bit for bit."""
+"""uavpath.world.rng returns jax.random's numbers bit for bit."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavpath import rng
+from uavpath.world import rng
 
 KEYS = [jax.random.PRNGKey(s) for s in (0, 1, 42, 2**31 - 1)] + list(
     jax.random.split(jax.random.PRNGKey(7), 3)

@@ -11,8 +11,9 @@ import jax
 import numpy as np
 import pytest
 
-from uavpath import rundir
-from uavpath.rundir import RunDirError
+from uavpath import files
+from uavpath.experiments import rundir
+from uavpath.experiments.rundir import RunDirError
 
 CONFIG = {
     "algo": "itd3",
@@ -132,18 +133,18 @@ def test_check_resume_allows_listed_keys(run):
 
 def test_atomic_write_text_keeps_old_content_on_failure(tmp_path, monkeypatch):
     path = tmp_path / "notes.txt"
-    rundir.atomic_write_text(path, "old")
+    files.atomic_write_text(path, "old")
 
     def crash(*args):
         raise OSError("simulated crash")
 
     monkeypatch.setattr(os, "replace", crash)
     with pytest.raises(OSError, match="simulated"):
-        rundir.atomic_write_text(path, "new")
+        files.atomic_write_text(path, "new")
     monkeypatch.undo()
     assert path.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
-    rundir.atomic_write_text(path, "new")
+    files.atomic_write_text(path, "new")
     assert path.read_text() == "new"
 
 
@@ -151,45 +152,45 @@ def test_jsonl_round_trip(tmp_path):
     path = tmp_path / "metrics.jsonl"
     records = [{"step": i, "return": i / 3, "ok": i % 2 == 0} for i in range(5)]
     for record in records:
-        rundir.append_jsonl(path, record)
-    assert rundir.read_jsonl(path) == records
+        files.append_jsonl(path, record)
+    assert files.read_jsonl(path) == records
     assert path.read_bytes().count(b"\n") == 5
 
 
 def test_torn_last_line_is_ignored_and_cut_before_next_append(tmp_path):
     path = tmp_path / "metrics.jsonl"
-    rundir.append_jsonl(path, {"step": 1})
-    rundir.append_jsonl(path, {"step": 2})
+    files.append_jsonl(path, {"step": 1})
+    files.append_jsonl(path, {"step": 2})
     with open(path, "ab") as f:
         f.write(b'{"step": 3, "ret')  # a crash in the middle of a write
-    assert rundir.read_jsonl(path) == [{"step": 1}, {"step": 2}]
+    assert files.read_jsonl(path) == [{"step": 1}, {"step": 2}]
     with open(path, "ab") as f:
         f.write(b'urn": 1}')  # complete JSON, but without its newline: not committed
-    assert rundir.read_jsonl(path) == [{"step": 1}, {"step": 2}]
-    rundir.append_jsonl(path, {"step": 3})
-    assert rundir.read_jsonl(path) == [{"step": 1}, {"step": 2}, {"step": 3}]
+    assert files.read_jsonl(path) == [{"step": 1}, {"step": 2}]
+    files.append_jsonl(path, {"step": 3})
+    assert files.read_jsonl(path) == [{"step": 1}, {"step": 2}, {"step": 3}]
     assert path.read_text() == '{"step":1}\n{"step":2}\n{"step":3}\n'
 
 
 def test_torn_only_line_is_cut(tmp_path):
     path = tmp_path / "metrics.jsonl"
     path.write_bytes(b'{"st')
-    assert rundir.read_jsonl(path) == []
-    rundir.append_jsonl(path, {"step": 1})
-    assert rundir.read_jsonl(path) == [{"step": 1}]
+    assert files.read_jsonl(path) == []
+    files.append_jsonl(path, {"step": 1})
+    assert files.read_jsonl(path) == [{"step": 1}]
 
 
 def test_corrupt_committed_line_is_an_error(tmp_path):
     path = tmp_path / "metrics.jsonl"
     path.write_bytes(b'{"step": 1}\nnot json\n{"step": 3}\n')
     with pytest.raises(ValueError, match=f"{path}:2: not a JSON record"):
-        rundir.read_jsonl(path)
+        files.read_jsonl(path)
 
 
 def test_append_jsonl_is_one_fsynced_write(tmp_path, monkeypatch):
     synced = []
     real_fsync = os.fsync
     monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(fd), real_fsync(fd)))
-    rundir.append_jsonl(tmp_path / "m.jsonl", {"a": [1, 2]})
+    files.append_jsonl(tmp_path / "m.jsonl", {"a": [1, 2]})
     assert len(synced) == 1
     assert (tmp_path / "m.jsonl").read_bytes() == b'{"a":[1,2]}\n'

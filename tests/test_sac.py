@@ -9,7 +9,7 @@ import pytest
 
 from uavpath.agents import sac
 from uavpath.agents.replay import Transition
-from uavpath.config import ConfigError
+from uavpath.validate import ConfigError
 
 OBS, ACT, B = 3, 2, 64
 

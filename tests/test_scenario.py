@@ -6,9 +6,10 @@ import textwrap
 
 import pytest
 
-from uavpath import scenario
-from uavpath.config import ConfigError, EnvConfig
-from uavpath.scenario import PRESETS
+from uavpath.validate import ConfigError
+from uavpath.world import catalog, scenario
+from uavpath.world.config import EnvConfig
+from uavpath.world.scenario import PRESETS
 
 GOOD = """
 name = "mine"
@@ -64,28 +65,28 @@ def test_preset_sizes():
 
 
 def test_get_resolves_names_paths_and_rejects_unknown(tmp_path):
-    assert scenario.get("e3") is PRESETS["E3"]
-    assert scenario.get(write(tmp_path, GOOD)).name == "mine"
+    assert catalog.get("e3") is PRESETS["E3"]
+    assert catalog.get(write(tmp_path, GOOD)).name == "mine"
     with pytest.raises(ValueError, match="unknown scenario 'E99'"):
-        scenario.get("E99")
+        catalog.get("E99")
 
 
 def test_good_file_loads_and_round_trips(tmp_path):
     import tomli_w
 
-    sc = scenario.load(write(tmp_path, GOOD))
+    sc = catalog.load(write(tmp_path, GOOD))
     assert sc.n_obstacles == 5 and sc.n_moving == 2 and sc.motion.direction == "+x"
     assert sc.env.lidar_range == 80.0
     again = tmp_path / "again.toml"
     again.write_text(tomli_w.dumps(scenario.to_dict(sc)))
-    assert scenario.load(again) == sc
+    assert catalog.load(again) == sc
 
 
 # --- one test per kind of bad input -------------------------------------------------------
 def expect_error(tmp_path, text: str, field: str):
     path = write(tmp_path, text)
     with pytest.raises(ConfigError) as err:
-        scenario.load(path)
+        catalog.load(path)
     assert err.value.field == field
     assert str(path) in str(err.value) and f"'{field}'" in str(err.value)
     return err.value
@@ -176,7 +177,7 @@ def test_not_toml(tmp_path):
 
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="no such file"):
-        scenario.load(tmp_path / "nope.toml")
+        catalog.load(tmp_path / "nope.toml")
 
 
 def test_env_config_validates_in_python():

@@ -9,16 +9,16 @@ import textwrap
 import jax
 import pytest
 
-from uavpath import cpu, sharding
+from uavpath.world import cpu, sharding
 
 SCRIPT = textwrap.dedent(
     """
     import jax, numpy as np, pytest
-    from uavpath import cpu, sharding
+    from uavpath.world import cpu, sharding
     assert cpu.use_cores(2) == 2
     import jax.numpy as jnp
-    from uavpath import env
-    from uavpath.gym_env import UAVPathVectorEnv
+    from uavpath.world import env
+    from uavpath.world.gym_env import UAVPathVectorEnv
 
     params = env.make_params("E6", max_steps=40)
     n = 12
@@ -76,7 +76,7 @@ def test_split_envs_equals_one_device():
 DISPATCH = {
     # Creating an adapter before JAX starts makes dispatch synchronous ...
     "fresh": """
-        from uavpath.gym_env import UAVPathEnv
+        from uavpath.world.gym_env import UAVPathEnv
         UAVPathEnv("E1")
         assert not jax.config.read("jax_cpu_enable_async_dispatch")
         cpu.synchronous_dispatch()  # already so: fine
@@ -84,7 +84,7 @@ DISPATCH = {
     # ... but not once JAX has started ...
     "started": """
         jax.devices()
-        from uavpath.gym_env import UAVPathVectorEnv
+        from uavpath.world.gym_env import UAVPathVectorEnv
         UAVPathVectorEnv(2, "E1")
         assert jax.config.read("jax_cpu_enable_async_dispatch")
         assert not cpu.prefer_synchronous_dispatch()
@@ -95,7 +95,7 @@ DISPATCH = {
     "chosen": """
         import os
         os.environ["JAX_CPU_ENABLE_ASYNC_DISPATCH"] = "1"
-        from uavpath.gym_env import UAVPathVectorEnv
+        from uavpath.world.gym_env import UAVPathVectorEnv
         UAVPathVectorEnv(2, "E1")
         assert jax.config.read("jax_cpu_enable_async_dispatch")
     """,

@@ -8,8 +8,8 @@ import pytest
 
 rly = pytest.importorskip("rliable.metrics", reason='needs the report extra: pip install "uavpath[report]"')
 
-from uavpath import stats  # noqa: E402
-from uavpath.stats import Interval  # noqa: E402
+from uavpath.experiments import stats  # noqa: E402
+from uavpath.experiments.stats import Interval  # noqa: E402
 
 
 def normal(seed: int, shape, loc=0.0, scale=1.0) -> np.ndarray:

@@ -9,7 +9,7 @@ import pytest
 
 from uavpath.agents import PRESETS, functional, loop, networks, td3
 from uavpath.agents.replay import ReplayConfig, Transition
-from uavpath.config import ConfigError
+from uavpath.validate import ConfigError
 
 OBS, ACT, B = 3, 2, 5
 GAMMA = 0.9

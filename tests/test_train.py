@@ -8,8 +8,9 @@ import jax
 import numpy as np
 import pytest
 
-from uavpath import checkpoint, cli, plot, train
-from uavpath.config import ConfigError
+from uavpath import cli
+from uavpath.experiments import checkpoint, plot, train
+from uavpath.validate import ConfigError
 
 # Small and fast: E0 (no obstacles), short episodes, tiny networks and buffer.
 TINY = dict(
@@ -81,7 +82,7 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
 
 
 def test_resume_refuses_changed_config(straight):
-    from uavpath.rundir import RunDirError
+    from uavpath.experiments.rundir import RunDirError
 
     with pytest.raises(RunDirError, match="agent.hidden"):
         train.run(tiny(agent={**TINY["agent"], "hidden": [16, 16]}), resume=straight)
@@ -149,7 +150,7 @@ def test_success_blocks_and_moving_average():
 
 
 def test_summarize_by_hand():
-    from uavpath import evaluate
+    from uavpath.experiments import evaluate
 
     acc = {
         "return": np.array([10.0, -5.0, 1.0, 2.0]),
@@ -172,7 +173,7 @@ def test_summarize_by_hand():
 
 
 def test_evaluate_run_and_cli(straight, tmp_path, capsys):
-    from uavpath import evaluate
+    from uavpath.experiments import evaluate
 
     results = evaluate.evaluate_run(straight, ["E0", "E2"], episodes=16)
     for r in results["scenarios"].values():

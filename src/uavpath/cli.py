@@ -26,9 +26,10 @@ from pathlib import Path
 
 import jax
 
-from uavpath import env, render
-from uavpath.config import ConfigError
-from uavpath.scenario import PRESETS, Scenario, get
+from uavpath.validate import ConfigError
+from uavpath.world import env, render
+from uavpath.world.catalog import get
+from uavpath.world.scenario import PRESETS, Scenario
 
 EXIT_USAGE = 2
 
@@ -96,7 +97,7 @@ def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
 def _run_episode(args: argparse.Namespace, max_steps: int):
     """Scenario, params and the rollout the arguments ask for."""
     if (Path(args.scenario) / "run.json").exists():
-        from uavpath import checkpoint, evaluate, train
+        from uavpath.experiments import checkpoint, evaluate, train
 
         try:
             cfg, agent_cfg, agent, _ = evaluate.load_run(args.scenario)
@@ -222,7 +223,7 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _train(args: argparse.Namespace) -> int:
     """Train one agent; the run folder gets logs, checkpoints and run.json."""
-    from uavpath import checkpoint, train
+    from uavpath.experiments import checkpoint, train
 
     overrides = {
         "algo": args.algo, "scenario": args.scenario, "seed": args.seed,
@@ -262,7 +263,7 @@ def _plot_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _plot(args: argparse.Namespace) -> int:
     """Reward curve and success rate per 100 episodes of a run."""
-    from uavpath import plot
+    from uavpath.experiments import plot
 
     try:
         out = plot.plot_run(args.run_dir, args.out)
@@ -283,7 +284,7 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     """Test the run's greedy policy; print Tables 2-3 figures."""
-    from uavpath import checkpoint, evaluate
+    from uavpath.experiments import checkpoint, evaluate
 
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     for name in scenarios:
@@ -314,7 +315,7 @@ def _benchmark(args: argparse.Namespace) -> int:
     """Train and test every (algorithm, seed) trial of a benchmark file."""
     import time
 
-    from uavpath import benchmark
+    from uavpath.experiments import benchmark
 
     try:
         bench = benchmark.BenchmarkConfig.from_toml(args.file)
@@ -362,7 +363,7 @@ def _report_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _write_report(results_dir: str, out: str | None) -> None:
     try:
-        from uavpath import report
+        from uavpath.experiments import report
 
         md, html = report.write(results_dir, out)
     except ImportError as exc:

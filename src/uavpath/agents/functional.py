@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath import env as uav_env
+from uavpath.world import env as uav_env
 
 Array = jax.Array
 
@@ -50,7 +50,7 @@ class FunctionalEnv:
 
 
 def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
-    """The UAV world of :mod:`uavpath.env` for a scenario name/path, with EnvConfig overrides."""
+    """The UAV world of :mod:`uavpath.world.env` for a scenario name/path, with EnvConfig overrides."""
     return FunctionalEnv(
         reset=uav_env.reset,
         step=uav_env.autoreset_step,

@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from uavpath.config import ConfigError
+from uavpath.validate import ConfigError, check_int
 
 Array = jax.Array
 KINDS = ("uniform", "prioritized", "rank")
@@ -101,11 +101,6 @@ class ReplayConfig:
         if not self.eps > 0.0:
             raise ConfigError("replay.eps", f"must be > 0, got {self.eps}")
 
-
-def check_int(value: object, name: str, low: int) -> None:
-    """Raise :class:`ConfigError` for field ``name`` unless ``value`` is an int ≥ ``low``."""
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ConfigError(name, f"must be an int >= {low}, got {value!r}")
 
 
 def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:

@@ -35,8 +35,8 @@ import jax.numpy as jnp
 import optax
 
 from uavpath.agents import networks
-from uavpath.agents.replay import ReplayConfig, Transition, check_int, normalize_learner_config
-from uavpath.config import ConfigError
+from uavpath.agents.replay import ReplayConfig, Transition, normalize_learner_config
+from uavpath.validate import ConfigError, check_int
 
 Array = jax.Array
 TARGETS = ("min", "mean")

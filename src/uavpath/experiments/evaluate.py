@@ -32,10 +32,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath import checkpoint, rundir
-from uavpath import env as core
+from uavpath import files
 from uavpath.agents import loop
-from uavpath.train import RunConfig, make_env
+from uavpath.experiments import checkpoint, rundir
+from uavpath.experiments.train import RunConfig, make_env
+from uavpath.world import env as core
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
 
@@ -184,4 +185,4 @@ def table(results: dict[str, Any]) -> str:
 
 
 def write_json(path: str | Path, results: dict[str, Any]) -> None:
-    rundir.atomic_write_text(path, json.dumps(results, indent=2) + "\n")
+    files.atomic_write_text(path, json.dumps(results, indent=2) + "\n")

@@ -9,26 +9,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
+
+from uavpath.validate import ConfigError
 
 REWARD_PRESETS = ("paper", "progress")
 OBS_FRAMES = ("body", "world")
 
 Box3 = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
-
-
-class ConfigError(ValueError):
-    """An invalid environment or scenario setting; the message names the field (and file)."""
-
-    def __init__(self, field: str, message: str, source: str | None = None):
-        self.field = field
-        self.message = message
-        self.source = source
-        where = f"{source}: " if source else ""
-        super().__init__(f"{where}field '{field}': {message}")
 
 
 @dataclass(frozen=True)
@@ -179,13 +168,3 @@ def _coerce_like(default: Any, value: Any) -> Any:
             raise TypeError(f"must be a list of {len(default)} items, got {value!r}")
         return tuple(_coerce_like(d, v) for d, v in zip(default, value, strict=True))
     raise TypeError(f"unsupported setting type {type(default).__name__}")
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """The tables of a TOML file; a missing or malformed file is a :class:`ConfigError` naming it."""
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError("<file>", "no such file", str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("<file>", f"not valid TOML: {exc}", str(path)) from None

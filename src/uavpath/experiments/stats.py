@@ -24,7 +24,7 @@ try:
     from rliable import metrics as _rly
 except ImportError as err:  # pragma: no cover - depends on the installed extras
     raise ImportError(
-        f'uavpath.stats needs rliable (and scipy): pip install "uavpath[report]" ({err})'
+        f'uavpath.experiments.stats needs rliable (and scipy): pip install "uavpath[report]" ({err})'
     ) from err
 
 __all__ = [

@@ -8,12 +8,12 @@ same content in both files:
 * what was run (algorithms, seeds, budget, machine, versions), which trials finished or failed,
   and the commands that reproduce the folder and the report;
 * Tables 2 and 3 of the paper: our mean over seeds with a 95% stratified-bootstrap interval
-  (:mod:`uavpath.stats`) beside the paper's number (:mod:`uavpath.paper`);
+  (:mod:`uavpath.experiments.stats`) beside the paper's number (:mod:`uavpath.experiments.paper`);
 * aggregates over the evaluation scenarios (mean and IQM of SR, probability of improvement of
   I-TD3, a performance profile), the training curves of Figs. 9 and 10, the time to a good
   policy, the critics' Q-value bias and a typical successful trajectory (Fig. 11);
 * one verdict per claim of the paper: "holds", "does not hold", "not resolved at N seeds" or
-  "not tested", decided by :func:`uavpath.stats.verdict` on intervals of differences.
+  "not tested", decided by :func:`uavpath.experiments.stats.verdict` on intervals of differences.
 
 Figures are PNGs under ``<out>/figures/``; the markdown links them, the HTML embeds them as
 ``data:`` URIs. Every part copes with one seed, missing algorithms or scenarios, failed or
@@ -37,10 +37,11 @@ import scipy.stats
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from uavpath import paper, rundir, stats
-from uavpath.benchmark import BENCHMARK_FILE, TRIALS_DIR
-from uavpath.plot import moving_average, success_per_block
-from uavpath.train import read_episodes
+from uavpath import files
+from uavpath.experiments import paper, stats
+from uavpath.experiments.benchmark import BENCHMARK_FILE, TRIALS_DIR
+from uavpath.experiments.plot import moving_average, success_per_block
+from uavpath.experiments.train import read_episodes
 
 FIGURES_DIR = "figures"
 OTHER_PAPER_ALGOS = ("ddpg", "td3", "sac")  # the baselines I-TD3 is compared with
@@ -399,7 +400,7 @@ def _save(fig: Figure, out_dir: Path, name: str) -> str:
     """Write ``fig`` to ``<out_dir>/figures/<name>`` and return that path relative to ``out_dir``."""
     fig.tight_layout()
     (out_dir / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
-    with rundir.atomic_writer(out_dir / FIGURES_DIR / name, binary=True) as f:
+    with files.atomic_writer(out_dir / FIGURES_DIR / name, binary=True) as f:
         fig.savefig(f, format="png")
     return f"{FIGURES_DIR}/{name}"
 
@@ -759,7 +760,7 @@ def section_trajectories(doc: Doc, ctx: Context) -> None:
     for scenario, path in _figure_files(t).items():
         (ctx.out / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
         name = f"fig11_{t.id}_{scenario}.png"
-        with rundir.atomic_writer(ctx.out / FIGURES_DIR / name, binary=True) as f:
+        with files.atomic_writer(ctx.out / FIGURES_DIR / name, binary=True) as f:
             f.write(path.read_bytes())
         doc.figure(f"{FIGURES_DIR}/{name}",
                    f"Fig. 11: a successful greedy episode of {_name(t.algo)} (`{t.id}`, {why}) "
@@ -1149,7 +1150,7 @@ _TESTS: dict[str, Callable[[Results, int], Tested]] = {
 
 
 def verdicts(res: Results, reps: int = 2000) -> dict[str, Tested]:
-    """Every claim of :data:`uavpath.paper.CLAIMS` tested on ``res``, by claim id."""
+    """Every claim of :data:`uavpath.experiments.paper.CLAIMS` tested on ``res``, by claim id."""
     return {c.id: _TESTS[c.id](res, reps) for c in paper.CLAIMS}
 
 
@@ -1226,6 +1227,6 @@ def write(results_dir: str | Path, out_dir: str | Path | None = None, reps: int 
     out = Path(out_dir) if out_dir is not None else Path(results_dir)
     doc = build(results_dir, out, reps)
     md, page = out / "report.md", out / "report.html"
-    rundir.atomic_write_text(md, doc.markdown())
-    rundir.atomic_write_text(page, doc.html(out))
+    files.atomic_write_text(md, doc.markdown())
+    files.atomic_write_text(page, doc.html(out))
     return md, page

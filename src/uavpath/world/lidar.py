@@ -8,19 +8,15 @@ elevation (``d_8`` … ``d_14``, down to up), 30° apart. The forward ray is sha
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath import geometry
-
-if TYPE_CHECKING:  # pragma: no cover
-    from uavpath.env import EnvParams, EnvState
+from uavpath.world import geometry
+from uavpath.world.params import EnvParams, EnvState
 
 N_RAYS = 14
-# numpy, not jnp: importing uavpath must not start the JAX backend (see uavpath.cpu).
+# numpy, not jnp: importing uavpath must not start the JAX backend (see uavpath.world.cpu).
 ANGLES = np.deg2rad(np.arange(-90.0, 91.0, 30.0)).astype(np.float32)  # (7,)
 
 
@@ -49,7 +45,7 @@ _CSC_V = (1 / _SIN_H[list(_V_UNIQUE)]).astype(np.float32)
 
 def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched):
     """The 13 distinct distances, written to broadcast over trailing batch axes (see
-    :func:`uavpath.geometry.batch_last`): ``pos (3, *B)``, ``yaw (*B)``, ``xy (N, 2, *B)``,
+    :func:`uavpath.world.geometry.batch_last`): ``pos (3, *B)``, ``yaw (*B)``, ``xy (N, 2, *B)``,
     ``box_base (Nb, *B)``, ``cyl_radius, cyl_height (Nc, *B)``, ``box_half (Nb, 3, *B)``,
     ``max_range (*B)`` → ``(h (7, *B), v (6, *B))`` (ground not included).
 

@@ -6,7 +6,7 @@ obstacles E5–E8), each with DDPG, TD3, SAC and I-TD3 trained on E1 for 2000 ep
 greedily for 2000 episodes per world. AR is the average episode return, LR, CR and SR the loss
 (neither goal nor crash), collision and success rates in percent.
 
-:data:`CLAIMS` quotes the sentences of the paper that :mod:`uavpath.report` puts to the test,
+:data:`CLAIMS` quotes the sentences of the paper that :mod:`uavpath.experiments.report` puts to the test,
 plus the ablations this project adds (``paper=False``).
 """
 

@@ -2,8 +2,8 @@
 
 Every obstacle of the world is a convex solid, so a line ``p(t) = o + t·d`` meets it on a
 single interval ``[t_in, t_out]`` (empty when ``t_in > t_out``). The swept collision test
-(:mod:`uavpath.env`) checks the segment ``t ∈ [0, 1]`` with ``d = p1 − p0``: it hits when the
-interval meets ``[0, 1]``. The LIDAR (:mod:`uavpath.lidar`) uses the same intervals, written
+(:mod:`uavpath.world.env`) checks the segment ``t ∈ [0, 1]`` with ``d = p1 − p0``: it hits when the
+interval meets ``[0, 1]``. The LIDAR (:mod:`uavpath.world.lidar`) uses the same intervals, written
 out so that its 14 rays share most of the work.
 
 All functions broadcast over leading axes (rays × obstacles, environments, ...), take and

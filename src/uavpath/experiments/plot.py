@@ -9,8 +9,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from uavpath import rundir
-from uavpath.train import read_episodes
+from uavpath import files
+from uavpath.experiments.train import read_episodes
 
 
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:
@@ -56,6 +56,6 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, window: int = 1
         ax.grid(alpha=0.3)
     fig.tight_layout()
     out = Path(out) if out else run_dir / "training.png"
-    with rundir.atomic_writer(out, binary=True) as f:
+    with files.atomic_writer(out, binary=True) as f:
         fig.savefig(f, format="png")
     return out

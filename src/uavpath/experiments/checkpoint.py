@@ -10,7 +10,7 @@ Format. One ``.npz`` file (a zip of ``.npy`` members, written without pickle): m
   ``int``/``float``/``bool`` for a Python scalar);
 - ``sha256``: over the C-order bytes of all leaves, in order;
 - ``metadata``: the caller's JSON-serialisable dict (config, step count…);
-- ``created`` and the writer's ``versions`` (:func:`uavpath.rundir.versions`).
+- ``created`` and the writer's ``versions`` (:func:`uavpath.experiments.rundir.versions`).
 
 Typed keys (``jax.random.key``) are stored as their ``jax.random.key_data`` and rewrapped on
 load; raw ``uint32`` keys (``jax.random.PRNGKey``) are ordinary arrays. Dtypes numpy cannot
@@ -48,7 +48,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath.rundir import atomic_writer, utc_now, versions
+from uavpath.experiments.rundir import utc_now, versions
+from uavpath.files import atomic_writer
 
 FORMAT = "uavpath-checkpoint"
 FORMAT_VERSION = 1

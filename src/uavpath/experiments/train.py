@@ -38,9 +38,11 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavpath import checkpoint, rundir
+from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
-from uavpath.config import ConfigError, EnvConfig, read_toml
+from uavpath.experiments import checkpoint, rundir
+from uavpath.validate import ConfigError, check_int, read_toml
+from uavpath.world.config import EnvConfig
 
 OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
@@ -73,16 +75,16 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.algo not in PRESETS:
             raise ConfigError("algo", f"must be one of {', '.join(PRESETS)}, got {self.algo!r}")
-        _check_int(self.seed, "seed", 0)
+        check_int(self.seed, "seed", 0)
         for name in ("n_envs", "chunk", "checkpoint_every"):
-            _check_int(getattr(self, name), name, 1)
-        _check_int(self.snapshot_every, "snapshot_every", 0)
+            check_int(getattr(self, name), name, 1)
+        check_int(self.snapshot_every, "snapshot_every", 0)
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
-            _check_int(self.episodes, "episodes", 1)
+            check_int(self.episodes, "episodes", 1)
         if self.steps is not None:
-            _check_int(self.steps, "steps", 1)
+            check_int(self.steps, "steps", 1)
         self.agent_config()  # validates the overrides
         EnvConfig.from_dict(self.env)
 
@@ -125,10 +127,6 @@ class RunConfig:
             raise ConfigError(exc.field, exc.message, source) from None
 
 
-def _check_int(value: Any, name: str, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
-
 
 # ---------------------------------------------------------------------------------------
 # Logs
@@ -159,7 +157,7 @@ def _truncate_lines(path: Path, keep: int) -> None:
         return
     lines = path.read_text().splitlines(keepends=True)
     if len(lines) > keep:
-        rundir.atomic_write_text(path, "".join(lines[:keep]))
+        files.atomic_write_text(path, "".join(lines[:keep]))
 
 
 class _Logs:
@@ -173,7 +171,7 @@ class _Logs:
         _truncate_lines(self.episodes_csv, episodes_logged + 1)  # + header
         _truncate_lines(self.metrics_jsonl, metrics_logged)
         if not self.episodes_csv.exists():
-            rundir.atomic_write_text(self.episodes_csv, ",".join(EPISODE_FIELDS) + "\n")
+            files.atomic_write_text(self.episodes_csv, ",".join(EPISODE_FIELDS) + "\n")
         self.episodes = episodes_logged
         self.metrics = metrics_logged
         self.tb = _tensorboard(run_dir / "tb", resume_step)
@@ -192,7 +190,7 @@ class _Logs:
                 self.tb.add_scalar("episode/success", float(outcome == "success"), step)
 
     def add_metrics(self, record: dict[str, Any]) -> None:
-        rundir.append_jsonl(self.metrics_jsonl, record)
+        files.append_jsonl(self.metrics_jsonl, record)
         self.metrics += 1
         if self.tb is not None:
             for k, v in record.items():
@@ -371,7 +369,7 @@ def greedy_policy(agent_cfg, agent):
 
 def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> None:
     """A picture of one greedy episode each time the episode count passes a multiple of K."""
-    from uavpath import render
+    from uavpath.world import render
 
     for ep, *_ in rows:
         if (ep + 1) % cfg.snapshot_every:

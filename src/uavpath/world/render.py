@@ -4,7 +4,7 @@
 pyplot state); ``save_picture`` and ``save_gif`` write files atomically; ``rollout`` runs one
 episode with the jitted core and a simple policy, to have something to draw::
 
-    params = uavpath.env.make_params("E5")
+    params = uavpath.world.env.make_params("E5")
     episode = rollout(params, jax.random.PRNGKey(0), make_policy("goal", params), 100)
     save_picture("e5.png", params, episode.states[-1], trail=episode.trail)
 
@@ -26,7 +26,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-from uavpath import env, lidar, rundir
+from uavpath import files
+from uavpath.world import env, lidar
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
@@ -50,7 +51,7 @@ class Rollout(NamedTuple):
     """One episode: ``states[0]`` is the reset state, ``infos[t]`` belongs to step ``t + 1``.
 
     ``trail`` is the (len(states), 3) UAV position of every state; each info carries the
-    step's ``reward`` besides :func:`uavpath.env.step`'s own entries.
+    step's ``reward`` besides :func:`uavpath.world.env.step`'s own entries.
     """
 
     states: list[env.EnvState]
@@ -332,7 +333,7 @@ def _write(path: str | Path, write: Callable[[Any], None]) -> None:
     """Call ``write(file)`` and move the result into place atomically (parents created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with rundir.atomic_writer(path, binary=True) as f:
+    with files.atomic_writer(path, binary=True) as f:
         write(f)
 
 

@@ -6,11 +6,11 @@ A benchmark file names the algorithms, the training scenario, the evaluation sce
 the seeds and the budgets (:class:`BenchmarkConfig`). Every (algorithm, seed) pair is a
 *trial*, an independent task that
 
-1. trains with :func:`uavpath.train.run` into ``trials/<id>/run/`` (checkpointed, resumable),
+1. trains with :func:`uavpath.experiments.train.run` into ``trials/<id>/run/`` (checkpointed, resumable),
    pausing every ``curve_every`` env steps for a greedy evaluation of ``curve_episodes``
    episodes on the training scenario (the success-rate curve, with the training wall time,
    that gives "time to a good policy");
-2. evaluates the final policy on every evaluation scenario (:func:`uavpath.evaluate.evaluate_run`,
+2. evaluates the final policy on every evaluation scenario (:func:`uavpath.experiments.evaluate.evaluate_run`,
    with the critic's value bias);
 3. draws one successful greedy episode per ``trajectory_scenarios`` entry (Fig. 11);
 4. writes ``trials/<id>/result.json`` atomically, or ``error.json`` if anything failed.
@@ -37,8 +37,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uavpath import rundir
-from uavpath.config import ConfigError, read_toml
+from uavpath import files
+from uavpath.experiments import rundir
+from uavpath.validate import ConfigError, check_int, read_toml
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -77,8 +78,8 @@ class BenchmarkConfig:
     env: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from uavpath import scenario
         from uavpath.agents import PRESETS
+        from uavpath.world import scenario
 
         if not isinstance(self.name, str) or not self.name:
             raise ConfigError("name", "must be a non-empty string")
@@ -89,7 +90,7 @@ class BenchmarkConfig:
         if not self.seeds:
             raise ConfigError("seeds", "name at least one seed")
         for s in self.seeds:
-            _check_int(s, "seeds", 0)
+            check_int(s, "seeds", 0)
         if len(set(self.seeds)) != len(self.seeds):
             raise ConfigError("seeds", f"repeats a seed: {list(self.seeds)}")
         _check_names((self.train_scenario,), "train_scenario", scenario.PRESETS)
@@ -99,10 +100,10 @@ class BenchmarkConfig:
             raise ConfigError("episodes", "set episodes or steps (the training budget)")
         for name in ("episodes", "steps"):
             if getattr(self, name) is not None:
-                _check_int(getattr(self, name), name, 1)
+                check_int(getattr(self, name), name, 1)
         for name in ("eval_episodes", "curve_episodes", "chunk", "checkpoint_every"):
-            _check_int(getattr(self, name), name, 1)
-        _check_int(self.curve_every, "curve_every", 0)
+            check_int(getattr(self, name), name, 1)
+        check_int(self.curve_every, "curve_every", 0)
         if not isinstance(self.stop_at_threshold, bool):
             raise ConfigError("stop_at_threshold", f"must be true or false, got {self.stop_at_threshold!r}")
         if self.stop_at_threshold and not self.curve_every:
@@ -163,10 +164,6 @@ class BenchmarkConfig:
         return cls.from_dict(read_toml(path), str(path))
 
 
-def _check_int(value: Any, name: str, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
-
 
 def _check_names(values: Sequence[str], name: str, known: Iterable[str], empty_ok: bool = False) -> None:
     known = list(known)
@@ -192,8 +189,8 @@ class Trial:
         return f"{self.algo}-{self.bench.train_scenario}-s{self.seed}"
 
     def run_config(self, steps: int | None = None):
-        """The :class:`uavpath.train.RunConfig` of this trial, optionally capped at ``steps``."""
-        from uavpath.train import RunConfig
+        """The :class:`uavpath.experiments.train.RunConfig` of this trial, optionally capped at ``steps``."""
+        from uavpath.experiments.train import RunConfig
 
         b = self.bench
         budget = b.steps if steps is None else (steps if b.steps is None else min(steps, b.steps))
@@ -233,7 +230,7 @@ def run_trial(bench_dict: dict[str, Any], algo: str, seed: int, results_dir: str
     (out / ERROR_FILE).unlink(missing_ok=True)  # a rerun retries a failed trial
     try:
         result = _train_and_test(trial, out)
-        rundir.atomic_write_text(out / RESULT_FILE, json.dumps(result, indent=2) + "\n")
+        files.atomic_write_text(out / RESULT_FILE, json.dumps(result, indent=2) + "\n")
         return {"trial": trial.id, "status": "done", "wall_s": time.perf_counter() - t0}
     except KeyboardInterrupt:
         raise
@@ -242,7 +239,7 @@ def run_trial(bench_dict: dict[str, Any], algo: str, seed: int, results_dir: str
             "trial": trial.id, "algo": algo, "train_scenario": bench.train_scenario, "seed": seed,
             "status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
         }
-        rundir.atomic_write_text(out / ERROR_FILE, json.dumps(error, indent=2) + "\n")
+        files.atomic_write_text(out / ERROR_FILE, json.dumps(error, indent=2) + "\n")
         return {"trial": trial.id, "status": "failed", "wall_s": time.perf_counter() - t0,
                 "error": error["error"]}
 
@@ -253,13 +250,13 @@ def _tuples(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
-    from uavpath import checkpoint, evaluate, train
+    from uavpath.experiments import checkpoint, evaluate, train
 
     bench = trial.bench
     run_dir = out / "run"
     if run_dir.exists() and checkpoint.latest(run_dir) is None:
         shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to resume
-    curve = rundir.read_jsonl(out / CURVE_FILE) if (out / CURVE_FILE).is_file() else []
+    curve = files.read_jsonl(out / CURVE_FILE) if (out / CURVE_FILE).is_file() else []
     wall = curve[-1]["train_wall_s"] if curve else 0.0
     resumed = run_dir.exists()
     while True:
@@ -270,7 +267,7 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
         ):
             point = {"env_step": t, "episode": train.summary(run_dir)["episodes"], "train_wall_s": wall,
                      "SR": _curve_success_rate(trial, run_dir)}
-            rundir.append_jsonl(out / CURVE_FILE, point)
+            files.append_jsonl(out / CURVE_FILE, point)
             curve.append(point)
         if bench.stop_at_threshold and curve and curve[-1]["env_step"] == t:
             finished = finished or curve[-1]["SR"] >= bench.success_threshold
@@ -304,14 +301,14 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
 
 def _env_step(run_dir: Path) -> int | None:
     """Env steps of the run's checkpoint, or None if the run has not started."""
-    from uavpath import checkpoint
+    from uavpath.experiments import checkpoint
 
     path = checkpoint.latest(run_dir)
     return None if path is None else int(checkpoint.metadata(path)["env_step"])
 
 
 def _finished(trial: Trial, run_dir: Path, t: int) -> bool:
-    from uavpath import train
+    from uavpath.experiments import train
 
     b = trial.bench
     return (b.steps is not None and t >= b.steps) or (
@@ -325,7 +322,7 @@ def _curve_success_rate(trial: Trial, run_dir: Path) -> float:
     The same evaluation key at every point of the curve (common random numbers), so that the
     curve's changes come from the policy, not from the worlds drawn.
     """
-    from uavpath import evaluate
+    from uavpath.experiments import evaluate
 
     res = evaluate.evaluate_run(run_dir, [trial.bench.train_scenario], trial.bench.curve_episodes)
     return res["scenarios"][trial.bench.train_scenario]["SR"]
@@ -335,7 +332,8 @@ def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> di
     """A picture of the first successful greedy episode (of ``tries``) per trajectory scenario."""
     import jax
 
-    from uavpath import env, evaluate, render, train
+    from uavpath.experiments import evaluate, train
+    from uavpath.world import env, render
 
     cfg, agent_cfg, agent, _ = evaluate.load_run(run_dir)
     policy = train.greedy_policy(agent_cfg, agent)
@@ -382,7 +380,7 @@ def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[s
     results_dir.mkdir(parents=True, exist_ok=True)
     record = {"name": bench.name, "config": config, "command": list(command), "machine": _machine(),
               "versions": rundir.versions(), "git": rundir.git_state(), "created": rundir.utc_now()}
-    rundir.atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+    files.atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
     return results_dir
 
 
@@ -453,7 +451,8 @@ def _spawn(job: tuple):
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(Path(results_dir) / ".jax-cache")}
     with open(out / "worker.log", "ab") as log:
         return subprocess.Popen(
-            [sys.executable, "-m", "uavpath.benchmark", json.dumps([spec, algo, seed, results_dir])],
+            [sys.executable, "-m", "uavpath.experiments.benchmark",
+             json.dumps([spec, algo, seed, results_dir])],
             stdout=log, stderr=subprocess.STDOUT, env=env,
         )
 
@@ -471,7 +470,7 @@ def _collect(proc, job: tuple) -> dict[str, Any]:
         why = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with status {code}"
         error = {"trial": trial.id, "algo": algo, "train_scenario": trial.bench.train_scenario, "seed": seed,
                  "status": "failed", "error": f"worker process {why} (see worker.log)", "traceback": ""}
-        rundir.atomic_write_text(out / ERROR_FILE, json.dumps(error, indent=2) + "\n")
+        files.atomic_write_text(out / ERROR_FILE, json.dumps(error, indent=2) + "\n")
         state = "failed"
     outcome = {"trial": trial.id, "status": state}
     if state == "failed":
@@ -499,5 +498,6 @@ def _run_ray(jobs: list[tuple], address: str) -> Iterable[dict[str, Any]]:
             ray.shutdown()
 
 
-if __name__ == "__main__":  # a child of _run_local: python -m uavpath.benchmark '[spec, algo, seed, dir]'
+# A child of _run_local: python -m uavpath.experiments.benchmark '[spec, algo, seed, dir]'
+if __name__ == "__main__":
     print(json.dumps(run_trial(*json.loads(sys.argv[1]))))

@@ -1,0 +1,116 @@
+"""Crash-safe files: atomic replacement and append-only JSON lines.
+
+- :func:`atomic_write_text` (and :func:`atomic_writer`) write a hidden temporary file in the
+  same folder, flush and ``fsync`` it, ``os.replace`` it over the target and ``fsync`` the
+  folder: a reader sees the old complete file or the new complete file, never a mix.
+- :func:`append_jsonl` writes one record per line and ``fsync``\\ s it. A record counts once
+  its newline is on disk: :func:`read_jsonl` ignores a last line without one (torn by a
+  crash), and the next :func:`append_jsonl` cuts such a fragment off before appending.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+# --------------------------------------------------------------------------- atomic files
+
+
+def _temp_name(path: Path) -> Path:
+    # Hidden and without the target's suffix, so no glob for checkpoints or logs matches it.
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+
+
+def fsync_dir(directory: str | Path) -> None:
+    """``fsync`` a folder so that a rename or a new file in it survives a power cut."""
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_writer(path: str | Path, binary: bool = False) -> Iterator[IO[Any]]:
+    """Open a temporary file that replaces ``path`` atomically when the block succeeds.
+
+    If the block raises (or the process dies), ``path`` keeps its previous content and the
+    temporary file is removed (or, after a hard kill, left as a hidden ``.NAME.tmp-*``).
+    """
+    path = Path(path)
+    temp = _temp_name(path)
+    try:
+        with open(temp, "wb") if binary else open(temp, "w", encoding="utf-8") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(temp, path)
+    except BaseException:
+        temp.unlink(missing_ok=True)
+        raise
+    fsync_dir(path.parent)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically: old or new content, never a mix."""
+    with atomic_writer(path) as f:
+        f.write(text)
+
+
+# --------------------------------------------------------------------------- JSON lines
+
+
+def _cut_torn_tail(f: IO[bytes]) -> None:
+    """Truncate ``f`` (opened ``r+b``) after its last newline if it does not end with one."""
+    end = f.seek(0, os.SEEK_END)
+    if end == 0:
+        return
+    f.seek(end - 1)
+    if f.read(1) == b"\n":
+        return
+    pos = end
+    while pos > 0:
+        start = max(0, pos - 65536)
+        f.seek(start)
+        cut = f.read(pos - start).rfind(b"\n")
+        if cut >= 0:
+            f.truncate(start + cut + 1)
+            return
+        pos = start
+    f.truncate(0)
+
+
+def append_jsonl(path: str | Path, record: dict[str, Any]) -> None:
+    """Append ``record`` as one JSON line to ``path`` and ``fsync`` it.
+
+    A torn last line left by a crash is cut off first, so it never merges with this record.
+    """
+    line = (json.dumps(record, separators=(",", ":")) + "\n").encode()
+    path = Path(path)
+    with open(path, "r+b" if path.exists() else "xb") as f:
+        _cut_torn_tail(f)
+        f.seek(0, os.SEEK_END)
+        f.write(line)  # one write per record: a crash tears at most this line
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def read_jsonl(path: str | Path) -> list[Any]:
+    """The records of a JSON-lines file, ignoring a last line without its newline (torn).
+
+    Raises ``ValueError`` naming the file and line for any other line that is not JSON.
+    """
+    data = Path(path).read_bytes()
+    lines = data.split(b"\n")
+    records = []
+    for number, line in enumerate(lines[:-1], start=1):  # lines[-1]: "" or the torn tail
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}:{number}: not a JSON record ({e.msg})") from e
+    return records

@@ -1,0 +1,151 @@
+"""The package's rooms and their one-way arrows (docs/architecture.md), read from the source.
+
+Every import counts, at module level, inside functions and under ``TYPE_CHECKING`` alike.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+BASE = {"uavpath.validate", "uavpath.files", "uavpath._moved"}
+# The 0.1 import paths: thin aliases of the moved modules (uavpath._moved), imported by nothing.
+SHIMS = {f"uavpath.{m}" for m in ("env", "scenario", "gym_env", "cpu", "sharding")}
+
+
+def modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted((SRC / "uavpath").rglob("*.py")):
+        parts = list(path.relative_to(SRC).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = path
+    return out
+
+
+def imports(path: Path, known: set[str]) -> set[str]:
+    """The uavpath modules that ``path`` imports (a name imported from a package counts as
+    the package, a submodule as itself)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in known else node.module
+                     for a in node.names]
+        else:
+            continue
+        found |= {n for n in names if n.split(".")[0] == "uavpath"}
+    return found
+
+
+def room(module: str) -> str:
+    if module in BASE:
+        return "base"
+    if module in SHIMS:
+        return "shim"
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "root"
+
+
+# Which rooms each room may import. agents may reach the world only through the
+# functional-env description (checked below).
+ALLOWED = {
+    "base": {"base"},
+    "world": {"base", "world"},
+    "agents": {"base", "agents", "world"},
+    "experiments": {"base", "world", "agents", "experiments"},
+    "cli": {"base", "world", "agents", "experiments", "root"},
+    "root": {"base", "world"},
+    "shim": {"base"},
+}
+
+
+def graph() -> dict[str, set[str]]:
+    mods = modules()
+    known = set(mods)
+    return {m: imports(p, known) - {m} for m, p in mods.items()}
+
+
+def upward(edges: dict[str, set[str]]) -> list[str]:
+    bad = []
+    for mod, targets in edges.items():
+        for t in sorted(targets):
+            r, rt = room(mod), room(t)
+            if rt not in ALLOWED[r]:
+                bad.append(f"{mod} -> {t} ({r} may not import {rt})")
+            elif r == "agents" and rt == "world" and mod != "uavpath.agents.functional":
+                bad.append(f"{mod} -> {t} (agents reach the world only through agents.functional)")
+    return bad
+
+
+def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """Every cycle's members, by Tarjan's strongly connected components."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in edges.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_every_module_lives_in_a_room():
+    rooms = {room(m) for m in modules()}
+    assert rooms <= set(ALLOWED), rooms - set(ALLOWED)
+    assert {"world", "agents", "experiments", "cli"} <= rooms
+
+
+def test_no_upward_imports():
+    assert upward(graph()) == []
+
+
+def test_no_import_cycles():
+    assert cycles(graph()) == []
+
+
+@pytest.mark.parametrize(
+    "mod, extra, expect",
+    [
+        ("uavpath.world.env", "uavpath.experiments.train", "world may not import experiments"),
+        ("uavpath.agents.td3", "uavpath.world.env", "only through agents.functional"),
+        ("uavpath.agents.loop", "uavpath.experiments.rundir", "agents may not import experiments"),
+        ("uavpath.experiments.plot", "uavpath.env", "may not import shim"),
+    ],
+)
+def test_the_check_catches_an_upward_import(mod, extra, expect):
+    edges = graph()
+    edges[mod] = edges[mod] | {extra}
+    assert any(expect in line for line in upward(edges))
+
+
+def test_the_check_catches_a_cycle_even_inside_a_function(tmp_path):
+    # Today's edges plus a function-level import from the LIDAR back to the core.
+    lidar = tmp_path / "lidar.py"
+    lidar.write_text("def f():\n    from uavpath.world.env import step\n")
+    edges = graph()
+    edges["uavpath.world.lidar"] |= imports(lidar, set(modules()))
+    assert any({"uavpath.world.env", "uavpath.world.lidar"} <= set(c) for c in cycles(edges))
