@@ -3,33 +3,46 @@
 Scenarios, environment settings, learner configs, runs and benchmarks are plain data read from
 TOML or given in Python. Every check here raises :class:`ConfigError` naming the field (and the
 file, where there is one), so the CLI can print it as one line.
+
+:class:`UserError` is the base of every error a user can fix by changing an input (a config
+value, a path, a run folder, a checkpoint): the CLI prints those as one line and exits with 2;
+anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
 
 
-class ConfigError(ValueError):
-    """An invalid setting; the message names the field (and file)."""
+class UserError(Exception):
+    """An input the user can fix (a setting, a path, a file); printed as one line by the CLI."""
+
+
+class ConfigError(UserError, ValueError):
+    """An invalid setting; the message names the field (and file).
+
+    A field starting with ``-`` is a command-line option and is worded as one.
+    """
 
     def __init__(self, field: str, message: str, source: str | None = None):
         self.field = field
         self.message = message
         self.source = source
         where = f"{source}: " if source else ""
-        super().__init__(f"{where}field '{field}': {message}")
+        what = f"option {field}" if field.startswith("-") else f"field '{field}'"
+        super().__init__(f"{where}{what}: {message}")
 
 
 def check_int(value: Any, name: str, low: int, high: int | None = None) -> None:
     """Raise :class:`ConfigError` for field ``name`` unless ``value`` is an int in [low, high]."""
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
+        raise ConfigError(name, f"must be an integer >= {low}, got {short_repr(value)}")
     if high is not None and value > high:
-        raise ConfigError(name, f"must be an integer <= {high}, got {value!r}")
+        raise ConfigError(name, f"must be an integer <= {high}, got {short_repr(value)}")
 
 
 def check_number(
@@ -37,18 +50,42 @@ def check_number(
 ) -> None:
     """Raise :class:`ConfigError` unless ``value`` is a finite number in [low, high]
     (``(low, high]`` with ``open_low``)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(name, f"must be a finite number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+        isinstance(value, float) and not math.isfinite(value)
+    ):
+        raise ConfigError(name, f"must be a finite number, got {short_repr(value)}")
     if value < low or (open_low and value == low) or value > high:
         left = "(" if open_low else "["
-        raise ConfigError(name, f"must be in {left}{low:g}, {high:g}], got {value!r}")
+        raise ConfigError(name, f"must be in {left}{low:g}, {high:g}], got {short_repr(value)}")
+
+
+def check_bool(value: Any, name: str) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is ``True`` or ``False``."""
+    if not isinstance(value, bool):
+        raise ConfigError(name, f"must be true or false, got {short_repr(value)}")
+
+
+def check_choice(value: Any, name: str, choices: tuple[str, ...] | list[str]) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is one of the strings ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(name, f"must be one of {', '.join(choices)}, got {short_repr(value)}")
 
 
 def check_table(value: Any, name: str, source: str | None = None) -> dict[str, Any]:
     """``value`` itself if it is a table (dict), else a :class:`ConfigError`."""
     if not isinstance(value, dict):
-        raise ConfigError(name, f"must be a table, got {type(value).__name__} {value!r}", source)
+        what = "an array of tables" if isinstance(value, list) else type(value).__name__
+        raise ConfigError(name, f"must be a table, got {what} {short_repr(value)}", source)
     return value
+
+
+def short_repr(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for messages (a value can be huge or deep)."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"<deeply nested {type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -65,4 +102,74 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise ConfigError("<file>", "not a text file (not UTF-8)", str(path)) from None
     except (tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise ConfigError("<file>", f"not valid TOML: {exc}", str(path)) from None
+        raise ConfigError("<file>", f"not valid TOML: {short_repr(exc, 200)}", str(path)) from None
+    except OSError as exc:
+        raise ConfigError("<file>", f"cannot be read ({exc.strerror or exc})", str(path)) from None
+
+
+# --------------------------------------------------------------------------- paths
+
+
+def check_output_file(path: str | Path, name: str) -> Path:
+    """``path`` as a :class:`Path` if a file can be written there, else a :class:`ConfigError`
+    for option or field ``name``: the path is a folder, or its folder is missing, not a folder
+    or not writable. Nothing is created."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(name, f"{p} is a folder; give the name of a file to write")
+    parent = p.parent
+    if not parent.exists():
+        raise ConfigError(name, f"cannot write {p}: the folder {parent} does not exist (create it first)")
+    if not parent.is_dir():
+        raise ConfigError(name, f"cannot write {p}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(name, f"cannot write {p}: the folder {parent} is not writable")
+    return p
+
+
+def check_output_folder(path: str | Path, name: str) -> Path:
+    """``path`` as a :class:`Path` if a folder can be used or made there, else a
+    :class:`ConfigError` for ``name``: it is a file, or its nearest existing ancestor is not a
+    writable folder. Nothing is created."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(name, f"{p} is a file, not a folder")
+    ancestor = p
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ConfigError(name, f"cannot make the folder {p}: {ancestor} is a file, not a folder")
+    if not os.access(ancestor, os.W_OK):
+        raise ConfigError(name, f"cannot write into {p}: {ancestor} is not writable")
+    return p
+
+
+# --------------------------------------------------------------------------- memory
+
+
+def memory_bytes() -> int | None:
+    """This machine's physical memory in bytes (``None`` where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as text: ``"512 B"``, ``"3.2 MB"``, ``"40.0 GB"``, ``"158.0 TB"``."""
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError("unreachable")
+
+
+def check_memory(need: int, name: str, what: str, available: int | None = None) -> None:
+    """Raise :class:`ConfigError` for field ``name`` if ``need`` bytes (of ``what``, e.g. "the
+    replay buffer") exceed the machine's memory (``available``, default :func:`memory_bytes`)."""
+    have = memory_bytes() if available is None else available
+    if have is not None and need > have:
+        raise ConfigError(
+            name, f"{what} would need about {format_bytes(need)} of memory; this machine has "
+            f"{format_bytes(have)}",
+        )

@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from uavpath.validate import ConfigError
+from uavpath.validate import ConfigError, check_int, check_number, check_table, short_repr
 from uavpath.world.config import EnvConfig
 
 OBSTACLE_KINDS = ("cylinder", "box")
@@ -230,6 +230,7 @@ def from_dict(data: dict[str, Any], source: str | None = None, default_name: str
     def fail(fieldname: str, message: str) -> None:
         raise ConfigError(fieldname, message, source)
 
+    check_table(data, "<file>", source)
     _reject_unknown(data, _TOP_KEYS, "", fail)
     groups = []
     raw_groups = data.get("obstacles", [])
@@ -238,14 +239,18 @@ def from_dict(data: dict[str, Any], source: str | None = None, default_name: str
     for i, g in enumerate(raw_groups):
         where = f"obstacles[{i}]"
         if not isinstance(g, dict):
-            fail(where, "must be a table")
+            fail(where, f"must be a table, got {short_repr(g)}")
         kind = g.get("kind")
-        if kind not in OBSTACLE_KINDS:
-            fail(f"{where}.kind", f"must be one of {OBSTACLE_KINDS}, got {kind!r}")
+        if not isinstance(kind, str) or kind not in OBSTACLE_KINDS:
+            fail(f"{where}.kind", f"must be one of {OBSTACLE_KINDS}, got {short_repr(kind)}")
         _reject_unknown(g, _CYLINDER_KEYS if kind == "cylinder" else _BOX_KEYS, f"{where}.", fail)
         count = g.get("count", 1)
         if isinstance(count, bool) or not isinstance(count, int):
-            fail(f"{where}.count", f"must be an integer, got {count!r}")
+            fail(f"{where}.count", f"must be an integer, got {short_repr(count)}")
+        try:
+            check_int(count, f"{where}.count", 0, MAX_OBSTACLES)
+        except ConfigError as exc:
+            fail(exc.field, exc.message)
         if kind == "cylinder":
             for key in ("radius", "height"):
                 if key not in g:
@@ -255,32 +260,31 @@ def from_dict(data: dict[str, Any], source: str | None = None, default_name: str
         else:
             raw = g.get("size")
             if not isinstance(raw, list) or len(raw) != 3:
-                fail(f"{where}.size", f"must be [length_x, width_y, height_z], got {raw!r}")
+                fail(f"{where}.size", f"must be [length_x, width_y, height_z], got {short_repr(raw)}")
             size = tuple(_number(s, f"{where}.size", fail) for s in raw)
         groups.append(ObstacleGroup(kind, count, size))
     raw_motion = data.get("motion", {})
     if not isinstance(raw_motion, dict):
-        fail("motion", "must be a table")
+        fail("motion", f"must be a table, got {short_repr(raw_motion)}")
     _reject_unknown(raw_motion, _MOTION_KEYS, "motion.", fail)
     motion = Motion(
         fraction=_number(raw_motion.get("fraction", 0.0), "motion.fraction", fail),
         speed=_number(raw_motion.get("speed", 0.0), "motion.speed", fail),
-        direction=str(raw_motion.get("direction", "-y")),
+        direction=_string(raw_motion.get("direction", "-y"), "motion.direction", fail),
     )
     raw_env = data.get("env", {})
     if not isinstance(raw_env, dict):
-        fail("env", "must be a table")
+        fail("env", f"must be a table, got {short_repr(raw_env)}")
     env = EnvConfig.from_dict(raw_env, source=source)
-    name = data.get("name", default_name)
-    if not isinstance(name, str):
-        fail("name", f"must be a string, got {name!r}")
+    name = _string(data.get("name", default_name), "name", fail)
+    description = _string(data.get("description", ""), "description", fail)
     layout_seed = data.get("layout_seed")
     if layout_seed is not None and (isinstance(layout_seed, bool) or not isinstance(layout_seed, int)):
-        fail("layout_seed", f"must be an integer, got {layout_seed!r}")
+        fail("layout_seed", f"must be an integer, got {short_repr(layout_seed)}")
     try:
         return Scenario(
             name=name, obstacles=tuple(groups), motion=motion,
-            description=str(data.get("description", "")), env=env, layout_seed=layout_seed,
+            description=description, env=env, layout_seed=layout_seed,
         )
     except ConfigError as exc:
         raise ConfigError(exc.field, exc.message, source) from None
@@ -316,8 +320,18 @@ def _listify(value: Any) -> Any:
 
 def _number(value: Any, fieldname: str, fail) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        fail(fieldname, f"must be a number, got {value!r}")
-    return float(value)
+        fail(fieldname, f"must be a number, got {short_repr(value)}")
+    try:
+        check_number(value, fieldname)
+        return float(value)
+    except (ConfigError, OverflowError):
+        fail(fieldname, f"must be a finite number, got {short_repr(value)}")
+
+
+def _string(value: Any, fieldname: str, fail) -> str:
+    if not isinstance(value, str):
+        fail(fieldname, f"must be a string, got {short_repr(value)}")
+    return value
 
 
 def _reject_unknown(table: dict[str, Any], allowed: set[str], prefix: str, fail) -> None:
