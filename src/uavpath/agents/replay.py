@@ -35,6 +35,7 @@ Prioritised experience replay follows Schaul et al. (2016) and the paper's eq. 9
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -43,10 +44,14 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from uavpath.validate import ConfigError, check_int
+from uavpath.validate import ConfigError, check_int, check_number, short_repr
 
 Array = jax.Array
 KINDS = ("uniform", "prioritized", "rank")
+MAX_INT32 = 2**31 - 1  # buffer positions, sizes and counters are int32
+MAX_BATCH = 2**20
+MAX_LAYERS = 16
+MAX_WIDTH = 2**16
 
 
 class Transition(NamedTuple):
@@ -90,16 +95,16 @@ class ReplayConfig:
     eps: float = 1e-6
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ConfigError("replay.kind", f"must be one of {KINDS}, got {self.kind!r}")
-        check_int(self.capacity, "replay.capacity", 1)
-        if not 0.0 <= self.alpha <= 1.0:
-            raise ConfigError("replay.alpha", f"must be in [0, 1], got {self.alpha}")
-        if not 0.0 <= self.beta <= 1.0:
-            raise ConfigError("replay.beta", f"must be in [0, 1], got {self.beta}")
-        check_int(self.beta_steps, "replay.beta_steps", 1)
-        if not self.eps > 0.0:
-            raise ConfigError("replay.eps", f"must be > 0, got {self.eps}")
+        # Ranges: capacity [1, 2^31 - 1] and beta_steps [1, 2^31 - 1] (int32 counters), alpha
+        # and beta [0, 1], eps (0, 1]. Whether the buffer fits in memory is checked where the
+        # transition size is known (uavpath.experiments.train.RunConfig).
+        if not isinstance(self.kind, str) or self.kind not in KINDS:
+            raise ConfigError("replay.kind", f"must be one of {KINDS}, got {short_repr(self.kind)}")
+        check_int(self.capacity, "replay.capacity", 1, MAX_INT32)
+        check_number(self.alpha, "replay.alpha", 0.0, 1.0)
+        check_number(self.beta, "replay.beta", 0.0, 1.0)
+        check_int(self.beta_steps, "replay.beta_steps", 1, MAX_INT32)
+        check_number(self.eps, "replay.eps", 0.0, 1.0, open_low=True)
 
 
 
@@ -110,24 +115,30 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     tuple, then validates ``batch_size``, ``learning_starts``, ``tau``, ``gamma``, ``hidden``,
     ``replay`` and every field in ``positive`` (learning rates and the like).
     """
+    # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; tau (0, 1];
+    # gamma [0, 1]; the ``positive`` fields finite and > 0; hidden 1 to 16 layers of 1 to 2^16
+    # units. Whether networks, batches and buffer fit in memory is checked where the
+    # observation size is known (uavpath.experiments.train.RunConfig).
     if isinstance(config.replay, str):
         object.__setattr__(config, "replay", ReplayConfig(kind=config.replay))
     if isinstance(config.hidden, list):
         object.__setattr__(config, "hidden", tuple(config.hidden))
-    check_int(config.batch_size, "batch_size", 1)
-    check_int(config.learning_starts, "learning_starts", 0)
-    if not 0.0 < config.tau <= 1.0:
-        raise ConfigError("tau", f"must be in (0, 1], got {config.tau}")
-    if not 0.0 <= config.gamma <= 1.0:
-        raise ConfigError("gamma", f"must be in [0, 1], got {config.gamma}")
+    check_int(config.batch_size, "batch_size", 1, MAX_BATCH)
+    check_int(config.learning_starts, "learning_starts", 0, MAX_INT32)
+    check_number(config.tau, "tau", 0.0, 1.0, open_low=True)
+    check_number(config.gamma, "gamma", 0.0, 1.0)
     for name in positive:
-        if not getattr(config, name) > 0.0:
-            raise ConfigError(name, f"must be > 0, got {getattr(config, name)}")
+        check_number(getattr(config, name), name, 0.0, math.inf, open_low=True)
     hidden = config.hidden
-    if not (isinstance(hidden, tuple) and hidden and all(isinstance(h, int) and h > 0 for h in hidden)):
-        raise ConfigError("hidden", f"must be a non-empty tuple of positive ints, got {hidden}")
+    if not (isinstance(hidden, tuple) and 1 <= len(hidden) <= MAX_LAYERS and all(
+        isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= MAX_WIDTH for h in hidden
+    )):
+        raise ConfigError(
+            "hidden", f"must be 1 to {MAX_LAYERS} layer widths, each an integer in [1, {MAX_WIDTH}], "
+            f"got {short_repr(hidden)}",
+        )
     if not isinstance(config.replay, ReplayConfig):
-        raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {config.replay!r}")
+        raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {short_repr(config.replay)}")
 
 
 def make(config: ReplayConfig) -> Replay:

@@ -28,6 +28,7 @@ import optax
 
 from uavpath.agents import networks
 from uavpath.agents.replay import ReplayConfig, Transition, normalize_learner_config
+from uavpath.validate import check_number
 
 Array = jax.Array
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -50,7 +51,11 @@ class SACConfig:
     replay: ReplayConfig = ReplayConfig()
 
     def __post_init__(self) -> None:
+        # Ranges: the learning rates and init_alpha finite and > 0; target_entropy None or in
+        # [-1000, 1000] nats; the shared fields: see replay.normalize_learner_config.
         normalize_learner_config(self, positive=("actor_lr", "critic_lr", "alpha_lr", "init_alpha"))
+        if self.target_entropy is not None:
+            check_number(self.target_entropy, "target_entropy", -1000.0, 1000.0)
 
 
 @jax.tree_util.register_dataclass

@@ -36,7 +36,7 @@ import optax
 
 from uavpath.agents import networks
 from uavpath.agents.replay import ReplayConfig, Transition, normalize_learner_config
-from uavpath.validate import ConfigError, check_int
+from uavpath.validate import ConfigError, check_int, check_number, short_repr
 
 Array = jax.Array
 TARGETS = ("min", "mean")
@@ -63,13 +63,15 @@ class TD3Config:
 
     def __post_init__(self) -> None:
         normalize_learner_config(self, positive=("actor_lr", "critic_lr"))
-        check_int(self.n_critics, "n_critics", 1)
+        # Ranges: n_critics [1, 16]; policy_noise, noise_clip and exploration_noise [0, 10]
+        # (actions lie in [-1, 1]); policy_delay [1, 10 000]; the shared fields: see
+        # replay.normalize_learner_config.
+        check_int(self.n_critics, "n_critics", 1, 16)
         if self.target not in TARGETS:
-            raise ConfigError("target", f"must be one of {TARGETS}, got {self.target!r}")
+            raise ConfigError("target", f"must be one of {TARGETS}, got {short_repr(self.target)}")
         for name in ("policy_noise", "noise_clip", "exploration_noise"):
-            if not getattr(self, name) >= 0.0:
-                raise ConfigError(name, f"must be >= 0, got {getattr(self, name)}")
-        check_int(self.policy_delay, "policy_delay", 1)
+            check_number(getattr(self, name), name, 0.0, 10.0)
+        check_int(self.policy_delay, "policy_delay", 1, 10_000)
 
 
 PRESETS: dict[str, TD3Config] = {
