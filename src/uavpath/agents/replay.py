@@ -24,8 +24,8 @@ Prioritised experience replay follows Schaul et al. (2016) and the paper's eq. 9
   inside a jitted scan costs ≈ 0.4 ms with the tree against ≈ 2.3 ms for the exact
   alternative ``cumsum(p^α)`` + ``searchsorted`` (which is O(C) per sample);
 * rank-based: ``p_i = 1 / rank(i)`` with ranks by ``|δ|`` descending (eq. 11), computed
-  exactly with an ``argsort`` over the buffer at every ``sample`` (O(C log C): ≈ 20–50 ms
-  per sample on CPU at C = 2^17, so meant for accelerators or small buffers);
+  exactly with an ``argsort`` over the buffer at every ``sample`` (O(C log C) per sample, so
+  meant for accelerators or small buffers);
 * importance weights ``w_j = (N · P(j))^-β`` (eq. 12, N the number of stored transitions),
   divided by the largest weight of the sampled batch so that ``w ≤ 1``;
 * β grows linearly from ``beta`` to 1 over ``beta_steps`` transitions *added* to the buffer
