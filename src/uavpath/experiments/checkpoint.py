@@ -8,9 +8,14 @@ Format. One ``.npz`` file (a zip of ``.npy`` members, written without pickle): m
 - ``leaves``: per leaf its key path (as text and as a structure), dtype, shape and kind
   (``array``; ``key`` for a typed PRNG key, with its key dtype and ``impl``; or
   ``int``/``float``/``bool`` for a Python scalar);
-- ``sha256``: over the C-order bytes of all leaves, in order;
+- ``sha256``: over the C-order bytes of all leaves, in order, and then the rest of the header
+  (every field but ``sha256`` as sorted, compact JSON), so that neither an array nor the
+  metadata can change unnoticed;
 - ``metadata``: the caller's JSON-serialisable dict (config, step count…);
 - ``created`` and the writer's ``versions`` (:func:`uavpath.experiments.rundir.versions`).
+
+Version 2 (this one) added the header to the checksum; a version 1 file is refused with a
+message saying so.
 
 Typed keys (``jax.random.key``) are stored as their ``jax.random.key_data`` and rewrapped on
 load; raw ``uint32`` keys (``jax.random.PRNGKey``) are ordinary arrays. Dtypes numpy cannot
@@ -50,15 +55,16 @@ import numpy as np
 
 from uavpath.experiments.rundir import utc_now, versions
 from uavpath.files import atomic_writer
+from uavpath.validate import UserError
 
 FORMAT = "uavpath-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the SHA-256 covers the header too
 CHECKPOINT_FILE = "checkpoint.npz"
 _HEADER = "__header__.npy"
 _PY_SCALARS = {bool: "bool", int: "int", float: "float"}  # exact types: np.float64 is a float
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(UserError, RuntimeError):
     """A checkpoint is missing, corrupt, truncated or does not match; names the file."""
 
 
@@ -186,16 +192,15 @@ def save(path: str | Path, tree: Any, metadata: dict[str, Any] | None = None) ->
         encoded = [_encode_key(k, where) for k in key_path]
         entries.append({"path": where, "key": encoded, **spec})
         arrays.append(_to_numpy(leaf, spec, where))
-    digest = _sha256(arrays)
     header = {
         "format": FORMAT,
         "version": FORMAT_VERSION,
         "created": utc_now(),
         "versions": versions(),
-        "sha256": digest,
         "metadata": metadata_json,
         "leaves": entries,
     }
+    header["sha256"] = _sha256(arrays, header)
     for stale in path.parent.glob(f".{path.name}.tmp-*"):  # left by a killed save
         stale.unlink(missing_ok=True)
     with atomic_writer(path, binary=True) as f, zipfile.ZipFile(f, "w") as zf:
@@ -208,10 +213,13 @@ def save(path: str | Path, tree: Any, metadata: dict[str, Any] | None = None) ->
     return path
 
 
-def _sha256(arrays: list[np.ndarray]) -> str:
+def _sha256(arrays: list[np.ndarray], header: dict[str, Any]) -> str:
+    """SHA-256 of the leaves' bytes, then of every header field but ``sha256`` itself."""
     h = hashlib.sha256()
     for array in arrays:
         h.update(array.tobytes())
+    rest = {k: v for k, v in header.items() if k != "sha256"}
+    h.update(json.dumps(rest, sort_keys=True, separators=(",", ":")).encode())
     return h.hexdigest()
 
 
@@ -233,8 +241,8 @@ def _read_header(zf: zipfile.ZipFile, path: Path) -> dict[str, Any]:
     raw = _read_member(zf, _HEADER, path)
     try:
         header = json.loads(raw.tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"{path}: the header is not valid JSON ({e})") from e
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:  # JSONDecodeError is a ValueError
+        raise CheckpointError(f"{path}: the header is not valid JSON ({str(e)[:200]})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a uavpath checkpoint (no '{FORMAT}' header)")
     if header.get("version") != FORMAT_VERSION:
@@ -246,9 +254,34 @@ def _read_header(zf: zipfile.ZipFile, path: Path) -> dict[str, Any]:
         isinstance(header.get("leaves"), list)
         and isinstance(header.get("sha256"), str)
         and isinstance(header.get("metadata"), dict)
+        and all(_valid_entry(e) for e in header["leaves"])
     ):
-        raise CheckpointError(f"{path}: the header lacks 'leaves', 'sha256' or 'metadata'")
+        raise CheckpointError(
+            f"{path}: the header lacks 'leaves', 'sha256' or 'metadata', or a leaf entry is malformed"
+        )
     return header
+
+
+def _valid_entry(entry: Any) -> bool:
+    """Whether a header's leaf entry has the fields :func:`load` reads, of the right types."""
+    if not isinstance(entry, dict):
+        return False
+    shape = entry.get("shape")
+    kinds = ("array", "key", *_PY_SCALARS.values())
+    if not (
+        isinstance(entry.get("path"), str)
+        and isinstance(entry.get("key"), list)
+        and isinstance(entry.get("dtype"), str)
+        and entry.get("kind") in kinds
+        and isinstance(shape, list)
+        and all(isinstance(n, int) and n >= 0 for n in shape)
+    ):
+        return False
+    try:
+        jnp.dtype(entry["dtype"])
+    except TypeError:
+        return False
+    return entry["kind"] != "key" or isinstance(entry.get("impl"), str)
 
 
 def _check_template(like: Any, entries: list[dict[str, Any]], path: Path) -> tuple[Any, list[Any]]:
@@ -343,10 +376,10 @@ def load(path: str | Path, like: Any = None) -> tuple[Any, dict[str, Any]]:
                     f"file but {entry['dtype']}{entry['shape']} in the header; corrupt file"
                 )
             arrays.append(array)
-    if _sha256(arrays) != header["sha256"]:
+    if _sha256(arrays, header) != header["sha256"]:
         raise CheckpointError(
-            f"{path}: SHA-256 checksum mismatch: the arrays are not the ones the header was "
-            "written for (corrupt or tampered file)"
+            f"{path}: SHA-256 checksum mismatch: the arrays or the header are not the ones it "
+            "was written with (corrupt or tampered file)"
         )
     values = [_from_numpy(a, e) for a, e in zip(arrays, entries, strict=True)]
     if like is None:
@@ -397,7 +430,11 @@ class GracefulInterrupt:
 
     The first signal sets :attr:`requested` (and :attr:`signal_name`) and prints what
     happens next; a second SIGINT raises ``KeyboardInterrupt`` as soon as Python runs
-    again (a jitted chunk in progress finishes first). The previous handlers come back on
+    again (a jitted chunk in progress finishes first), and a third ends the process.
+
+    Enter it before any JAX work (compiling, initialising): a plain ``KeyboardInterrupt``
+    raised while JAX runs Python callbacks can be swallowed there ("Exception ignored in
+    _xla_gc_callback") and the Ctrl+C lost; a flag cannot be. The previous handlers come back on
     exit. Signals can only be caught in the main thread: entering from another raises
     ``RuntimeError``.
     """
@@ -411,6 +448,9 @@ class GracefulInterrupt:
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.requested and signum == signal.SIGINT:
+            # If this KeyboardInterrupt lands where Python ignores exceptions (a garbage
+            # collector callback inside JAX), the next Ctrl+C ends the process the OS's way.
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
             raise KeyboardInterrupt
         if self.requested:
             return

@@ -3,31 +3,49 @@
 A run folder holds everything one training run writes: ``run.json`` (resolved config,
 seed, command line, start time, host, versions and git commit), the checkpoint
 (:mod:`uavpath.experiments.checkpoint`) and logs, all written crash-safe with
-:mod:`uavpath.files`. One process writes to a run folder at a time.
+:mod:`uavpath.files`.
+
+One process writes to a run folder (or a benchmark's results folder) at a time: :func:`lock`
+holds an exclusive ``fcntl.flock`` on its ``.lock`` file, which names the holder's PID; the
+operating system releases it when the process exits, also after a crash or ``SIGKILL``, so a
+stale lock never blocks a resume.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import importlib.metadata
 import json
+import os
 import platform
 import re
 import socket
 import subprocess
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 from uavpath.files import atomic_write_text
+from uavpath.validate import UserError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on POSIX: no locking
+    fcntl = None
 
 MANIFEST = "run.json"
+LOCK_FILE = ".lock"
 _VERSIONED = ("uavpath", "jax", "jaxlib", "numpy", "optax", "gymnasium")
 
 
-class RunDirError(RuntimeError):
+class RunDirError(UserError, RuntimeError):
     """A run folder cannot be created, read or resumed; the message names the folder."""
+
+
+class FolderInUse(RunDirError):
+    """Another process holds the folder's lock; the message names its PID."""
 
 
 def utc_now() -> str:
@@ -59,6 +77,8 @@ def create(out_dir: str | Path | None, name_hint: str, *, resume: bool = False) 
         if out_dir is None:
             raise RunDirError("resume needs the folder of the run to continue")
         run_dir = Path(out_dir)
+        if not run_dir.exists():
+            raise RunDirError(f"cannot resume {run_dir}: no such folder (check the path)")
         if not (run_dir / MANIFEST).is_file():
             raise RunDirError(
                 f"cannot resume {run_dir}: it has no {MANIFEST}, so it is not a run folder (check the path)"
@@ -66,16 +86,25 @@ def create(out_dir: str | Path | None, name_hint: str, *, resume: bool = False) 
         return run_dir
     if out_dir is not None:
         run_dir = Path(out_dir)
-        if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        if run_dir.exists() and not run_dir.is_dir():
+            raise RunDirError(f"{run_dir} is a file, not a folder; choose another output folder")
+        if (run_dir / MANIFEST).is_file():
             raise RunDirError(
-                f"{run_dir} already exists and is not empty; choose another output folder, "
-                f"or pass --resume {run_dir} to continue the run in it"
+                f"{run_dir} already holds a run; continue it with --resume {run_dir} (a run "
+                "stopped before its first checkpoint starts again from scratch), or choose "
+                "another output folder"
             )
-        run_dir.mkdir(parents=True, exist_ok=True)
+        if run_dir.exists() and any(p.name != LOCK_FILE for p in run_dir.iterdir()):
+            raise RunDirError(
+                f"{run_dir} already exists and is not empty, and it is not a run folder (no "
+                f"{MANIFEST}), so --resume {run_dir} cannot continue it either; choose another "
+                "output folder"
+            )
+        _mkdir(run_dir, parents=True, exist_ok=True)
         return run_dir
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
     base = Path("runs") / f"{_slug(name_hint)}-{stamp}"
-    base.parent.mkdir(parents=True, exist_ok=True)
+    _mkdir(base.parent, parents=True, exist_ok=True)
     for n in range(1, 1000):
         run_dir = base if n == 1 else base.with_name(f"{base.name}-{n}")
         try:
@@ -83,7 +112,67 @@ def create(out_dir: str | Path | None, name_hint: str, *, resume: bool = False) 
             return run_dir
         except FileExistsError:
             continue
+        except OSError as e:
+            raise RunDirError(f"cannot create the run folder {run_dir}: {e.strerror or e}") from None
     raise RunDirError(f"could not find a free folder name next to {base}")
+
+
+def _mkdir(path: Path, **kwargs: Any) -> None:
+    """``path.mkdir(**kwargs)``; an OS refusal becomes a :class:`RunDirError` naming it."""
+    try:
+        path.mkdir(**kwargs)
+    except OSError as e:
+        raise RunDirError(f"cannot create the folder {path}: {e.strerror or e}") from None
+
+
+# --------------------------------------------------------------------------- locks
+
+_held: dict[Path, list[int]] = {}  # folder -> [lock file descriptor, nesting depth]
+
+
+@contextlib.contextmanager
+def lock(folder: str | Path, what: str = "run folder") -> Iterator[None]:
+    """Hold the exclusive write lock of ``folder`` for the block (re-entrant in one process).
+
+    Takes ``fcntl.flock`` on ``folder/.lock`` and writes this process's PID into it; the lock
+    goes with the process, so a crashed or killed writer never leaves a folder locked.
+
+    Raises:
+      FolderInUse: another process holds it (the message names its PID).
+      RunDirError: the lock file cannot be created (the folder is missing or read-only).
+    """
+    key = Path(folder).resolve()
+    if key in _held or fcntl is None:
+        if key in _held:
+            _held[key][1] += 1
+        try:
+            yield
+        finally:
+            if key in _held:
+                _held[key][1] -= 1
+        return
+    path = key / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise RunDirError(f"cannot lock the {what} {folder}: {path}: {e.strerror or e}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise FolderInUse(
+            f"the {what} {folder} is in use by another uavpath process (PID {holder}); wait "
+            "for it to finish or stop it, then try again"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _held[key] = [fd, 1]
+        yield
+    finally:
+        _held.pop(key, None)
+        os.close(fd)  # releases the lock
 
 
 # --------------------------------------------------------------------------- manifest
@@ -164,14 +253,19 @@ def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, comma
 def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     """The parsed ``run.json`` of ``run_dir``; :class:`RunDirError` if missing or invalid."""
     path = Path(run_dir) / MANIFEST
+    if not Path(run_dir).is_dir():
+        why = "no such folder" if not Path(run_dir).exists() else "it is a file"
+        raise RunDirError(f"{run_dir} is not a run folder: {why}")
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as e:
-        raise RunDirError(f"{path} does not exist: {run_dir} is not a run folder") from e
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise RunDirError(f"{path} is not a readable JSON manifest: {e}") from e
+    except FileNotFoundError:
+        raise RunDirError(f"{path} does not exist: {run_dir} is not a run folder") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:  # JSONDecodeError is a ValueError
+        raise RunDirError(f"{path} is not a readable JSON manifest: {str(e)[:200]}") from None
     if not isinstance(manifest, dict) or not isinstance(manifest.get("config"), dict):
         raise RunDirError(f"{path} has no 'config' table; it was not written by uavpath")
+    if isinstance(manifest.get("seed"), bool) or not isinstance(manifest.get("seed"), int):
+        raise RunDirError(f"{path} has no integer 'seed'; it was not written by uavpath")
     return manifest
 
 
@@ -189,13 +283,26 @@ def _differences(stored: Any, requested: Any, prefix: str = "") -> list[str]:
     return [] if stored == requested else [prefix or "<config>"]
 
 
-def _lookup(config: Any, dotted: str) -> str:
+def lookup(config: Any, dotted: str) -> str:
+    """The JSON text of the value at dotted key ``dotted`` of ``config``, or ``<absent>``."""
     value = config
     for part in dotted.split("."):
         if not isinstance(value, dict) or part not in value:
             return "<absent>"
         value = value[part]
-    return json.dumps(value)
+    text = json.dumps(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def differences(stored: Any, requested: Any, may_change: Iterable[str] = ()) -> list[str]:
+    """Dotted keys where ``requested`` (canonicalised as JSON) differs from the ``stored`` JSON
+    config, leaving out ``may_change`` keys and everything below them."""
+    allowed = tuple(may_change)
+    return [
+        d
+        for d in _differences(stored, _canonical(requested))
+        if not any(d == a or d.startswith(a + ".") for a in allowed)
+    ]
 
 
 def check_resume(
@@ -213,23 +320,18 @@ def check_resume(
       The stored manifest.
 
     Raises:
-      RunDirError: naming every other key whose value differs, with both values.
+      RunDirError: naming every other key whose value differs, with both values (one line).
     """
     manifest = read_manifest(run_dir)
-    allowed = tuple(may_change)
-    diffs = [
-        d
-        for d in _differences(manifest["config"], _canonical(config))
-        if not any(d == a or d.startswith(a + ".") for a in allowed)
-    ]
+    diffs = differences(manifest["config"], config, may_change)
     if diffs:
-        lines = "\n".join(
-            f"  {d}: stored {_lookup(manifest['config'], d)}, requested {_lookup(_canonical(config), d)}"
-            for d in diffs
+        requested = _canonical(config)
+        keys = "; ".join(
+            f"{d}: stored {lookup(manifest['config'], d)}, requested {lookup(requested, d)}" for d in diffs
         )
         raise RunDirError(
             f"cannot resume {run_dir}: the requested config differs from the one in its "
-            f"{MANIFEST} in {len(diffs)} key(s):\n{lines}\n"
-            "Resume with the original settings, or start a new run."
+            f"{MANIFEST} in {len(diffs)} key(s): {keys}. Resume with the original settings, "
+            "or start a new run."
         )
     return manifest

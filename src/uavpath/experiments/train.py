@@ -24,11 +24,14 @@ K episodes in ``snapshots/``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import functools
 import io
+import json
 import math
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -40,14 +43,28 @@ import numpy as np
 
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
+from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, rundir
-from uavpath.validate import ConfigError, check_int, read_toml
+from uavpath.validate import (
+    ConfigError,
+    check_bool,
+    check_int,
+    check_memory,
+    check_table,
+    format_bytes,
+    read_toml,
+    short_repr,
+)
 from uavpath.world.config import EnvConfig
+from uavpath.world.env import ACTION_SIZE, OBS_SIZE
 
 OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 # May differ between the first run and a resume: how long to train, how often to write.
 RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
+METRICS_FILE = "metrics.jsonl"
+MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
+MAX_COUNT = 2**31 - 1  # env steps and episodes: the step counters are int32
 
 
 class TrainingDiverged(RuntimeError):
@@ -57,7 +74,13 @@ class TrainingDiverged(RuntimeError):
 @dataclass(frozen=True)
 class RunConfig:
     """What one run trains, on what, for how long. ``agent`` and ``env`` override the
-    algorithm preset's and the scenario's defaults field by field."""
+    algorithm preset's and the scenario's defaults field by field.
+
+    Ranges: ``seed`` [0, 2^31 - 1]; ``episodes`` and ``steps`` [1, 2^31 - 1] or ``None``;
+    ``n_envs`` [1, 2^16]; ``chunk`` [1, 10^7] vectorised steps; ``checkpoint_every`` [1, 10^6]
+    chunks; ``snapshot_every`` [0, 2^31 - 1] episodes. The replay buffer, networks, batches and
+    chunk records together must fit in this machine's memory (:func:`memory_estimate`).
+    """
 
     algo: str = "itd3"
     scenario: str = "E1"
@@ -73,20 +96,32 @@ class RunConfig:
     env: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.algo not in PRESETS:
-            raise ConfigError("algo", f"must be one of {', '.join(PRESETS)}, got {self.algo!r}")
-        check_int(self.seed, "seed", 0)
-        for name in ("n_envs", "chunk", "checkpoint_every"):
-            check_int(getattr(self, name), name, 1)
-        check_int(self.snapshot_every, "snapshot_every", 0)
+        if not isinstance(self.algo, str) or self.algo not in PRESETS:
+            raise ConfigError("algo", f"must be one of {', '.join(PRESETS)}, got {short_repr(self.algo)}")
+        if not isinstance(self.scenario, str) or not self.scenario:
+            raise ConfigError(
+                "scenario", f"must be a preset name or a scenario file, got {short_repr(self.scenario)}"
+            )
+        check_int(self.seed, "seed", 0, MAX_SEED)
+        check_int(self.n_envs, "n_envs", 1, 2**16)
+        check_int(self.chunk, "chunk", 1, 10**7)
+        check_int(self.checkpoint_every, "checkpoint_every", 1, 10**6)
+        check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
-            check_int(self.episodes, "episodes", 1)
+            check_int(self.episodes, "episodes", 1, MAX_COUNT)
         if self.steps is not None:
-            check_int(self.steps, "steps", 1)
-        self.agent_config()  # validates the overrides
+            check_int(self.steps, "steps", 1, MAX_COUNT)
+        check_bool(self.progress, "progress")
+        check_table(self.agent, "agent")
+        check_table(self.env, "env")
+        agent = self.agent_config()  # validates the overrides
         EnvConfig.from_dict(self.env)
+        parts = memory_estimate(self, agent)
+        field = max(parts, key=lambda name: parts[name][1])
+        detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
+        check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
 
     def agent_config(self) -> td3.TD3Config | sac.SACConfig:
         base = PRESETS[self.algo]
@@ -95,9 +130,15 @@ class RunConfig:
             if key not in known:
                 raise ConfigError(f"agent.{key}", f"unknown key (known: {', '.join(sorted(known))})")
         changes = dict(self.agent)
-        if isinstance(changes.get("replay"), dict):
-            changes["replay"] = dataclasses.replace(base.replay, **changes["replay"])
         try:
+            if isinstance(changes.get("replay"), dict):
+                replay_known = {f.name for f in dataclasses.fields(ReplayConfig)}
+                for key in changes["replay"]:
+                    if key not in replay_known:
+                        raise ConfigError(
+                            f"replay.{key}", f"unknown key (known: {', '.join(sorted(replay_known))})"
+                        )
+                changes["replay"] = dataclasses.replace(base.replay, **changes["replay"])
             return dataclasses.replace(base, **changes)
         except ConfigError as exc:
             raise ConfigError(f"agent.{exc.field}", exc.message) from None
@@ -108,6 +149,20 @@ class RunConfig:
         return dataclasses.asdict(self)
 
     @classmethod
+    def from_dict(cls, data: Any, source: str | None = None, **overrides: Any) -> RunConfig:
+        """Build from plain data (``run.json``'s config); unknown keys and every invalid value
+        are a :class:`ConfigError` naming ``source``; keyword ``overrides`` win."""
+        check_table(data, "config", source)
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in known:
+                raise ConfigError(str(key), f"unknown key (known: {', '.join(sorted(known))})", source)
+        try:
+            return cls(**{**data, **overrides})
+        except ConfigError as exc:
+            raise ConfigError(exc.field, exc.message, source) from None
+
+    @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> RunConfig:
         """Read ``[run]``, ``[agent]`` and ``[env]`` tables; keyword ``overrides`` win."""
         source = str(path)
@@ -115,6 +170,8 @@ class RunConfig:
         unknown = set(data) - {"run", "agent", "env"}
         if unknown:
             raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env)", source)
+        for table in ("run", "agent", "env"):
+            check_table(data.get(table, {}), table, source)
         kwargs = dict(data.get("run", {}), agent=data.get("agent", {}), env=data.get("env", {}))
         known = {f.name for f in dataclasses.fields(cls)}
         for key in kwargs:
@@ -125,6 +182,44 @@ class RunConfig:
             return cls(**kwargs)
         except ConfigError as exc:
             raise ConfigError(exc.field, exc.message, source) from None
+
+
+def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dict[str, tuple[str, int]]:
+    """Rough bytes a run allocates, by part: ``{field to blame: (what, bytes)}``.
+
+    The replay buffer (float32 observations, actions and rewards, a bool per transition, the
+    priorities and sum tree of prioritised replay, the argsort of rank-based replay), the
+    networks (parameters, targets, two Adam moments and the gradients of the actor and every
+    critic), one batch through them (activations forward and backward, the target networks'
+    forward), and a chunk's per-step records (about 16 float32 values per step and env).
+    """
+    f32 = 4
+    replay = agent.replay
+    transition = (2 * OBS_SIZE + ACTION_SIZE + 1) * f32 + 1
+    buffer = replay.capacity * transition
+    if replay.kind != "uniform":
+        buffer += replay.capacity * f32
+    if replay.kind == "prioritized":
+        buffer += 2 * (1 << max(replay.capacity - 1, 0).bit_length()) * f32
+    if replay.kind == "rank":
+        buffer += replay.capacity * 16
+    n_critics = getattr(agent, "n_critics", 2)
+    actor_out = ACTION_SIZE if isinstance(agent, td3.TD3Config) else 2 * ACTION_SIZE
+
+    def params(widths: tuple[int, ...]) -> int:
+        return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
+
+    n_params = params((OBS_SIZE, *agent.hidden, actor_out))
+    n_params += n_critics * params((OBS_SIZE + ACTION_SIZE, *agent.hidden, 1))
+    networks = 5 * n_params * f32
+    batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
+    records = cfg.chunk * cfg.n_envs * 16 * f32
+    return {
+        "agent.replay.capacity": ("the replay buffer", buffer),
+        "agent.hidden": ("the networks", networks),
+        "agent.batch_size": ("a batch", batch),
+        "chunk": ("a chunk's records", records),
+    }
 
 
 
@@ -152,12 +247,11 @@ def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
 
 
 def _truncate_lines(path: Path, keep: int) -> None:
-    """Keep the first ``keep`` lines of ``path`` (rewritten atomically)."""
-    if not path.exists():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    if len(lines) > keep:
-        files.atomic_write_text(path, "".join(lines[:keep]))
+    """Keep the first ``keep`` lines of ``path`` byte for byte (rewritten atomically)."""
+    lines = _lines(path)
+    if len(lines) > keep or (lines and not lines[-1].endswith(b"\n")):
+        with files.atomic_writer(path, binary=True) as f:
+            f.write(b"".join(line for line in lines[:keep] if line.endswith(b"\n")))
 
 
 class _Logs:
@@ -166,7 +260,7 @@ class _Logs:
     def __init__(self, run_dir: Path, episodes_logged: int, metrics_logged: int, resume_step: int | None):
         self.dir = run_dir
         self.episodes_csv = run_dir / "episodes.csv"
-        self.metrics_jsonl = run_dir / "metrics.jsonl"
+        self.metrics_jsonl = run_dir / METRICS_FILE
         # Rows written after the checkpoint we resume from are replayed, so drop them.
         _truncate_lines(self.episodes_csv, episodes_logged + 1)  # + header
         _truncate_lines(self.metrics_jsonl, metrics_logged)
@@ -229,28 +323,59 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
     """Train as ``cfg`` says into a new run folder ``out`` (or continue ``resume``).
 
     Returns the run folder. Raises :class:`TrainingDiverged` on NaN/inf, ConfigError on a bad
-    config or a resume whose config differs, ``checkpoint.CheckpointError`` on a corrupt or
-    mismatched checkpoint (never a silent fresh start).
+    config, ``rundir.RunDirError`` on a resume whose config differs, whose logs are damaged or
+    whose folder another process holds (``rundir.FolderInUse``), ``checkpoint.CheckpointError``
+    on a corrupt, mismatched or foreign checkpoint (never a silent fresh start). Everything a
+    resume reads is checked before anything is written.
+
+    The folder is locked (:func:`uavpath.experiments.rundir.lock`) while the run writes. A
+    resumed folder without a checkpoint (stopped before its first one) starts again from
+    scratch in place. SIGINT/SIGTERM are caught from the first line on, before any JAX work:
+    one that arrives during set-up ends the run before its first chunk (raising
+    ``KeyboardInterrupt`` if no run folder exists yet, else writing the checkpoint), one
+    during training after the current chunk, with a checkpoint.
     """
+    with checkpoint.GracefulInterrupt() as interrupt, contextlib.ExitStack() as held:
+        return _run(cfg, out, resume, command, interrupt, held)
+
+
+def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, command: list[str] | None,
+         interrupt: checkpoint.GracefulInterrupt, held: contextlib.ExitStack) -> Path:
     agent_cfg = cfg.agent_config()
-    env = make_env(cfg)
-    template = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)
+    path = None
     if resume is not None:
-        run_dir = Path(resume)
-        rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE)
+        run_dir = rundir.create(resume, "", resume=True)
+        held.enter_context(rundir.lock(run_dir))
+        manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE)
         path = checkpoint.latest(run_dir)
         if path is None:
-            raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to resume from")
+            _check_never_checkpointed(run_dir, manifest)
+    env = make_env(cfg)
+    template = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)
+    if path is not None:
         carry, meta = checkpoint.load(path, like=template)
-        episodes_logged, metrics_logged = meta["episodes_logged"], meta["metrics_logged"]
-        recent = deque(meta["recent_outcomes"], maxlen=100)
+        episodes_logged, metrics_logged, recent_outcomes = _check_checkpoint(path, meta, cfg, int(carry.t))
+        _check_logs(run_dir, episodes_logged, metrics_logged)
+        recent = deque(recent_outcomes, maxlen=100)
+        resume_step = int(carry.t)
     else:
-        run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario}")
-        rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
+        if resume is None:
+            if interrupt.requested:
+                raise KeyboardInterrupt  # before the run folder exists: nothing written
+            run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario}")
+            held.enter_context(rundir.lock(run_dir))
+            rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
+            resume_step = None
+        else:
+            print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
+                  "starting it again from scratch", file=sys.stderr)
+            for name in ("episodes.csv", METRICS_FILE):
+                (run_dir / name).unlink(missing_ok=True)
+            resume_step = 0
         carry, episodes_logged, metrics_logged = template, 0, 0
         recent = deque(maxlen=100)
     del template
-    logs = _Logs(run_dir, episodes_logged, metrics_logged, int(carry.t) if resume is not None else None)
+    logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
     info_keys = ("success", "collision", "out_of_bounds")
 
     def save() -> None:
@@ -273,47 +398,155 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
     bar = _progress(cfg, logs.episodes, int(carry.t))
     chunks = 0
     try:
-        with checkpoint.GracefulInterrupt() as interrupt:
-            while not done() and not interrupt.requested:
-                t0, wall = int(carry.t), time.perf_counter()
-                new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
-                records = jax.device_get(records)
-                metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
-                # NaN marks "no update this step" in the records; a diverged update shows
-                # up as inf there or as NaN in the parameters.
-                bad = [k for k, v in metrics.items() if np.any(np.isinf(v))]
-                if bad or not _finite(new_carry.agent):
-                    what = bad[0] if bad else "a network parameter"
-                    saved = checkpoint.latest(run_dir)
-                    kept = f"the last good checkpoint {saved} is kept" if saved else "no checkpoint yet"
-                    raise TrainingDiverged(
-                        f"{what} became non-finite between env steps {t0} and {int(new_carry.t)}; "
-                        f"stopped, {kept}"
-                    )
-                carry = new_carry
-                rows = _episode_rows(records, t0, cfg.n_envs, logs.episodes)
-                logs.add_episodes(rows)
-                recent.extend(r[4] == "success" for r in rows)
-                rate = cfg.chunk * cfg.n_envs / (time.perf_counter() - wall)
-                logs.add_metrics(
-                    {"env_step": int(carry.t), "env_steps_per_s": rate,
-                     **{k: _nanmean(v) for k, v in metrics.items()}}
+        while not done() and not interrupt.requested:
+            t0, wall = int(carry.t), time.perf_counter()
+            new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
+            records = jax.device_get(records)
+            metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
+            # NaN marks "no update this step" in the records; a diverged update shows
+            # up as inf there or as NaN in the parameters.
+            bad = [k for k, v in metrics.items() if np.any(np.isinf(v))]
+            if bad or not _finite(new_carry.agent):
+                what = bad[0] if bad else "a network parameter"
+                saved = checkpoint.latest(run_dir)
+                kept = f"the last good checkpoint {saved} is kept" if saved else "no checkpoint yet"
+                raise TrainingDiverged(
+                    f"{what} became non-finite between env steps {t0} and {int(new_carry.t)}; "
+                    f"stopped, {kept}"
                 )
-                chunks += 1
-                if cfg.snapshot_every:
-                    _snapshots(run_dir, cfg, env, carry, agent_cfg, rows)
-                if chunks % cfg.checkpoint_every == 0:
-                    save()
-                _update_progress(bar, cfg, rows, recent, int(carry.t), rate)
-            save()
-            if interrupt.requested:
-                print(f"\ninterrupted: checkpoint written at env step {int(carry.t)}; "
-                      f"continue with: uavpath train --resume {run_dir}")
+            carry = new_carry
+            rows = _episode_rows(records, t0, cfg.n_envs, logs.episodes)
+            logs.add_episodes(rows)
+            recent.extend(r[4] == "success" for r in rows)
+            rate = cfg.chunk * cfg.n_envs / (time.perf_counter() - wall)
+            logs.add_metrics(
+                {"env_step": int(carry.t), "env_steps_per_s": rate,
+                 **{k: _nanmean(v) for k, v in metrics.items()}}
+            )
+            chunks += 1
+            if cfg.snapshot_every:
+                _snapshots(run_dir, cfg, env, carry, agent_cfg, rows)
+            if chunks % cfg.checkpoint_every == 0:
+                save()
+            _update_progress(bar, cfg, rows, recent, int(carry.t), rate)
+        save()
+        if interrupt.requested:
+            print(f"\ninterrupted: checkpoint written at env step {int(carry.t)}; "
+                  f"continue with: uavpath train --resume {run_dir}")
     finally:
         logs.close()
         if bar is not None:
             bar.close()
     return run_dir
+
+
+def _check_checkpoint(path: Path, meta: dict[str, Any], cfg: RunConfig, t: int) -> tuple[int, int, list]:
+    """The log counts and recent outcomes a checkpoint's metadata gives, after checking that
+    it was written by this run: the same config as ``cfg`` but for :data:`RESUMABLE` keys
+    (algorithm, preset overrides, scenario, seed...) and the env step of its state."""
+    stored = meta.get("config")
+    if not isinstance(stored, dict):
+        raise checkpoint.CheckpointError(
+            f"{path}: its metadata holds no run config; it was not written by uavpath train"
+        )
+    diffs = rundir.differences(stored, cfg.to_dict(), RESUMABLE)
+    if diffs:
+        shown = "; ".join(
+            f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(cfg.to_dict(), d)}"
+            for d in diffs[:4]
+        )
+        raise checkpoint.CheckpointError(
+            f"{path} was written by another run (it differs from the run's {rundir.MANIFEST} in "
+            f"{len(diffs)} key(s): {shown}); it cannot continue this run"
+        )
+    counts = [meta.get(k) for k in ("env_step", "episodes_logged", "metrics_logged")]
+    recent = meta.get("recent_outcomes")
+    if not (all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts)
+            and isinstance(recent, list) and all(isinstance(x, bool) for x in recent)):
+        raise checkpoint.CheckpointError(
+            f"{path}: its metadata lacks valid env_step, episodes_logged, metrics_logged or "
+            "recent_outcomes"
+        )
+    if counts[0] != t:
+        raise checkpoint.CheckpointError(f"{path}: its metadata says env step {counts[0]}, its state {t}")
+    return counts[1], counts[2], recent
+
+
+def _check_never_checkpointed(run_dir: Path, manifest: dict[str, Any]) -> None:
+    """Refuse to restart a run folder without a checkpoint unless it never had one: a run
+    saves after its first ``checkpoint_every`` chunks, so more chunks in its metrics log mean
+    that a checkpoint was written and has been lost since (restarting would discard them)."""
+    every = manifest["config"].get("checkpoint_every", 10)
+    chunks = sum(line.endswith(b"\n") for line in _lines(run_dir / METRICS_FILE))
+    if not isinstance(every, int) or chunks > every:
+        raise checkpoint.CheckpointError(
+            f"{run_dir}: no checkpoint to resume from, yet its {METRICS_FILE} logs {chunks} "
+            f"chunks (one is saved every {every}), so a checkpoint was written and is lost; "
+            "restore it, or start a new run"
+        )
+
+
+def _lines(path: Path) -> list[bytes]:
+    """The complete lines of ``path`` (ending in a newline), as bytes; none if it is missing."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return []
+    except OSError as e:
+        raise rundir.RunDirError(f"cannot read {path}: {e.strerror or e}") from None
+    return data.splitlines(keepends=True)
+
+
+def _episode_row_ok(line: bytes, number: int) -> bool:
+    try:
+        (fields,) = list(csv.reader([line.decode("utf-8")]))
+        episode, step, ret, length, outcome = fields
+        return (int(episode) == number and int(step) >= 0 and math.isfinite(float(ret))
+                and int(length) >= 0 and outcome in OUTCOMES)
+    except ValueError:  # also UnicodeDecodeError, a wrong field count, csv.Error is not one
+        return False
+    except csv.Error:
+        return False
+
+
+def _check_logs(run_dir: Path, episodes_logged: int, metrics_logged: int) -> None:
+    """Refuse a resume, before anything is written, whose logs lack the rows the checkpoint
+    counts or whose counted rows are not rows of these logs."""
+    path = run_dir / "episodes.csv"
+    lines = _lines(path)
+    header = ",".join(EPISODE_FIELDS)
+    if lines and lines[0].rstrip(b"\r\n") != header.encode():
+        raise rundir.RunDirError(
+            f"{path}:1: not the header of an episode log ({header}); the file is damaged"
+        )
+    rows = [line for line in lines[1:] if line.endswith(b"\n")]
+    if len(rows) < episodes_logged:
+        raise rundir.RunDirError(
+            f"{path} holds {len(rows)} episodes but the checkpoint counts {episodes_logged}: the log "
+            "was cut or replaced, so the run cannot resume exactly"
+        )
+    for i, line in enumerate(rows[:episodes_logged]):
+        if not _episode_row_ok(line, i):
+            raise rundir.RunDirError(
+                f"{path}:{i + 2}: not the row of episode {i} ({short_repr(line)}); the file is damaged"
+            )
+    path = run_dir / METRICS_FILE
+    records = [line for line in _lines(path) if line.endswith(b"\n")]
+    if len(records) < metrics_logged:
+        raise rundir.RunDirError(
+            f"{path} holds {len(records)} records but the checkpoint counts {metrics_logged}: the log "
+            "was cut or replaced, so the run cannot resume exactly"
+        )
+    for i, line in enumerate(records[:metrics_logged]):
+        try:
+            record = json.loads(line)
+            ok = isinstance(record, dict) and isinstance(record.get("env_step"), int)
+        except (ValueError, RecursionError):
+            ok = False
+        if not ok:
+            raise rundir.RunDirError(
+                f"{path}:{i + 1}: not a metrics record ({short_repr(line)}); the file is damaged"
+            )
 
 
 def _nanmean(v: np.ndarray) -> float | None:
@@ -384,12 +617,18 @@ def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> No
 
 
 def summary(run_dir: str | Path) -> dict[str, Any]:
-    """Episodes, success rate of the last 100 and mean return of a run, for printing."""
+    """Episodes, env steps taken (as of the checkpoint), success rate of the last 100 and mean
+    return of a run, for printing."""
     ep = read_episodes(run_dir)
     last = ep["outcome"][-100:]
+    saved = checkpoint.latest(run_dir)
+    if saved is not None:
+        steps = int(checkpoint.metadata(saved)["env_step"])
+    else:
+        steps = int(ep["env_step"][-1]) if len(ep["env_step"]) else 0
     return {
         "episodes": int(len(ep["episode"])),
-        "env_steps": int(ep["env_step"][-1]) if len(ep["env_step"]) else 0,
+        "env_steps": steps,
         "success_rate_last_100": float(np.mean(last == "success")) if len(last) else 0.0,
         "mean_return_last_100": float(np.mean(ep["return"][-100:])) if len(last) else 0.0,
         **{f"{o}_last_100": float(np.mean(last == o)) if len(last) else 0.0 for o in OUTCOMES},
@@ -397,6 +636,7 @@ def summary(run_dir: str | Path) -> dict[str, Any]:
 
 
 def manifest_config(run_dir: str | Path) -> RunConfig:
-    """The RunConfig a run folder was started with."""
+    """The RunConfig a run folder was started with; a :class:`ConfigError` naming its
+    ``run.json`` if that config is not a valid one (an unknown key, a bad value)."""
     data = rundir.read_manifest(run_dir)["config"]
-    return RunConfig(**data)
+    return RunConfig.from_dict(data, source=str(Path(run_dir) / rundir.MANIFEST))
