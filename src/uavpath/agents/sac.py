@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -58,6 +59,25 @@ class SACConfig:
             check_number(self.target_entropy, "target_entropy", -1000.0, 1000.0)
 
 
+class Optimizers(NamedTuple):
+    """The learner's optax transformations, one per trained part."""
+
+    actor: optax.GradientTransformation
+    critic: optax.GradientTransformation
+    alpha: optax.GradientTransformation
+
+
+def optimizers(config: SACConfig) -> Optimizers:
+    """The actor's, the critics' and the temperature's optimizers: :func:`init` and
+    :func:`update` both take them from here, so that the states they initialise are the
+    states they step."""
+    return Optimizers(
+        actor=optax.adam(config.actor_lr),
+        critic=optax.adam(config.critic_lr),
+        alpha=optax.adam(config.alpha_lr),
+    )
+
+
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class TrainState:
@@ -83,14 +103,15 @@ def init(key: Array, config: SACConfig, obs_size: int, action_size: int) -> Trai
     critic = networks.critic_init(k_critic, 2, obs_size, action_size, config.hidden)
     log_alpha = jnp.log(jnp.asarray(config.init_alpha, jnp.float32))
     entropy = -action_size if config.target_entropy is None else config.target_entropy
+    tx = optimizers(config)
     return TrainState(
         actor=actor,
         critic=critic,
         critic_target=critic,
         log_alpha=log_alpha,
-        actor_opt=optax.adam(config.actor_lr).init(actor),
-        critic_opt=optax.adam(config.critic_lr).init(critic),
-        alpha_opt=optax.adam(config.alpha_lr).init(log_alpha),
+        actor_opt=tx.actor.init(actor),
+        critic_opt=tx.critic.init(critic),
+        alpha_opt=tx.alpha.init(log_alpha),
         key=k_state,
         step=jnp.zeros((), jnp.int32),
         target_entropy=jnp.asarray(entropy, jnp.float32),
@@ -157,6 +178,7 @@ def update(
     ``q_mean``, ``alpha`` (before this update) and ``entropy`` (``−mean log π``).
     """
     cfg = state.config
+    tx = optimizers(cfg)
     key, k_target, k_actor = jax.random.split(state.key, 3)
     alpha = jnp.exp(state.log_alpha)
 
@@ -164,9 +186,7 @@ def update(
     (critic_loss, (td_abs, q_mean)), grads = jax.value_and_grad(networks.critic_loss, has_aux=True)(
         state.critic, batch.obs, batch.action, y, weights
     )
-    critic, critic_opt = networks.optimizer_step(
-        optax.adam(cfg.critic_lr), grads, state.critic_opt, state.critic
-    )
+    critic, critic_opt = networks.optimizer_step(tx.critic, grads, state.critic_opt, state.critic)
 
     def actor_loss(actor):
         action, log_prob = sample_action(actor, batch.obs, k_actor)
@@ -174,12 +194,10 @@ def update(
         return jnp.mean(alpha * log_prob - q), log_prob
 
     (a_loss, log_prob), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)
-    actor, actor_opt = networks.optimizer_step(optax.adam(cfg.actor_lr), grads, state.actor_opt, state.actor)
+    actor, actor_opt = networks.optimizer_step(tx.actor, grads, state.actor_opt, state.actor)
 
     grad = jax.grad(alpha_loss)(state.log_alpha, log_prob, state.target_entropy)
-    log_alpha, alpha_opt = networks.optimizer_step(
-        optax.adam(cfg.alpha_lr), grad, state.alpha_opt, state.log_alpha
-    )
+    log_alpha, alpha_opt = networks.optimizer_step(tx.alpha, grad, state.alpha_opt, state.log_alpha)
 
     state = dataclasses.replace(
         state,

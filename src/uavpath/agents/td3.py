@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -85,6 +86,19 @@ PRESETS: dict[str, TD3Config] = {
 }
 
 
+class Optimizers(NamedTuple):
+    """The learner's optax transformations, one per trained part."""
+
+    actor: optax.GradientTransformation
+    critic: optax.GradientTransformation
+
+
+def optimizers(config: TD3Config) -> Optimizers:
+    """The actor's and the critics' optimizers: :func:`init` and :func:`update` both take them
+    from here, so that the states they initialise are the states they step."""
+    return Optimizers(actor=optax.adam(config.actor_lr), critic=optax.adam(config.critic_lr))
+
+
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class TrainState:
@@ -106,13 +120,14 @@ def init(key: Array, config: TD3Config, obs_size: int, action_size: int) -> Trai
     k_actor, k_critic, k_state = jax.random.split(key, 3)
     actor = networks.actor_init(k_actor, obs_size, action_size, config.hidden)
     critic = networks.critic_init(k_critic, config.n_critics, obs_size, action_size, config.hidden)
+    tx = optimizers(config)
     return TrainState(
         actor=actor,
         critic=critic,
         actor_target=actor,
         critic_target=critic,
-        actor_opt=optax.adam(config.actor_lr).init(actor),
-        critic_opt=optax.adam(config.critic_lr).init(critic),
+        actor_opt=tx.actor.init(actor),
+        critic_opt=tx.critic.init(critic),
         key=k_state,
         step=jnp.zeros((), jnp.int32),
         config=config,
@@ -139,19 +154,22 @@ def target_action(state: TrainState, next_obs: Array, key: Array) -> Array:
     return jnp.clip(action + noise, -1.0, 1.0)
 
 
+def reduce_critics(q: Array, config: TD3Config) -> Array:
+    """``reduce_i Q_i`` over the critic axis of ``q (n_critics, B)``: the minimum (eq. 5) or the
+    mean (eq. 16) as ``config.target`` says; DDPG's one critic passes through: ``(B,)``."""
+    return jnp.min(q, axis=0) if config.target == "min" else jnp.mean(q, axis=0)
+
+
 def q_value(state: TrainState, obs: Array, action: Array) -> Array:
-    """The critics' estimate of Q(s, a) as the target reduces them (min, mean; DDPG's one): ``(B,)``."""
-    q = networks.critic_apply(state.critic, obs, action)
-    return jnp.min(q, axis=0) if state.config.target == "min" else jnp.mean(q, axis=0)
+    """The critics' estimate of Q(s, a), reduced as in the target (min, mean; DDPG's one): ``(B,)``."""
+    return reduce_critics(networks.critic_apply(state.critic, obs, action), state.config)
 
 
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
     """``y = r + γ (1 − terminated) reduce_i Q'_i(s', ã)`` (eq. 5 / eq. 16): ``(B,)``."""
     cfg = state.config
-    q_next = networks.critic_apply(
-        state.critic_target, batch.next_obs, target_action(state, batch.next_obs, key)
-    )
-    q_next = jnp.min(q_next, axis=0) if cfg.target == "min" else jnp.mean(q_next, axis=0)
+    next_action = target_action(state, batch.next_obs, key)
+    q_next = reduce_critics(networks.critic_apply(state.critic_target, batch.next_obs, next_action), cfg)
     return batch.reward + cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32)) * q_next
 
 
@@ -164,7 +182,7 @@ def _actor_and_targets(state: TrainState, obs: Array) -> tuple[TrainState, Array
         return -jnp.mean(networks.critic_apply(q1, obs, networks.actor_apply(actor, obs)))
 
     loss, grads = jax.value_and_grad(actor_loss)(state.actor)
-    actor, actor_opt = networks.optimizer_step(optax.adam(cfg.actor_lr), grads, state.actor_opt, state.actor)
+    actor, actor_opt = networks.optimizer_step(optimizers(cfg).actor, grads, state.actor_opt, state.actor)
     state = dataclasses.replace(
         state,
         actor=actor,
@@ -191,7 +209,7 @@ def update(
         state.critic, batch.obs, batch.action, y, weights
     )
     critic, critic_opt = networks.optimizer_step(
-        optax.adam(cfg.critic_lr), grads, state.critic_opt, state.critic
+        optimizers(cfg).critic, grads, state.critic_opt, state.critic
     )
     state = dataclasses.replace(state, critic=critic, critic_opt=critic_opt, key=key, step=state.step + 1)
     state, actor_loss = jax.lax.cond(
