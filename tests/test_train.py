@@ -10,6 +10,7 @@ import pytest
 
 from uavpath import cli
 from uavpath.experiments import checkpoint, plot, train
+from uavpath.experiments.episodes import OUTCOMES, read_episodes
 from uavpath.validate import ConfigError
 
 # Small and fast: E0 (no obstacles), short episodes, tiny networks and buffer.
@@ -39,8 +40,8 @@ def test_run_folder_contents(straight):
     manifest = json.loads((straight / "run.json").read_text())
     assert manifest["seed"] == 0 and manifest["config"]["algo"] == "itd3"
     assert manifest["versions"]["jax"] == jax.__version__
-    ep = train.read_episodes(straight)
-    assert len(ep["episode"]) > 5 and set(ep["outcome"]) <= set(train.OUTCOMES)
+    ep = read_episodes(straight)
+    assert len(ep["episode"]) > 5 and set(ep["outcome"]) <= set(OUTCOMES)
     assert np.all(np.diff(ep["env_step"]) >= 0)
     metrics = [json.loads(line) for line in (straight / "metrics.jsonl").read_text().splitlines()]
     assert [m["env_step"] for m in metrics] == [300, 600, 900]
@@ -222,7 +223,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     assert done.returncode == 0, done.stderr
     _, meta = checkpoint.load(run / checkpoint.CHECKPOINT_FILE)
     assert meta["env_step"] == target
-    episodes = train.read_episodes(run)
+    episodes = read_episodes(run)
     assert len(episodes["episode"]) == meta["episodes_logged"]
     np.testing.assert_array_equal(episodes["episode"], np.arange(len(episodes["episode"])))
     steps = [json.loads(x)["env_step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
@@ -232,7 +233,7 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
 def test_snapshots_of_greedy_episodes(tmp_path):
     run = train.run(tiny(steps=600, snapshot_every=4), out=tmp_path / "snap")
     pictures = sorted((run / "snapshots").glob("episode_*.png"))
-    n_episodes = len(train.read_episodes(run)["episode"])
+    n_episodes = len(read_episodes(run)["episode"])
     assert len(pictures) == n_episodes // 4 and pictures[0].name == "episode_000004.png"
 
 

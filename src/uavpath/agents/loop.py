@@ -200,6 +200,24 @@ def train_chunk_seeds(
     return chunk(carry)
 
 
+def finished_episodes(
+    records: dict[str, np.ndarray], t0: int, n_envs: int, info_keys: Sequence[str] = ()
+) -> dict[str, np.ndarray]:
+    """The episodes that ended during one chunk, from its records (numpy, :func:`train_chunk`'s layout).
+
+    ``t0`` is the carry's ``t`` before the chunk. In order of ending (step, then environment):
+    ``episode_return``, ``episode_length``, ``episode_end`` (the environment step count at
+    which it ended) and each ``info_keys`` value at its last step, each ``(episodes,)``.
+    """
+    step_idx, env_idx = np.nonzero(records["terminated"] | records["truncated"])
+    return {
+        "episode_return": records["episode_return"][step_idx, env_idx],
+        "episode_length": records["episode_length"][step_idx, env_idx],
+        "episode_end": t0 + (step_idx + 1) * n_envs,
+        **{k: records[k][step_idx, env_idx] for k in info_keys},
+    }
+
+
 def train(
     env: FunctionalEnv,
     config: Config,
@@ -215,10 +233,9 @@ def train(
 
     ``carry`` resumes a run (``seed`` is then ignored); ``callback(carry, records)`` is called
     after every chunk with that chunk's records as numpy arrays. Returns the final carry and
-    a history: for every finished episode, in order, ``episode_return``, ``episode_length``,
-    ``episode_end`` (the environment step count at which it ended) and each ``info_keys``
-    value at its last step; plus ``metrics_step`` and the per-chunk NaN-mean of every
-    learner metric (``critic_loss``, …), one value per chunk.
+    a history: for every finished episode, in order, the columns of :func:`finished_episodes`;
+    plus ``metrics_step`` and the per-chunk NaN-mean of every learner metric
+    (``critic_loss``, …), one value per chunk.
     """
     if carry is None:
         carry = init_carry(env, config, seed, n_envs)
@@ -231,14 +248,7 @@ def train(
         records = jax.tree.map(np.asarray, records)
         if callback is not None:
             callback(carry, records)
-        step_idx, env_idx = np.nonzero(records["terminated"] | records["truncated"])
-        ended = {
-            "episode_return": records["episode_return"][step_idx, env_idx],
-            "episode_length": records["episode_length"][step_idx, env_idx],
-            "episode_end": t0 + (step_idx + 1) * n_envs,
-            **{k: records[k][step_idx, env_idx] for k in info_keys},
-        }
-        for k, v in ended.items():
+        for k, v in finished_episodes(records, t0, n_envs, info_keys).items():
             episodes.setdefault(k, []).append(v)
         metrics.setdefault("metrics_step", []).append(int(carry.t))
         for k in records.keys() - {*STEP_RECORDS, *info_keys}:

@@ -10,7 +10,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from uavpath import files
-from uavpath.experiments.train import read_episodes
+from uavpath.experiments.episodes import read_episodes
 
 
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:

@@ -28,7 +28,6 @@ import contextlib
 import csv
 import dataclasses
 import functools
-import io
 import json
 import math
 import sys
@@ -45,6 +44,7 @@ from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, rundir
+from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.validate import (
     ConfigError,
     check_bool,
@@ -58,8 +58,6 @@ from uavpath.validate import (
 from uavpath.world.config import EnvConfig
 from uavpath.world.env import ACTION_SIZE, OBS_SIZE
 
-OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
-EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 # May differ between the first run and a resume: how long to train, how often to write.
 RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
 METRICS_FILE = "metrics.jsonl"
@@ -233,19 +231,6 @@ def _outcome(flags: dict[str, np.ndarray], i: int) -> str:
     return "timeout"
 
 
-def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
-    """``episodes.csv`` of a run as columns (``return``, ``length``, ``outcome``, ...)."""
-    path = Path(run_dir) / "episodes.csv"
-    rows = list(csv.DictReader(io.StringIO(path.read_text())))
-    return {
-        "episode": np.array([int(r["episode"]) for r in rows], np.int64),
-        "env_step": np.array([int(r["env_step"]) for r in rows], np.int64),
-        "return": np.array([float(r["return"]) for r in rows], np.float64),
-        "length": np.array([int(r["length"]) for r in rows], np.int64),
-        "outcome": np.array([r["outcome"] for r in rows]),
-    }
-
-
 def _truncate_lines(path: Path, keep: int) -> None:
     """Keep the first ``keep`` lines of ``path`` byte for byte (rewritten atomically)."""
     lines = _lines(path)
@@ -259,7 +244,7 @@ class _Logs:
 
     def __init__(self, run_dir: Path, episodes_logged: int, metrics_logged: int, resume_step: int | None):
         self.dir = run_dir
-        self.episodes_csv = run_dir / "episodes.csv"
+        self.episodes_csv = run_dir / EPISODES_FILE
         self.metrics_jsonl = run_dir / METRICS_FILE
         # Rows written after the checkpoint we resume from are replayed, so drop them.
         _truncate_lines(self.episodes_csv, episodes_logged + 1)  # + header
@@ -555,18 +540,14 @@ def _nanmean(v: np.ndarray) -> float | None:
 
 
 def _episode_rows(records: dict[str, np.ndarray], t0: int, n_envs: int, first: int) -> list[tuple]:
-    steps, envs = np.nonzero(records["terminated"] | records["truncated"])
-    rows = []
-    for j, (s, e) in enumerate(zip(steps, envs, strict=True)):
-        flags = {k: records[k][:, e] for k in ("success", "collision", "out_of_bounds")}
-        rows.append((
-            first + j,
-            t0 + (int(s) + 1) * n_envs,
-            round(float(records["episode_return"][s, e]), 6),
-            int(records["episode_length"][s, e]),
-            _outcome(flags, int(s)),
-        ))
-    return rows
+    """The ``episodes.csv`` rows (:data:`EPISODE_FIELDS`) of a chunk's finished episodes,
+    numbered from ``first``."""
+    ended = loop.finished_episodes(records, t0, n_envs, ("success", "collision", "out_of_bounds"))
+    columns = (ended["episode_end"], ended["episode_return"], ended["episode_length"])
+    return [
+        (first + j, int(end), round(float(ret), 6), int(length), _outcome(ended, j))
+        for j, (end, ret, length) in enumerate(zip(*columns, strict=True))
+    ]
 
 
 def _progress(cfg: RunConfig, episodes: int, steps: int):
