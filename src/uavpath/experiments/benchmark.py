@@ -28,6 +28,7 @@ import dataclasses
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 import time
@@ -186,7 +187,7 @@ class Trial:
 
     @property
     def id(self) -> str:
-        return f"{self.algo}-{self.bench.train_scenario}-s{self.seed}"
+        return format_trial_id(self.algo, self.bench.train_scenario, self.seed)
 
     def run_config(self, steps: int | None = None):
         """The :class:`uavpath.experiments.train.RunConfig` of this trial, optionally capped at ``steps``."""
@@ -199,6 +200,20 @@ class Trial:
             chunk=b.chunk, checkpoint_every=b.checkpoint_every, progress=False,
             agent={**b.agent, **b.agent_per_algo.get(self.algo, {})}, env=dict(b.env),
         )
+
+
+def format_trial_id(algo: str, train_scenario: str, seed: int) -> str:
+    """A trial's id, the name of its folder under ``trials/``: ``itd3-E1-s0``."""
+    return f"{algo}-{train_scenario}-s{seed}"
+
+
+_TRIAL_ID = re.compile(r"^(?P<algo>.+)-(?P<scenario>[^-]+)-s(?P<seed>\d+)$")
+
+
+def parse_trial_id(name: str) -> tuple[str, str, int] | None:
+    """``(algo, train_scenario, seed)`` of a :func:`format_trial_id` name; None if it is not one."""
+    m = _TRIAL_ID.match(name)
+    return (m["algo"], m["scenario"], int(m["seed"])) if m else None
 
 
 def trial_dir(results_dir: str | Path, trial_id: str) -> Path:
