@@ -40,7 +40,15 @@ from typing import Any
 
 from uavpath import files
 from uavpath.experiments import rundir
-from uavpath.validate import ConfigError, check_int, read_toml
+from uavpath.validate import (
+    ConfigError,
+    check_bool,
+    check_int,
+    check_number,
+    check_table,
+    read_toml,
+    short_repr,
+)
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -48,6 +56,9 @@ CURVE_FILE = "curve.jsonl"
 BENCHMARK_FILE = "benchmark.json"
 TRIALS_DIR = "trials"
 PAPER_SUCCESS_RATE = 82.55  # the paper's I-TD3 success rate on E1 (Table 2)
+MAX_SEEDS = 10_000  # per benchmark
+MAX_SEED = 2**31 - 1  # as uavpath.experiments.train.MAX_SEED
+MAX_EPISODES = 10**7  # greedy test episodes per scenario and curve point
 
 
 @dataclass(frozen=True)
@@ -79,19 +90,28 @@ class BenchmarkConfig:
     env: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        # Ranges: seeds 1 to 10 000 distinct integers in [0, 2^31 - 1]; episodes and steps as
+        # RunConfig's; eval_episodes and curve_episodes [1, 10^7]; curve_every [0, 2^31 - 1]
+        # env steps; success_threshold [0, 100] %; chunk and checkpoint_every as RunConfig's.
         from uavpath.agents import PRESETS
         from uavpath.world import scenario
 
         if not isinstance(self.name, str) or not self.name:
-            raise ConfigError("name", "must be a non-empty string")
+            raise ConfigError("name", f"must be a non-empty string, got {short_repr(self.name)}")
+        for name in ("agent", "agent_per_algo", "env"):
+            check_table(getattr(self, name), name)
+        for algo, table in self.agent_per_algo.items():
+            check_table(table, f"agent.{algo}")
         _check_names(self.algos, "algos", PRESETS)
         for algo in self.agent_per_algo:
             if algo not in self.algos:
                 raise ConfigError(f"agent.{algo}", f"overrides an algorithm not in algos {list(self.algos)}")
-        if not self.seeds:
-            raise ConfigError("seeds", "name at least one seed")
+        if not isinstance(self.seeds, tuple | list | range) or not self.seeds:
+            raise ConfigError("seeds", f"name at least one seed, got {short_repr(self.seeds)}")
+        if len(self.seeds) > MAX_SEEDS:
+            raise ConfigError("seeds", f"at most {MAX_SEEDS} seeds, got {len(self.seeds)}")
         for s in self.seeds:
-            check_int(s, "seeds", 0)
+            check_int(s, "seeds", 0, MAX_SEED)
         if len(set(self.seeds)) != len(self.seeds):
             raise ConfigError("seeds", f"repeats a seed: {list(self.seeds)}")
         _check_names((self.train_scenario,), "train_scenario", scenario.PRESETS)
@@ -102,17 +122,21 @@ class BenchmarkConfig:
         for name in ("episodes", "steps"):
             if getattr(self, name) is not None:
                 check_int(getattr(self, name), name, 1)
-        for name in ("eval_episodes", "curve_episodes", "chunk", "checkpoint_every"):
+        for name in ("eval_episodes", "curve_episodes"):
+            check_int(getattr(self, name), name, 1, MAX_EPISODES)
+        for name in ("chunk", "checkpoint_every"):
             check_int(getattr(self, name), name, 1)
-        check_int(self.curve_every, "curve_every", 0)
-        if not isinstance(self.stop_at_threshold, bool):
-            raise ConfigError("stop_at_threshold", f"must be true or false, got {self.stop_at_threshold!r}")
+        check_int(self.curve_every, "curve_every", 0, MAX_SEED)
+        check_bool(self.stop_at_threshold, "stop_at_threshold")
         if self.stop_at_threshold and not self.curve_every:
             raise ConfigError("stop_at_threshold", "needs a learning curve (curve_every > 0)")
-        if not 0.0 <= self.success_threshold <= 100.0:
+        try:
+            check_number(self.success_threshold, "success_threshold", 0.0, 100.0)
+        except ConfigError:
             raise ConfigError(
-                "success_threshold", f"must be a percentage in [0, 100], got {self.success_threshold}"
-            )
+                "success_threshold",
+                f"must be a percentage in [0, 100], got {short_repr(self.success_threshold)}",
+            ) from None
         for trial in self.trials():
             trial.run_config()  # validates agent and env overrides against every algorithm
 
@@ -131,6 +155,8 @@ class BenchmarkConfig:
             raise ConfigError(sorted(unknown)[0], "unknown table (allowed: benchmark, agent, env)", source)
         if "benchmark" not in data:
             raise ConfigError("benchmark", "missing table [benchmark]", source)
+        for table in ("benchmark", "agent", "env"):
+            check_table(data.get(table, {}), table, source)
         kwargs = dict(data["benchmark"])
         known = {f.name for f in dataclasses.fields(cls)} - {"agent", "agent_per_algo", "env"}
         for key in kwargs:
@@ -139,8 +165,12 @@ class BenchmarkConfig:
                     f"benchmark.{key}", f"unknown key (known: {', '.join(sorted(known))})", source
                 )
         if isinstance(kwargs.get("seeds"), int) and not isinstance(kwargs["seeds"], bool):
-            if kwargs["seeds"] < 1:
-                raise ConfigError("benchmark.seeds", "a count of seeds must be >= 1", source)
+            if not 1 <= kwargs["seeds"] <= MAX_SEEDS:
+                raise ConfigError(
+                    "benchmark.seeds",
+                    f"a count of seeds must be in [1, {MAX_SEEDS}], got {kwargs['seeds']}",
+                    source,
+                )
             kwargs["seeds"] = range(kwargs["seeds"])  # `seeds = 10` means seeds 0..9
         for key in ("algos", "seeds", "eval_scenarios", "trajectory_scenarios"):
             if key in kwargs:
@@ -168,11 +198,13 @@ class BenchmarkConfig:
 
 def _check_names(values: Sequence[str], name: str, known: Iterable[str], empty_ok: bool = False) -> None:
     known = list(known)
+    if not isinstance(values, tuple | list):
+        raise ConfigError(name, f"must be a list of names, got {short_repr(values)}")
     if not values and not empty_ok:
         raise ConfigError(name, "must not be empty")
     for v in values:
-        if v not in known:
-            raise ConfigError(name, f"unknown name {v!r} (known: {', '.join(known)})")
+        if not isinstance(v, str) or v not in known:
+            raise ConfigError(name, f"unknown name {short_repr(v)} (known: {', '.join(known)})")
     if len(set(values)) != len(values):
         raise ConfigError(name, f"repeats a name: {list(values)}")
 
@@ -376,15 +408,56 @@ def _machine() -> dict[str, Any]:
             "python": platform.python_version()}
 
 
+def hold(results_dir: str | Path):
+    """Make the results folder if needed and hold its write lock (a context manager; see
+    :func:`uavpath.experiments.rundir.lock`): one benchmark process writes to a results folder
+    at a time. Re-entrant, so :func:`run` inside it takes it again freely.
+
+    Raises:
+      rundir.RunDirError: the path is a file or cannot be made; ``rundir.FolderInUse`` another
+        process holds it (the message names its PID).
+    """
+    results_dir = Path(results_dir)
+    if results_dir.exists() and not results_dir.is_dir():
+        raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
+    _mkdir(results_dir)
+    return rundir.lock(results_dir, "results folder")
+
+
+def _mkdir(results_dir: Path) -> None:
+    try:
+        results_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise rundir.RunDirError(
+            f"cannot create the results folder {results_dir}: {e.strerror or e}"
+        ) from None
+
+
+def _stored_benchmark(manifest: Path) -> dict[str, Any]:
+    """The config a results folder's ``benchmark.json`` records, through the dataclass (so
+    that fields added since the folder was made take their defaults); a damaged record is a
+    :class:`uavpath.experiments.rundir.RunDirError` naming it."""
+    try:
+        record = json.loads(manifest.read_text(encoding="utf-8"))
+        return json.loads(json.dumps(BenchmarkConfig(**_tuples(check_table(record["config"], "config")))
+                                     .to_dict()))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError, KeyError, TypeError) as e:
+        # ConfigError and json.JSONDecodeError are ValueErrors
+        raise rundir.RunDirError(
+            f"{manifest} is not a benchmark record written by uavpath ({str(e)[:200]}); "
+            "use another --out folder"
+        ) from None
+
+
 def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[str] = ()) -> Path:
     """Create the results folder, or check that an existing one holds this same benchmark."""
     results_dir = Path(results_dir)
     manifest = results_dir / BENCHMARK_FILE
     config = json.loads(json.dumps(bench.to_dict()))
-    if manifest.is_file():
-        # through the dataclass, so that fields added since the folder was made take their defaults
-        stored = json.loads(json.dumps(BenchmarkConfig(**_tuples(json.loads(manifest.read_text())["config"]))
-                                       .to_dict()))
+    if results_dir.exists() and not results_dir.is_dir():
+        raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
+    if manifest.exists():
+        stored = _stored_benchmark(manifest)
         if stored != config:
             diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
             raise ConfigError(
@@ -392,7 +465,7 @@ def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[s
                 "use another --out folder, or the benchmark file it was started with"
             )
         return results_dir
-    results_dir.mkdir(parents=True, exist_ok=True)
+    _mkdir(results_dir)
     record = {"name": bench.name, "config": config, "command": list(command), "machine": _machine(),
               "versions": rundir.versions(), "git": rundir.git_state(), "created": rundir.utc_now()}
     files.atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
@@ -408,8 +481,14 @@ def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = N
     pending trials; 1 runs in this process), or Ray tasks on the cluster at ``ray_address``
     (``"auto"``, ``"host:port"`` or ``"local"`` to start one here); ``results_dir`` must then be
     on storage every node can write. ``on_done(outcome, done, total)`` is called as trials end.
+    The results folder is locked meanwhile (:func:`hold`).
     """
-    results_dir = prepare(bench, results_dir, command)
+    with hold(results_dir):
+        return _run_trials(bench, prepare(bench, results_dir, command), workers, ray_address, on_done)
+
+
+def _run_trials(bench: BenchmarkConfig, results_dir: Path, workers: int | None, ray_address: str | None,
+                on_done: Callable[[dict[str, Any], int, int], None] | None) -> dict[str, str]:
     trials = bench.trials()
     pending = [t for t in trials if status(results_dir, t.id) != "done"]
     total = len(trials)
