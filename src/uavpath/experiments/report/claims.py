@@ -241,16 +241,10 @@ def claim_bias_order(res: Results, high: str, low: str, reps: int, absolute: boo
     what = f"{bar}bias({algo_name(high)}){bar} − {bar}bias({algo_name(low)}){bar}"
     out = Tested(f"bias(Q − discounted return, mean over evaluation scenarios) per seed: {what} > 0",
                  digits=2)
-    out.untested = _require(res, [high, low])
-    if out.untested:
-        return out
     measure = (lambda t: None if trial_bias(t) is None else abs(trial_bias(t))) if absolute else trial_bias
-    check = _diff(per_trial(res.done(high), measure), per_trial(res.done(low), measure),
-                  f"{bar}bias {algo_name(high)}{bar} − {bar}bias {algo_name(low)}{bar}", reps)
-    if check is None:
-        out.untested = "no Q-value bias recorded"
-    out.checks += [check] if check else []
-    return out
+    return _score_above(out, res, high, low, measure, reps,
+                        f"{bar}bias {algo_name(high)}{bar} − {bar}bias {algo_name(low)}{bar}",
+                        "no Q-value bias recorded")
 
 
 def _all_of(first: Tested, second: Tested) -> Tested:
@@ -269,14 +263,20 @@ def claim_ablation(res: Results, variant: str, base: str, reps: int) -> Tested:
     """Our ablation: ``variant`` beats ``base`` in SR averaged over the evaluation scenarios."""
     out = Tested(f"our ablation: SR averaged over the evaluation scenarios per seed: "
                  f"SR({variant}) − SR({base}) > 0")
-    out.untested = _require(res, [variant, base])
+    return _score_above(out, res, variant, base, mean_sr(res), reps, f"mean SR {variant} − {base}",
+                        "no scenario evaluated by every trial")
+
+
+def _score_above(out: Tested, res: Results, high: str, low: str, score: Callable[[Trial], float | None],
+                 reps: int, label: str, unscored: str) -> Tested:
+    """``out`` with the one check ``mean score(high) − mean score(low) > 0`` over finished trials;
+    not tested when either algorithm is missing, or (``unscored``) when a side has no score."""
+    out.untested = _require(res, [high, low])
     if out.untested:
         return out
-    score = mean_sr(res)
-    check = _diff(per_trial(res.done(variant), score), per_trial(res.done(base), score),
-                  f"mean SR {variant} − {base}", reps)
+    check = _diff(per_trial(res.done(high), score), per_trial(res.done(low), score), label, reps)
     if check is None:
-        out.untested = "no scenario evaluated by every trial"
+        out.untested = unscored
     out.checks += [check] if check else []
     return out
 
