@@ -31,10 +31,12 @@ def greedy_success_rate(model, scenario: str, seed: int, episodes: int) -> float
     from uavpath.world import env as core
 
     params = core.make_params(scenario)
-    # the split of evaluate.rollout, so that the worlds are those our trials are tested on
-    k_reset, k_act = jax.random.split(evaluate.scenario_key(seed + evaluate.EVAL_SEED_OFFSET, scenario))
+    # the keys of evaluate.rollout_episodes, so that the worlds are those our trials are tested on
+    reset_keys, k_act = evaluate.episode_keys(
+        evaluate.scenario_key(seed + evaluate.EVAL_SEED_OFFSET, scenario), episodes
+    )
     reset = jax.jit(jax.vmap(core.reset, in_axes=(0, None)))
-    obs, states = reset(jax.random.split(k_reset, episodes), params)
+    obs, states = reset(reset_keys, params)
     step = jax.jit(jax.vmap(core.step, in_axes=(None, 0, 0, None)))
     done = np.zeros(episodes, bool)
     success = np.zeros(episodes, bool)

@@ -1,4 +1,4 @@
-"""Evaluation's critic bias: the online Σ G_t against returns computed backwards per episode."""
+"""Evaluation against episodes stepped one by one: totals, early exit, batching, critic bias."""
 
 import dataclasses
 
@@ -19,7 +19,7 @@ def test_q_bias_matches_brute_force_discounted_returns(algo):
     agent = td3.init(jax.random.PRNGKey(1), cfg, 36, 4)
     params = core.make_params("E1", max_steps=40)
     key, n = jax.random.PRNGKey(7), 4
-    acc = jax.device_get(evaluate.rollout(cfg, agent, params, key, n, q_bias=True))
+    acc = evaluate.rollout_episodes(cfg, agent, params, key, n, q_bias=True)
 
     # the same episodes, stepped one by one; G_t by the backward recursion G_t = r_t + γ G_{t+1}
     k_reset, k_act = jax.random.split(key)
@@ -57,3 +57,54 @@ def test_q_value_reduces_the_critics_as_the_target_does():
         agent = td3.init(jax.random.PRNGKey(0), cfg, 36, 4)
         both = np.asarray(networks.critic_apply(agent.critic, obs, act))
         np.testing.assert_allclose(td3.q_value(agent, obs, act), reduce(both, axis=0), rtol=1e-6)
+
+
+def step_each_episode(cfg, agent, params, key, n):
+    """Per-episode totals of ``n`` greedy episodes, each stepped alone until it ends."""
+    reset_keys, k_act = evaluate.episode_keys(key, n)
+    act = jax.jit(lambda o: td3.act(agent, o[None], k_act, explore=False)[0])
+    out = {k: [] for k in ("return", "length", "travelled", "min_clearance", "success", "collision",
+                           "out_of_bounds", "timeout")}
+    for i in range(n):
+        o, s = core.reset(reset_keys[i], params)
+        ret, length, travelled, clear, flags = 0.0, 0, 0.0, np.inf, None
+        while True:
+            o, s, r, term, trunc, info = _step(k_act, s, act(o), params)
+            ret, length = ret + float(r), length + 1
+            travelled += float(info["travelled"])
+            clear = min(clear, float(info["clearance"]))
+            if term or trunc:
+                flags = {k: bool(info[k]) for k in ("success", "collision", "out_of_bounds", "timeout")}
+                break
+        for k, v in dict(flags, **{"return": ret, "length": length, "travelled": travelled,
+                                   "min_clearance": clear}).items():
+            out[k].append(v)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def test_rollout_stops_early_and_equals_episodes_stepped_alone():
+    # Episodes that end at different times, all long before the time limit: the loop must
+    # stop early (CHUNK steps at a time) and still give every episode's exact totals.
+    cfg = dataclasses.replace(PRESETS["td3"], hidden=(16, 16))
+    agent = td3.init(jax.random.PRNGKey(3), cfg, 36, 4)
+    params = core.make_params("E4", max_steps=400)
+    acc = evaluate.rollout_episodes(cfg, agent, params, jax.random.PRNGKey(5), 4)
+    ref = step_each_episode(cfg, agent, params, jax.random.PRNGKey(5), 4)
+    assert len(set(ref["length"])) > 1 and ref["length"].max() < 400 - evaluate.CHUNK
+    for k, v in ref.items():
+        np.testing.assert_allclose(acc[k], v, rtol=2e-5, atol=1e-4, err_msg=k)
+
+
+def test_batches_give_the_episodes_of_one_rollout(monkeypatch):
+    cfg = dataclasses.replace(PRESETS["td3"], hidden=(8,))
+    agent = td3.init(jax.random.PRNGKey(0), cfg, 36, 4)
+    params = core.make_params("E2", max_steps=60)
+    key = jax.random.PRNGKey(11)
+    whole = evaluate.rollout_episodes(cfg, agent, params, key, 7)
+    monkeypatch.setattr(evaluate, "BATCH", 3)  # batches of 3, 3 and 1 (padded to 3)
+    seen = []
+    batched = evaluate.rollout_episodes(cfg, agent, params, key, 7, on_batch=seen.append)
+    assert seen == [3, 6, 7]
+    for k in whole:
+        assert batched[k].shape == (7,)
+        np.testing.assert_array_equal(batched[k], whole[k], err_msg=k)

@@ -2,9 +2,11 @@
 
 ``uavpath evaluate RUN_DIR --scenarios E1,...,E8 --episodes 2000 [--json out.json]``
 
-All episodes of a scenario run together in one jitted ``lax.scan`` of ``max_steps`` steps
-(finished episodes are frozen, not reset), on held-out seeds: layouts, starts and goals are
-drawn from keys that training never uses. Per scenario:
+The episodes of a scenario run together, up to ``BATCH`` at a time, in one jitted loop
+(finished episodes are frozen, not reset) that stops as soon as every episode has ended, on
+held-out seeds: layouts, starts and goals are drawn from keys that training never uses.
+Episode ``i`` of a scenario has the same key however many episodes run and however they are
+batched. Per scenario:
 
 * the paper's AR (mean episode return), LR (% of episodes that neither reached the goal nor
   crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
@@ -22,6 +24,7 @@ drawn from keys that training never uses. Per scenario:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import zlib
@@ -39,18 +42,29 @@ from uavpath.experiments.train import RunConfig, make_env
 from uavpath.world import env as core
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
+BATCH = 2048  # episodes per jitted rollout: bounds memory for any episode count
+CHUNK = 25  # steps between checks whether every episode has ended
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_episodes", "q_bias"))
-def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: int,
+def episode_keys(key: jax.Array, n_episodes: int) -> tuple[jax.Array, jax.Array]:
+    """``(reset keys (n_episodes, 2), action key)`` of the episodes evaluated with ``key``."""
+    k_reset, k_act = jax.random.split(key)
+    return jax.random.split(k_reset, n_episodes), k_act
+
+
+@functools.partial(jax.jit, static_argnames=("config", "q_bias"))
+def rollout(config, agent, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Array,
             q_bias: bool = False) -> dict[str, jax.Array]:
-    """``n_episodes`` greedy episodes at once; per-episode totals, each of shape (n_episodes,).
+    """Greedy episodes from ``reset_keys`` (E, 2), all at once; per-episode totals, each (E,).
 
+    Steps in chunks of ``CHUNK`` and stops after the chunk in which the last episode ended
+    (at most ``max_steps`` steps: the time limit ends every episode): finished episodes are
+    frozen, so the totals equal those of a scan over all ``max_steps`` steps.
     With ``q_bias``, also ``q_sum`` (Σ_t Q(s_t, π(s_t))) and ``return_sum`` (Σ_t G_t).
     """
     algo = loop.algorithm(config)
-    k_reset, k_act = jax.random.split(key)
-    obs, states = jax.vmap(core.reset, in_axes=(0, None))(jax.random.split(k_reset, n_episodes), params)
+    n_episodes = reset_keys.shape[0]
+    obs, states = jax.vmap(core.reset, in_axes=(0, None))(reset_keys, params)
     v_step = jax.vmap(core.step, in_axes=(None, 0, 0, None))
     zeros = jnp.zeros(n_episodes)
     init = {
@@ -83,8 +97,35 @@ def rollout(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: i
         keep = lambda a, b: jnp.where(live.reshape(live.shape + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         return (keep(obs2, obs), jax.tree.map(keep, states2, states), new), None
 
-    (_, _, acc), _ = jax.lax.scan(body, (obs, states, init), length=params.max_steps)
+    def chunk(carry):
+        inner, steps = carry
+        return jax.lax.scan(body, inner, length=CHUNK)[0], steps + CHUNK
+
+    def running(carry):
+        (_, _, acc), steps = carry
+        return (steps < params.max_steps) & ~jnp.all(acc["done"])
+
+    (_, _, acc), _ = jax.lax.while_loop(running, chunk, ((obs, states, init), 0))
     return acc
+
+
+def rollout_episodes(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: int,
+                     q_bias: bool = False, on_batch=None) -> dict[str, np.ndarray]:
+    """``n_episodes`` greedy episodes of ``key`` in batches of at most ``BATCH`` (the last one
+    padded, so every batch has one compiled shape); per-episode totals as numpy arrays.
+    ``on_batch(done)`` is called after each batch with the episodes finished so far."""
+    reset_keys, k_act = episode_keys(key, n_episodes)
+    size = min(n_episodes, BATCH)
+    parts = []
+    for start in range(0, n_episodes, size):
+        keys = reset_keys[start : start + size]
+        if keys.shape[0] < size:
+            keys = jnp.concatenate([keys, jnp.broadcast_to(keys[-1:], (size - keys.shape[0], 2))])
+        acc = jax.device_get(rollout(config, agent, params, keys, k_act, q_bias))
+        parts.append({k: v[: n_episodes - start] for k, v in acc.items()})
+        if on_batch is not None:
+            on_batch(min(start + size, n_episodes))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def summarize(acc: dict[str, np.ndarray]) -> dict[str, float]:
@@ -128,7 +169,8 @@ def load_run(run_dir: str | Path):
     run_dir = Path(run_dir)
     cfg = RunConfig(**rundir.read_manifest(run_dir)["config"])
     agent_cfg = cfg.agent_config()
-    template = loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs)
+    # Only shapes and dtypes: a concrete carry would allocate the replay buffer and reset envs.
+    template = jax.eval_shape(lambda: loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs))
     path = checkpoint.latest(run_dir)
     if path is None:
         raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to evaluate")
@@ -143,11 +185,12 @@ def scenario_key(eval_seed: int, name: str) -> jax.Array:
 
 
 def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
-                 seed: int | None = None, q_bias: bool = False) -> dict[str, Any]:
+                 seed: int | None = None, q_bias: bool = False, progress: bool = False) -> dict[str, Any]:
     """Evaluate the checkpointed policy of ``run_dir`` on each scenario.
 
     ``results["scenarios"][name]`` holds :func:`summarize`'s figures; with ``q_bias``,
-    ``results["q_bias"][name]`` those of :func:`summarize_q_bias`.
+    ``results["q_bias"][name]`` those of :func:`summarize_q_bias`. With ``progress``, a bar
+    per scenario on stderr.
     """
     cfg, agent_cfg, agent, meta = load_run(run_dir)
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
@@ -158,11 +201,29 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     }
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
-        acc = jax.device_get(rollout(agent_cfg, agent, params, scenario_key(base, name), episodes, q_bias))
+        with _progress(name, episodes, progress) as on_batch:
+            acc = rollout_episodes(agent_cfg, agent, params, scenario_key(base, name), episodes,
+                                   q_bias, on_batch)
         results["scenarios"][name] = summarize(acc)
         if q_bias:
             results["q_bias"][name] = summarize_q_bias(acc)
     return results
+
+
+@contextlib.contextmanager
+def _progress(name: str, episodes: int, show: bool):
+    """A callback for :func:`rollout_episodes` that advances a tqdm bar (or does nothing)."""
+    if not show:
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=episodes, desc=f"{name} (the first batch compiles)", unit="ep", leave=True) as bar:
+        def on_batch(done: int) -> None:
+            bar.set_description(name)
+            bar.update(done - bar.n)
+
+        yield on_batch
 
 
 def table(results: dict[str, Any]) -> str:
