@@ -11,6 +11,8 @@ packed array per step, so a step costs one jitted call and one transfer. Both ad
 for every result at once, so creating one switches JAX:CPU to synchronous dispatch if JAX
 has not started yet and ``JAX_CPU_ENABLE_ASYNC_DISPATCH`` is unset
 (:func:`uavpath.world.cpu.prefer_synchronous_dispatch`): it is process-wide and changes no result.
+Creating one also turns on JAX's persistent compilation cache (:mod:`uavpath.world.compile_cache`),
+so a second process skips the compilation of reset and step.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 from jax.flatten_util import ravel_pytree
 
-from uavpath.world import cpu, sharding
+from uavpath.world import compile_cache, cpu, sharding
 from uavpath.world import env as core
 from uavpath.world.scenario import Scenario
 
@@ -93,11 +95,14 @@ class UAVPathEnv(gymnasium.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         cpu.prefer_synchronous_dispatch()  # before make_params, which may start JAX
+        compile_cache.enable()
         self.params = core.make_params(scenario, **env_changes)
         self.observation_space, self.action_space = _spaces(self.params)
         self.render_mode = render_mode
-        _, template = core.reset(jax.random.PRNGKey(0), self.params)
-        _, self._unravel = ravel_pytree(template)
+        # The flat layout of the state from its shapes alone: running reset eagerly here
+        # would dispatch (and compile) its thousands of operations one by one.
+        shapes = jax.eval_shape(core.reset, jax.random.PRNGKey(0), self.params)[1]
+        _, self._unravel = ravel_pytree(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes))
         params, unravel = self.params, self._unravel
         key = jax.random.PRNGKey(0)  # the dynamics are deterministic: step ignores its key
 
@@ -203,6 +208,7 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
         env_changes.pop("render_mode", None)
         env_changes.pop("max_episode_steps", None)
         cpu.prefer_synchronous_dispatch()
+        compile_cache.enable()
         self.num_envs = num_envs
         self.params = core.make_params(scenario, **env_changes)
         self.single_observation_space, self.single_action_space = _spaces(self.params)
