@@ -188,6 +188,16 @@ def test_vector_autoreset_equals_vmapped_autoreset(monkeypatch, name, first_try,
     assert resets > 3 * 10  # several while-loop rounds of 3 were needed
 
 
+@pytest.mark.parametrize("name", ["E0", "E1", "E4", "E8"])
+def test_zero_state_has_the_shapes_and_dtypes_of_reset(name):
+    params = env.make_params(name)
+    shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0), params)[1]
+    zeros = env.EnvState.zeros(params)
+    assert jax.tree.structure(zeros) == jax.tree.structure(shapes)
+    for z, s in zip(jax.tree.leaves(zeros), jax.tree.leaves(shapes), strict=True):
+        assert (z.shape, z.dtype) == (s.shape, s.dtype)
+
+
 def test_jit_does_not_retrace_across_steps():
     params = env.make_params("E5")
     traces = []

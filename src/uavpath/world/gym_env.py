@@ -101,8 +101,7 @@ class UAVPathEnv(gymnasium.Env):
         self.render_mode = render_mode
         # The flat layout of the state from its shapes alone: running reset eagerly here
         # would dispatch (and compile) its thousands of operations one by one.
-        shapes = jax.eval_shape(core.reset, jax.random.PRNGKey(0), self.params)[1]
-        _, self._unravel = ravel_pytree(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes))
+        _, self._unravel = ravel_pytree(core.EnvState.zeros(self.params))
         params, unravel = self.params, self._unravel
         key = jax.random.PRNGKey(0)  # the dynamics are deterministic: step ignores its key
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from uavpath.world.scenario import DIRECTIONS, Scenario
 
@@ -97,6 +98,15 @@ class EnvState:
     box_base: Array  # (Nb,) bottom height of each box
     time: Array  # () int32 control steps taken
     layout_ok: Array  # () bool: every obstacle found a place
+
+    @classmethod
+    def zeros(cls, params: EnvParams) -> EnvState:
+        """A state of zeros (numpy) with the shapes and dtypes that ``reset`` returns for
+        ``params``: a template that costs no tracing or compilation."""
+        n, nb = params.n_obstacles, params.n_boxes
+        f = lambda *shape: np.zeros(shape, np.float32)  # noqa: E731
+        return cls(pos=f(3), vel=f(3), yaw=f(), goal=f(3), obstacle_xy=f(n, 2), obstacle_vel=f(n, 2),
+                   box_base=f(nb), time=np.zeros((), np.int32), layout_ok=np.zeros((), bool))
 
 
 def from_scenario(sc: Scenario) -> EnvParams:
