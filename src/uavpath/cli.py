@@ -13,12 +13,18 @@
 
 Scenario arguments are preset names (``E0`` … ``E8``) or paths to scenario TOML files. Each
 subcommand is a :class:`Command` in :data:`COMMANDS`; add one there to extend the CLI.
-Errors the user can fix (unknown scenario, invalid TOML) print one line and exit with 2.
+
+Errors the user can fix print one line naming the file, field or option and exit with 2:
+every :class:`uavpath.validate.UserError` (bad settings, missing, wrong-kind or damaged
+files and folders, foreign checkpoints, a folder another process writes to), bad arguments,
+and paths the operating system refuses. Output paths are checked before any work starts.
+Ctrl+C exits with 130. Tracebacks are left for bugs.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -26,16 +32,25 @@ from pathlib import Path
 
 import jax
 
-from uavpath.validate import ConfigError
+from uavpath.validate import ConfigError, UserError, check_output_file, check_output_folder
 from uavpath.world import env, render
 from uavpath.world.catalog import get
 from uavpath.world.scenario import PRESETS, Scenario
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+MAX_SEED = 2**31 - 1  # JAX folds larger seeds onto smaller ones; evaluation adds 1 000 000
 
 
-class UsageError(Exception):
+class UsageError(UserError):
     """A problem with the command's arguments or inputs, reported as one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one line (``PROG: error: ...``) and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
 
 
 @dataclass(frozen=True)
@@ -66,6 +81,8 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
     if w < 64 or h < 64:
         raise argparse.ArgumentTypeError(f"a picture needs at least 64x64 pixels, got {text!r}")
+    if w > 8192 or h > 8192:
+        raise argparse.ArgumentTypeError(f"a picture has at most 8192x8192 pixels, got {text!r}")
     return w, h
 
 
@@ -76,13 +93,57 @@ def _positive(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    """A seed: an integer in [0, 2^31 - 1]."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}], got {text}")
+    return value
+
+
+def _number_in(low: float, high: float, open_low: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite float in [low, high] (``(low, high]`` with ``open_low``)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and (low < value if open_low else low <= value) and value <= high):
+            left = "(" if open_low else "["
+            raise argparse.ArgumentTypeError(
+                f"must be a finite number in {left}{low:g}, {high:g}], got {text!r}"
+            )
+        return value
+
+    return parse
+
+
+def _run_dir(path: str, option: str = "RUN_DIR") -> None:
+    """Refuse a path that is not a readable run folder of ``uavpath train`` (missing, a file,
+    a folder without ``run.json``, a ``run.json`` that is damaged or holds an invalid config)."""
+    from uavpath.experiments import train
+
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"{option} {path}: no such folder")
+    if not p.is_dir():
+        raise UsageError(f"{option} {path}: a file, not a run folder of `uavpath train`")
+    if not (p / "run.json").exists():
+        raise UsageError(f"{option} {path}: not a run folder of `uavpath train` (it has no run.json)")
+    train.manifest_config(p)
+
+
 def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
     """Arguments every picture-making subcommand takes."""
     parser.add_argument("scenario", help="preset name (E0 … E8), path to a scenario .toml, "
                         "or a run folder of `uavpath train` to fly its trained policy")
     parser.add_argument("--scenario", dest="run_scenario",
                         help="with a run folder: the scenario to fly in (default: the training one)")
-    parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    parser.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
     parser.add_argument("--policy", choices=render.POLICIES, default="goal",
                         help="who flies the UAV without a run folder (default goal: turn toward "
                         "the goal and fly)")
@@ -90,19 +151,19 @@ def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
                         help="do not draw the LIDAR rays")
     parser.add_argument("--size", type=_size, default=_size(size),
                         help=f"picture size in pixels, WIDTHxHEIGHT (default {size})")
-    parser.add_argument("--elev", type=float, default=28.0, help="camera elevation (degrees)")
-    parser.add_argument("--azim", type=float, default=-50.0, help="camera azimuth (degrees)")
+    parser.add_argument("--elev", type=_number_in(-90, 90), default=28.0,
+                        help="camera elevation (degrees, default 28)")
+    parser.add_argument("--azim", type=_number_in(-360, 360), default=-50.0,
+                        help="camera azimuth (degrees, default -50)")
 
 
 def _run_episode(args: argparse.Namespace, max_steps: int):
     """Scenario, params and the rollout the arguments ask for."""
-    if (Path(args.scenario) / "run.json").exists():
-        from uavpath.experiments import checkpoint, evaluate, train
+    if Path(args.scenario).is_dir():
+        from uavpath.experiments import evaluate, train
 
-        try:
-            cfg, agent_cfg, agent, _ = evaluate.load_run(args.scenario)
-        except checkpoint.CheckpointError as exc:
-            raise UsageError(str(exc)) from None
+        _run_dir(args.scenario, "scenario")
+        cfg, agent_cfg, agent, _ = evaluate.load_run(args.scenario)
         scenario = load_scenario(args.run_scenario or cfg.scenario)
         params = env.make_params(scenario, **cfg.env)
         policy = train.greedy_policy(agent_cfg, agent)
@@ -138,6 +199,7 @@ def _show(args: argparse.Namespace) -> int:
     """Picture of the reset state, or of the state after ``--steps`` steps with its trail."""
     if args.steps < 0:
         raise UsageError(f"--steps must be >= 0, got {args.steps}")
+    check_output_file(args.out, "--out")  # before any work: a folder, a missing or read-only one
     scenario, params, episode = _run_episode(args, args.steps)
     step = len(episode.infos)
     outcome = render.outcome(episode)
@@ -156,7 +218,8 @@ def _render_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gif", default="episode.gif", help="GIF to write (default episode.gif)")
     parser.add_argument("--max-steps", type=_positive, default=200,
                         help="stop the episode after this many steps (default 200)")
-    parser.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
+    parser.add_argument("--fps", type=_number_in(0, 100, open_low=True), default=10.0,
+                        help="frames per second, in (0, 100] (default 10)")
     parser.add_argument("--every", type=_positive, default=1,
                         help="draw every K-th step as a frame (default 1)")
 
@@ -171,8 +234,7 @@ def frame_indices(n_states: int, every: int) -> list[int]:
 
 def _render(args: argparse.Namespace) -> int:
     """GIF of one episode; prints its outcome, length and return."""
-    if args.fps <= 0:
-        raise UsageError(f"--fps must be > 0, got {args.fps}")
+    check_output_file(args.gif, "--gif")
     scenario, params, episode = _run_episode(args, args.max_steps)
     outcome = render.outcome(episode)
     frames = []
@@ -209,21 +271,37 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--episodes", type=_positive, help="stop after this many episodes (2000)")
     budget.add_argument("--steps", type=_positive, help="stop after this many environment steps")
-    parser.add_argument("--seed", type=int, help="seed of networks, exploration and worlds (0)")
+    parser.add_argument("--seed", type=_seed, help="seed of networks, exploration and worlds (0)")
     parser.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
     parser.add_argument("--out", help="run folder (default runs/<algo>-<scenario>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
     parser.add_argument("--n-envs", type=_positive, help="environments stepped together (1)")
     parser.add_argument("--chunk", type=_positive, help="env steps per jitted chunk (1000)")
-    parser.add_argument("--checkpoint-every", type=_positive, help="chunks between checkpoints")
+    parser.add_argument("--checkpoint-every", type=_positive, help="chunks between checkpoints (10)")
     parser.add_argument("--snapshot-every", type=int, metavar="K",
-                        help="save a 3-D picture of one greedy episode every K episodes")
+                        help="save a 3-D picture of one greedy episode every K episodes (0: none, "
+                        "the default)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _train(args: argparse.Namespace) -> int:
     """Train one agent; the run folder gets logs, checkpoints and run.json."""
-    from uavpath.experiments import checkpoint, train
+    from uavpath.experiments import train
+
+    if args.resume:
+        for option, value in (("--config", args.config), ("--out", args.out)):
+            if value is not None:
+                raise UsageError(
+                    f"{option} cannot be used with --resume: a resumed run keeps the config of "
+                    f"its run.json and its folder {args.resume} (only --steps, --episodes, "
+                    "--checkpoint-every, --snapshot-every and --no-progress may change)"
+                )
+        _run_dir(args.resume, "--resume")
+    elif args.out is not None:
+        from uavpath.experiments import rundir
+
+        check_output_folder(args.out, "--out")
+        rundir.check_new(args.out)  # before any JAX work
 
     overrides = {
         "algo": args.algo, "scenario": args.scenario, "seed": args.seed,
@@ -235,25 +313,36 @@ def _train(args: argparse.Namespace) -> int:
         overrides.update(steps=args.steps, episodes=None)
     elif args.episodes is not None:
         overrides.update(episodes=args.episodes, steps=None)
+    if args.resume:
+        cfg = train.RunConfig(**{**train.manifest_config(args.resume).to_dict(), **overrides})
+    elif args.config:
+        cfg = train.RunConfig.from_toml(args.config, **overrides)
+    else:
+        cfg = train.RunConfig(**overrides)
+    if not args.resume:
+        load_scenario(cfg.scenario)
+    starts = cfg.agent_config().learning_starts  # the first update is at env step `starts`
+    per_chunk = cfg.chunk * cfg.n_envs
+    planned = None if cfg.steps is None else -(-cfg.steps // per_chunk) * per_chunk
+    if planned is not None and planned <= starts:
+        _warn_no_learning(f"the budget of {cfg.steps} env steps", starts)
     try:
-        if args.resume:
-            cfg = train.RunConfig(**{**train.manifest_config(args.resume).to_dict(), **overrides})
-        elif args.config:
-            cfg = train.RunConfig.from_toml(args.config, **overrides)
-        else:
-            cfg = train.RunConfig(**overrides)
-        if not args.resume:
-            load_scenario(cfg.scenario)
         run_dir = train.run(cfg, out=args.out, resume=args.resume, command=sys.argv)
-    except (ConfigError, checkpoint.CheckpointError, FileExistsError, FileNotFoundError) as exc:
-        raise UsageError(str(exc)) from None
     except train.TrainingDiverged as exc:
         print(f"uavpath train: {exc}", file=sys.stderr)
         return 1
     s = train.summary(run_dir)
+    if s["env_steps"] <= starts and (planned is None or planned > starts):
+        _warn_no_learning(f"training, stopped at {s['env_steps']} env steps,", starts)
     print(f"{run_dir}: {s['episodes']} episodes, {s['env_steps']} env steps, "
           f"success rate of the last 100: {100 * s['success_rate_last_100']:.1f} %")
     return 0
+
+
+def _warn_no_learning(what: str, starts: int) -> None:
+    print(f"uavpath train: warning: {what} ends before learning starts (agent.learning_starts = "
+          f"{starts}): no update is made and the policy stays untrained; train longer or set a "
+          "lower learning_starts in the [agent] table of a --config file", file=sys.stderr)
 
 
 def _plot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -265,10 +354,14 @@ def _plot(args: argparse.Namespace) -> int:
     """Reward curve and success rate per 100 episodes of a run."""
     from uavpath.experiments import plot
 
+    _run_dir(args.run_dir)
+    check_output_file(args.out or str(Path(args.run_dir) / "training.png"), "--out")
     try:
         out = plot.plot_run(args.run_dir, args.out)
-    except (FileNotFoundError, ValueError) as exc:
-        raise UsageError(str(exc)) from None
+    except FileNotFoundError as exc:
+        raise UsageError(f"{args.run_dir}: {exc.filename or exc}: no such file") from None
+    except (ValueError, KeyError, UnicodeDecodeError) as exc:  # a damaged episodes.csv
+        raise UsageError(f"{args.run_dir}: the episode log episodes.csv is not readable: {exc}") from None
     print(f"wrote {out}")
     return 0
 
@@ -278,7 +371,9 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", default="E1,E2,E3,E4,E5,E6,E7,E8",
                         help="comma-separated presets or TOML files (default E1..E8)")
     parser.add_argument("--episodes", type=_positive, default=2000, help="per scenario (2000)")
-    parser.add_argument("--seed", type=int, help="evaluation seed (default: the run's seed)")
+    parser.add_argument("--seed", type=_seed,
+                        help="evaluation seed S: the worlds are drawn from S + 1 000 000, which "
+                        "training never uses (default: the run's seed)")
     parser.add_argument("--json", help="write every figure to this JSON file")
 
 
@@ -287,6 +382,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     from uavpath.experiments import checkpoint, evaluate
 
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    if not scenarios:
+        raise UsageError(f"--scenarios names no scenario: {args.scenarios!r}")
+    _run_dir(args.run_dir)
+    if args.json:
+        check_output_file(args.json, "--json")
     for name in scenarios:
         load_scenario(name)
     try:
@@ -313,15 +413,22 @@ def _benchmark_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _benchmark(args: argparse.Namespace) -> int:
     """Train and test every (algorithm, seed) trial of a benchmark file."""
+    from uavpath.experiments import benchmark
+
+    bench = benchmark.BenchmarkConfig.from_toml(args.file)
+    check_output_folder(args.out, "--out")
+    if args.report:
+        check_output_folder(args.report, "--report")
+    with benchmark.hold(args.out):  # one writer per results folder, until the report is written
+        benchmark.prepare(bench, args.out, sys.argv)
+        return _run_benchmark(args, bench)
+
+
+def _run_benchmark(args: argparse.Namespace, bench) -> int:
     import time
 
     from uavpath.experiments import benchmark
 
-    try:
-        bench = benchmark.BenchmarkConfig.from_toml(args.file)
-        benchmark.prepare(bench, args.out, sys.argv)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
     trials = bench.trials()
     todo = sum(benchmark.status(args.out, t.id) != "done" for t in trials)
     where = f"Ray ({args.ray_address})" if args.ray_address else f"{args.workers or 'one per CPU'} workers"
@@ -362,15 +469,30 @@ def _report_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _write_report(results_dir: str, out: str | None) -> None:
+    if out:
+        check_output_folder(out, "--out")
     try:
         from uavpath.experiments import report
 
         md, html = report.write(results_dir, out)
     except ImportError as exc:
-        raise UsageError(f'{exc}; the report needs its extra: pip install "uavpath[report]"') from None
+        missing = _missing_module(exc)
+        raise UsageError(
+            f"the report needs the 'report' extra{f' (missing: {missing})' if missing else ''}; "
+            'install it with: pip install -e ".[report]"'
+        ) from None
     except (FileNotFoundError, ValueError, RuntimeError) as exc:  # report.ReportError is a RuntimeError
         raise UsageError(str(exc)) from None
     print(f"wrote {md} and {html}")
+
+
+def _missing_module(exc: BaseException) -> str | None:
+    """The name of the module whose absence raised ``exc`` (or its cause), if one says."""
+    while exc is not None:
+        if isinstance(exc, ImportError) and exc.name:
+            return exc.name
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -396,7 +518,7 @@ COMMANDS: dict[str, Command] = {
 # ---------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one subparser per entry of :data:`COMMANDS`."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="uavpath", description="UAV path planning in 3-D worlds with moving obstacles."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -412,9 +534,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except UsageError as exc:
-        print(f"uavpath {args.command}: error: {exc}", file=sys.stderr)
+    except UserError as exc:  # UsageError, ConfigError, RunDirError, CheckpointError, ...
+        _error(args.command, str(exc))
         return EXIT_USAGE
+    except OSError as exc:  # a path the system refuses: permissions, a read-only or full disk
+        where = f"{exc.filename}: " if exc.filename else ""
+        _error(args.command, f"{where}{exc.strerror or exc}")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"\nuavpath {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _error(command: str, message: str) -> None:
+    """Print ``message`` as the one line of a user error."""
+    one_line = " ".join(message.split())
+    print(f"uavpath {command}: error: {one_line}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -85,21 +85,7 @@ def create(out_dir: str | Path | None, name_hint: str, *, resume: bool = False) 
             )
         return run_dir
     if out_dir is not None:
-        run_dir = Path(out_dir)
-        if run_dir.exists() and not run_dir.is_dir():
-            raise RunDirError(f"{run_dir} is a file, not a folder; choose another output folder")
-        if (run_dir / MANIFEST).is_file():
-            raise RunDirError(
-                f"{run_dir} already holds a run; continue it with --resume {run_dir} (a run "
-                "stopped before its first checkpoint starts again from scratch), or choose "
-                "another output folder"
-            )
-        if run_dir.exists() and any(p.name != LOCK_FILE for p in run_dir.iterdir()):
-            raise RunDirError(
-                f"{run_dir} already exists and is not empty, and it is not a run folder (no "
-                f"{MANIFEST}), so --resume {run_dir} cannot continue it either; choose another "
-                "output folder"
-            )
+        run_dir = check_new(out_dir)
         _mkdir(run_dir, parents=True, exist_ok=True)
         return run_dir
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -115,6 +101,32 @@ def create(out_dir: str | Path | None, name_hint: str, *, resume: bool = False) 
         except OSError as e:
             raise RunDirError(f"cannot create the run folder {run_dir}: {e.strerror or e}") from None
     raise RunDirError(f"could not find a free folder name next to {base}")
+
+
+def check_new(out_dir: str | Path) -> Path:
+    """``out_dir`` as a Path if :func:`create` can start a new run there (it is missing or an
+    empty folder); else the :class:`RunDirError` that :func:`create` would raise. Nothing is
+    made, so a caller can check before any long set-up."""
+    run_dir = Path(out_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"{run_dir} is a file, not a folder; choose another output folder")
+    if (run_dir / MANIFEST).is_file():
+        raise RunDirError(
+            f"{run_dir} already holds a run; continue it with --resume {run_dir} (a run "
+            "stopped before its first checkpoint starts again from scratch), or choose "
+            "another output folder"
+        )
+    try:
+        stray = run_dir.exists() and any(p.name != LOCK_FILE for p in run_dir.iterdir())
+    except OSError as e:
+        raise RunDirError(f"cannot read the folder {run_dir}: {e.strerror or e}") from None
+    if stray:
+        raise RunDirError(
+            f"{run_dir} already exists and is not empty, and it is not a run folder (no "
+            f"{MANIFEST}), so --resume {run_dir} cannot continue it either; choose another "
+            "output folder"
+        )
+    return run_dir
 
 
 def _mkdir(path: Path, **kwargs: Any) -> None:
