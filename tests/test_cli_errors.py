@@ -1,0 +1,289 @@
+"""Bad input at the command line: every case exits 0 or 2 with one line naming the file,
+field or option, never a traceback (issue 15's probes, kept).
+
+Each case runs ``uavpath.cli.main`` in this process (argparse errors arrive as SystemExit).
+Nothing here trains beyond the one tiny run the run-folder cases share, so every train case
+must be refused before training starts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from uavpath import cli
+from uavpath.experiments import checkpoint, train
+
+TINY = dict(
+    algo="td3", scenario="E0", steps=300, episodes=None, chunk=150, checkpoint_every=1,
+    progress=False, agent={"learning_starts": 150, "hidden": [16, 16], "replay": {"capacity": 512}},
+    env={"max_steps": 30},
+)
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "benchmarks" / "smoke.toml"
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A folder of good and bad inputs: a trained run and its damaged copies, files, folders."""
+    base = tmp_path_factory.mktemp("inputs")
+    run = train.run(train.RunConfig(**TINY), out=base / "run")
+    (base / "empty").mkdir()
+    (base / "afile").write_text("not a folder\n")
+    (base / "binary.toml").write_bytes(b"\x00\xff\xfe\x89PNG\r\n\x1a\n" * 10)
+    (base / "latin1.toml").write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+
+    def copy(name, change):
+        dst = base / name
+        shutil.copytree(run, dst)
+        change(dst)
+        return dst
+
+    copy("garbage-manifest", lambda d: (d / "run.json").write_text("{not json"))
+    copy("list-manifest", lambda d: (d / "run.json").write_text("[1, 2]"))
+    copy("unknown-key", lambda d: _edit_manifest(d, lambda m: m["config"].update(colour="red")))
+    copy("bad-value", lambda d: _edit_manifest(d, lambda m: m["config"].update(chunk="many")))
+    copy("no-checkpoint", lambda d: (d / checkpoint.CHECKPOINT_FILE).unlink())
+    copy("garbage-checkpoint", lambda d: (d / checkpoint.CHECKPOINT_FILE).write_bytes(b"PK\x03\x04junk"))
+    copy("garbage-episodes", lambda d: (d / "episodes.csv").write_bytes(b"\xff\xfe garbage\n1,2\n"))
+    results = base / "results"
+    results.mkdir()
+    (results / "benchmark.json").write_text("{garbage")
+    return base
+
+
+def _edit_manifest(run_dir: Path, change) -> None:
+    manifest = json.loads((run_dir / "run.json").read_text())
+    change(manifest)
+    (run_dir / "run.json").write_text(json.dumps(manifest))
+
+
+def toml(base: Path, name: str, text: str) -> str:
+    path = base / name
+    path.write_text(textwrap.dedent(text))
+    return str(path)
+
+
+TINY_TOML = """
+[run]
+chunk = 150
+[agent]
+learning_starts = 150
+hidden = [16, 16]
+[agent.replay]
+capacity = 512
+[env]
+max_steps = 30
+"""
+SCENARIO = """
+name = "probe"
+[[obstacles]]
+kind = "cylinder"
+count = 2
+radius = 10.0
+height = 60.0
+"""
+
+# (id, argv given the inputs folder b, expected exit status, text the message must contain)
+CASES = [
+    # --- run folders: evaluate, plot, show, render, train --resume
+    ("evaluate-missing", lambda b: ["evaluate", f"{b}/nonexistent"], 2, "nonexistent: no such folder"),
+    ("evaluate-file", lambda b: ["evaluate", f"{b}/afile"], 2, "afile: a file"),
+    ("evaluate-no-manifest", lambda b: ["evaluate", f"{b}/empty"], 2, "no run.json"),
+    ("evaluate-garbage-manifest", lambda b: ["evaluate", f"{b}/garbage-manifest"], 2, "run.json"),
+    ("evaluate-list-manifest", lambda b: ["evaluate", f"{b}/list-manifest"], 2, "run.json"),
+    ("evaluate-unknown-config-key", lambda b: ["evaluate", f"{b}/unknown-key"], 2, "'colour'"),
+    ("evaluate-bad-config-value", lambda b: ["evaluate", f"{b}/bad-value"], 2, "'chunk'"),
+    ("evaluate-no-checkpoint", lambda b: ["evaluate", f"{b}/no-checkpoint", "--scenarios", "E0"], 2,
+     "no checkpoint"),
+    ("evaluate-garbage-checkpoint",
+     lambda b: ["evaluate", f"{b}/garbage-checkpoint", "--scenarios", "E0"], 2, "checkpoint.npz"),
+    ("evaluate-no-scenarios", lambda b: ["evaluate", f"{b}/run", "--scenarios", ""], 2, "--scenarios"),
+    ("evaluate-comma-scenarios", lambda b: ["evaluate", f"{b}/run", "--scenarios", " , "], 2,
+     "--scenarios"),
+    ("evaluate-unknown-scenario", lambda b: ["evaluate", f"{b}/run", "--scenarios", "E99"], 2, "'E99'"),
+    ("evaluate-json-missing-folder",
+     lambda b: ["evaluate", f"{b}/run", "--scenarios", "E0", "--json", f"{b}/nodir/e.json"], 2, "--json"),
+    ("evaluate-json-onto-folder",
+     lambda b: ["evaluate", f"{b}/run", "--scenarios", "E0", "--json", f"{b}/empty"], 2, "--json"),
+    ("evaluate-huge-seed", lambda b: ["evaluate", f"{b}/run", "--seed", "99999999999999999999"], 2,
+     "--seed"),
+    ("evaluate-negative-seed", lambda b: ["evaluate", f"{b}/run", "--seed", "-1"], 2, "--seed"),
+    ("plot-missing", lambda b: ["plot", f"{b}/nonexistent"], 2, "no such folder"),
+    ("plot-no-manifest", lambda b: ["plot", f"{b}/empty"], 2, "no run.json"),
+    ("plot-garbage-episodes", lambda b: ["plot", f"{b}/garbage-episodes", "--out", f"{b}/p.png"], 2,
+     "episodes.csv"),
+    ("plot-out-missing-folder", lambda b: ["plot", f"{b}/run", "--out", f"{b}/nodir/p.png"], 2, "--out"),
+    ("show-folder-without-manifest", lambda b: ["show", f"{b}/empty"], 2, "no run.json"),
+    ("show-garbage-manifest", lambda b: ["show", f"{b}/garbage-manifest"], 2, "run.json"),
+    ("show-out-missing-folder", lambda b: ["show", "E0", "--out", f"{b}/nodir/w.png"], 2, "--out"),
+    ("show-out-onto-folder", lambda b: ["show", "E0", "--out", f"{b}/empty"], 2, "--out"),
+    ("show-out-under-a-file", lambda b: ["show", "E0", "--out", f"{b}/afile/w.png"], 2, "--out"),
+    ("show-huge-seed", lambda b: ["show", "E0", "--seed", "99999999999999999999"], 2, "--seed"),
+    ("show-huge-size", lambda b: ["show", "E0", "--size", "100000x100000"], 2, "--size"),
+    ("show-nan-elevation", lambda b: ["show", "E0", "--elev", "nan"], 2, "--elev"),
+    ("render-gif-missing-folder", lambda b: ["render", "E0", "--gif", f"{b}/nodir/e.gif"], 2, "--gif"),
+    ("render-fps-nan", lambda b: ["render", "E0", "--fps", "nan"], 2, "--fps"),
+    ("render-fps-inf", lambda b: ["render", "E0", "--fps", "inf"], 2, "--fps"),
+    ("render-fps-zero", lambda b: ["render", "E0", "--fps", "0"], 2, "--fps"),
+    ("render-run-no-checkpoint", lambda b: ["render", f"{b}/no-checkpoint", "--gif", f"{b}/e.gif"], 2,
+     "no checkpoint"),
+    # --- scenario files
+    ("scenario-missing-file", lambda b: ["show", f"{b}/nope.toml"], 2, "no such file"),
+    ("scenario-binary-file", lambda b: ["show", f"{b}/binary.toml"], 2, "binary.toml"),
+    ("scenario-not-utf8", lambda b: ["show", f"{b}/latin1.toml"], 2, "not UTF-8"),
+    ("scenario-huge-substeps",
+     lambda b: ["render", toml(b, "sub.toml", SCENARIO + "[env]\nsubsteps = 100000\n")], 2,
+     "env.substeps"),
+    ("scenario-huge-dt", lambda b: ["show", toml(b, "dt.toml", SCENARIO + "[env]\ncontrol_dt = 1e9\n")],
+     2, "env.control_dt"),
+    ("scenario-huge-lidar",
+     lambda b: ["show", toml(b, "lidar.toml", SCENARIO + "[env]\nlidar_range = 1e12\n")], 2,
+     "env.lidar_range"),
+    ("scenario-huge-goal",
+     lambda b: ["show", toml(b, "goal.toml", SCENARIO + "[env]\ngoal_radius = 1e6\n")], 2,
+     "env.goal_radius"),
+    ("scenario-huge-uav",
+     lambda b: ["show", toml(b, "uav.toml", SCENARIO + "[env]\nuav_radius = 1e6\n")], 2, "env.uav_radius"),
+    ("scenario-goal-is-start",
+     lambda b: ["show", toml(b, "same.toml", SCENARIO + "[env]\ngoal_region = [[10.0, 50.0], "
+                                "[10.0, 50.0], [30.0, 70.0]]\n")], 2, "env.goal_region"),
+    ("scenario-env-as-string", lambda b: ["show", toml(b, "envs.toml", 'env = "x"\n' + SCENARIO)], 2,
+     "'env'"),
+    ("scenario-huge-int", lambda b: ["show", toml(b, "bigint.toml", SCENARIO + "[env]\nmass = "
+                                                    + "9" * 400 + "\n")], 2, "env.mass"),
+    # --- train
+    ("train-huge-seed", lambda b: ["train", "--seed", "99999999999999999999"], 2, "--seed"),
+    ("train-resume-missing", lambda b: ["train", "--resume", f"{b}/nonexistent"], 2, "no such folder"),
+    ("train-resume-non-run", lambda b: ["train", "--resume", f"{b}/empty"], 2, "no run.json"),
+    ("train-resume-garbage-manifest", lambda b: ["train", "--resume", f"{b}/garbage-manifest"], 2,
+     "run.json"),
+    ("train-resume-with-config",
+     lambda b: ["train", "--resume", f"{b}/run", "--config", toml(b, "t.toml", TINY_TOML)], 2, "--config"),
+    ("train-resume-with-out", lambda b: ["train", "--resume", f"{b}/run", "--out", f"{b}/x"], 2, "--out"),
+    ("train-out-is-a-file", lambda b: ["train", "--out", f"{b}/afile"], 2, "--out"),
+    ("train-out-under-a-file", lambda b: ["train", "--out", f"{b}/afile/run"], 2, "--out"),
+    ("train-out-is-a-run", lambda b: ["train", "--out", f"{b}/run"], 2, "--resume"),
+    ("train-out-not-empty", lambda b: ["train", "--out", f"{b}/results"], 2, "not empty"),
+    ("train-config-folder", lambda b: ["train", "--config", f"{b}/empty"], 2, "is a folder"),
+    ("train-config-missing", lambda b: ["train", "--config", f"{b}/nope.toml"], 2, "no such file"),
+    ("train-config-binary", lambda b: ["train", "--config", f"{b}/binary.toml"], 2, "binary.toml"),
+    ("train-config-agent-number", lambda b: ["train", "--config", toml(b, "a.toml", "agent = 5\n")], 2,
+     "'agent'"),
+    ("train-config-env-string", lambda b: ["train", "--config", toml(b, "e.toml", 'env = "x"\n')], 2,
+     "'env'"),
+    ("train-config-run-number", lambda b: ["train", "--config", toml(b, "r.toml", "run = 3\n")], 2,
+     "'run'"),
+    ("train-config-run-array", lambda b: ["train", "--config", toml(b, "ra.toml", "[[run]]\nchunk = 1\n")],
+     2, "'run'"),
+    ("train-config-unknown-replay-key",
+     lambda b: ["train", "--config", toml(b, "rk.toml", "[agent.replay]\nbogus = 1\n")], 2,
+     "agent.replay.bogus"),
+    ("train-config-deep-nesting",
+     lambda b: ["train", "--config", toml(b, "deep.toml", "x = " + "[" * 5000 + "]" * 5000 + "\n")], 2,
+     "deep.toml"),
+    ("train-config-deep-tables",
+     lambda b: ["train", "--config", toml(b, "deept.toml", "[agent" + ".a" * 3000 + "]\n")], 2,
+     "deept.toml"),
+    ("train-actor-lr-inf", lambda b: ["train", "--config", toml(b, "lr.toml", "[agent]\nactor_lr = inf\n")],
+     2, "agent.actor_lr"),
+    ("train-policy-noise-inf",
+     lambda b: ["train", "--config", toml(b, "pn.toml", "[agent]\npolicy_noise = inf\n")], 2,
+     "agent.policy_noise"),
+    ("train-exploration-noise-inf",
+     lambda b: ["train", "--config", toml(b, "en.toml", "[agent]\nexploration_noise = inf\n")], 2,
+     "agent.exploration_noise"),
+    ("train-huge-batch",
+     lambda b: ["train", "--config", toml(b, "bs.toml", "[agent]\nbatch_size = 100000000\n")], 2,
+     "agent.batch_size"),
+    ("train-huge-hidden",
+     lambda b: ["train", "--config", toml(b, "h.toml", "[agent]\nhidden = [65536, 65536, 65536]\n")], 2,
+     "memory"),
+    ("train-huge-capacity",
+     lambda b: ["train", "--config", toml(b, "cap.toml", "[agent.replay]\ncapacity = 2147483647\n")], 2,
+     "agent.replay.capacity"),
+    ("train-huge-steps", lambda b: ["train", "--steps", "99999999999999"], 2, "'steps'"),
+    ("train-unknown-scenario", lambda b: ["train", "--scenario", "E99"], 2, "'E99'"),
+    # --- benchmark and report
+    ("benchmark-missing-file", lambda b: ["benchmark", f"{b}/nope.toml", "--out", f"{b}/r1"], 2,
+     "no such file"),
+    ("benchmark-out-is-a-file", lambda b: ["benchmark", str(SMOKE), "--out", f"{b}/afile"], 2, "--out"),
+    ("benchmark-garbage-record", lambda b: ["benchmark", str(SMOKE), "--out", f"{b}/results"], 2,
+     "benchmark.json"),
+    ("benchmark-table-as-number",
+     lambda b: ["benchmark", toml(b, "b1.toml", "benchmark = 1\n"), "--out", f"{b}/r2"], 2, "'benchmark'"),
+    ("benchmark-huge-seed-count",
+     lambda b: ["benchmark", toml(b, "b2.toml", '[benchmark]\nname = "x"\nalgos = ["td3"]\n'
+                                  "seeds = 1000000000000\n"), "--out", f"{b}/r3"], 2, "seeds"),
+    ("benchmark-seeds-float",
+     lambda b: ["benchmark", toml(b, "b3.toml", '[benchmark]\nname = "x"\nalgos = ["td3"]\nseeds = 1e12\n'),
+                "--out", f"{b}/r4"], 2, "seeds"),
+    ("report-missing", lambda b: ["report", f"{b}/nonexistent"], 2, "nonexistent"),
+    ("report-file", lambda b: ["report", f"{b}/afile"], 2, "afile"),
+    # --- valid input still works
+    ("scenarios", lambda b: ["scenarios"], 0, ""),
+    ("show-good-scenario-file",
+     lambda b: ["show", toml(b, "good.toml", SCENARIO), "--out", f"{b}/good.png", "--size", "64x64"], 0, ""),
+]
+
+
+@pytest.mark.parametrize(("argv", "status", "needle"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input_is_one_line_and_status_2(world, capsys, argv, status, needle):
+    try:
+        code = cli.main(argv(world))
+    except SystemExit as exit_:  # argparse
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert code == status, err
+    if status == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        assert needle in lines[0], lines[0]
+
+
+def test_nothing_is_written_when_an_output_check_fails(world, capsys):
+    assert cli.main(["train", "--out", f"{world}/afile/run"]) == 2
+    assert cli.main(["evaluate", f"{world}/run", "--scenarios", "E0", "--json", f"{world}/nodir/x.json"]) == 2
+    assert not (world / "nodir").exists() and (world / "afile").is_file()
+
+
+def test_the_report_extra_message_names_the_readme_command(monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_report(name, *args, **kwargs):
+        if name == "uavpath.experiments" and "report" in (args[2] or ()) or name.startswith("rliable"):
+            raise ModuleNotFoundError("No module named 'rliable'", name="rliable")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_report)
+    assert cli.main(["report", "somewhere"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("pip install") == 1 and 'pip install -e ".[report]"' in err and "rliable" in err
+
+
+def test_help_says_the_defaults_and_the_evaluation_seed(capsys):
+    for command in ("train", "evaluate"):
+        with pytest.raises(SystemExit):
+            cli.main([command, "-h"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "chunks between checkpoints (10)" in out
+    assert "S + 1 000 000" in out
+
+
+def test_the_process_exit_status_is_2_without_a_traceback(tmp_path):
+    """One subprocess for what in-process tests cannot see: the real exit status and stderr."""
+    proc = subprocess.run([sys.executable, "-m", "uavpath.cli", "evaluate", str(tmp_path / "missing")],
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "missing" in proc.stderr

@@ -1,0 +1,266 @@
+"""Resume, checkpoints and run folders under bad input (issue 15): nothing is changed before a
+resume has checked everything it reads, a foreign checkpoint is refused, one writer per
+folder, a run stopped before its first checkpoint restarts, Ctrl+C at start-up is kept."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from uavpath import cli
+from uavpath.experiments import benchmark, checkpoint, rundir, train
+from uavpath.validate import ConfigError, check_memory
+
+TINY = dict(
+    algo="td3", scenario="E0", steps=300, episodes=None, chunk=150, checkpoint_every=1,
+    progress=False, agent={"learning_starts": 150, "hidden": [16, 16], "replay": {"capacity": 512}},
+    env={"max_steps": 30},
+)
+TINY_TOML = textwrap.dedent("""
+    [run]
+    chunk = 150
+    checkpoint_every = 1
+    [agent]
+    learning_starts = 150
+    hidden = [16, 16]
+    [agent.replay]
+    capacity = 512
+    [env]
+    max_steps = 30
+""")
+
+
+def tiny(**changes) -> train.RunConfig:
+    return train.RunConfig(**{**TINY, **changes})
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return train.run(tiny(), out=tmp_path_factory.mktemp("safety") / "run")
+
+
+@pytest.fixture
+def copy(run, tmp_path):
+    dst = tmp_path / "copy"
+    shutil.copytree(run, dst)
+    return dst
+
+
+def snapshot(folder):
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+
+
+# --------------------------------------------------------------------------- resume checks
+
+
+def _bad_episode_row(d):
+    lines = (d / "episodes.csv").read_bytes().splitlines(keepends=True)
+    lines[2] = b"garbage,row\r\n"
+    (d / "episodes.csv").write_bytes(b"".join(lines))
+
+
+def _cut_episodes(d):
+    lines = (d / "episodes.csv").read_bytes().splitlines(keepends=True)
+    (d / "episodes.csv").write_bytes(b"".join(lines[:3]))
+
+
+def _bad_metrics(d):
+    lines = (d / "metrics.jsonl").read_bytes().splitlines(keepends=True)
+    (d / "metrics.jsonl").write_bytes(b"\x00\xffnot json\n" + b"".join(lines[1:]))
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (_bad_episode_row, r"episodes.csv:3: not the row of episode 1"),
+        (lambda d: (d / "episodes.csv").write_bytes(b"\xff\xfe\x00binary\n"),
+         "episodes.csv:1: not the header"),
+        (_cut_episodes, "holds 2 episodes but the checkpoint counts"),
+        (_bad_metrics, "metrics.jsonl:1: not a metrics record"),
+        (lambda d: (d / "metrics.jsonl").write_bytes(b""), "holds 0 records but the checkpoint counts 2"),
+    ],
+    ids=["episode-row", "episodes-binary", "episodes-cut", "metrics-garbage", "metrics-empty"],
+)
+def test_a_resume_with_damaged_logs_changes_nothing(copy, damage, message):
+    damage(copy)
+    before = snapshot(copy)
+    with pytest.raises(rundir.RunDirError, match=message):
+        train.run(tiny(steps=450), resume=copy)
+    assert snapshot(copy) == before  # checkpoint.npz, episodes.csv, metrics.jsonl, run.json
+
+
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [({"seed": 1}, "seed"), ({"algo": "td3-mean"}, "algo"),
+     ({"agent": {**TINY["agent"], "learning_starts": 10}}, "agent.learning_starts")],
+)
+def test_a_checkpoint_of_another_run_with_the_same_shapes_is_refused(copy, change, key):
+    # A checkpoint of another seed, preset or config: same arrays and shapes, another run.
+    from uavpath.agents import loop
+
+    cfg = tiny()
+    template = loop.init_carry(train.make_env(cfg), cfg.agent_config(), cfg.seed, cfg.n_envs)
+    path = copy / checkpoint.CHECKPOINT_FILE
+    tree, meta = checkpoint.load(path, like=template)
+    checkpoint.save(path, tree, {**meta, "config": {**meta["config"], **change}})
+    before = snapshot(copy)
+    with pytest.raises(checkpoint.CheckpointError, match=f"written by another run.*{key}: checkpoint"):
+        train.run(tiny(steps=450), resume=copy)
+    assert snapshot(copy) == before
+
+
+def test_the_checkpoint_header_is_covered_by_the_hash(copy):
+    path = copy / checkpoint.CHECKPOINT_FILE
+
+    def change(name, data):
+        if name != "__header__.npy":
+            return data
+        header = json.loads(np.lib.format.read_array(io.BytesIO(data)).tobytes())
+        header["metadata"]["config"]["seed"] = 7  # leaves and arrays untouched
+        out = io.BytesIO()
+        np.lib.format.write_array(out, np.frombuffer(json.dumps(header).encode(), np.uint8))
+        return out.getvalue()
+
+    with zipfile.ZipFile(path) as zf:
+        members = {name: zf.read(name) for name in zf.namelist()}
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, change(name, data))
+    with pytest.raises(checkpoint.CheckpointError, match="SHA-256 checksum mismatch"):
+        checkpoint.load(path)
+
+
+def test_an_old_format_checkpoint_is_a_clear_error(copy):
+    assert checkpoint.FORMAT_VERSION == 2
+    path = copy / checkpoint.CHECKPOINT_FILE
+    with zipfile.ZipFile(path) as zf:
+        members = {name: zf.read(name) for name in zf.namelist()}
+    header = json.loads(np.lib.format.read_array(io.BytesIO(members["__header__.npy"])).tobytes())
+    header["version"] = 1
+    out = io.BytesIO()
+    np.lib.format.write_array(out, np.frombuffer(json.dumps(header).encode(), np.uint8))
+    members["__header__.npy"] = out.getvalue()
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    with pytest.raises(checkpoint.CheckpointError, match="format version 1; this uavpath reads version 2"):
+        checkpoint.load(path)
+
+
+def test_a_run_stopped_before_its_first_checkpoint_restarts_from_scratch(run, copy, capsys):
+    # SIGKILL after the first chunk's logs, before the first save: no checkpoint, one chunk logged.
+    (copy / checkpoint.CHECKPOINT_FILE).unlink()
+    metrics = (copy / "metrics.jsonl").read_bytes().splitlines(keepends=True)
+    (copy / "metrics.jsonl").write_bytes(metrics[0])
+    with pytest.raises(rundir.RunDirError, match="--resume"):  # a fresh --out of it points to --resume
+        rundir.create(copy, "x")
+    train.run(tiny(), resume=copy)
+    assert "starting it again from scratch" in capsys.readouterr().err
+    assert (copy / "episodes.csv").read_bytes() == (run / "episodes.csv").read_bytes()
+    _, meta = checkpoint.load(copy / checkpoint.CHECKPOINT_FILE)
+    assert meta["env_step"] == 300
+
+
+# --------------------------------------------------------------------------- one writer
+
+HOLDER = textwrap.dedent("""
+    import sys, time
+    from uavpath.experiments import rundir
+    with rundir.lock(sys.argv[1]):
+        print("locked", flush=True)
+        time.sleep(600)
+""")
+
+
+def test_a_second_writer_is_refused_naming_the_holder(copy, tmp_path, capsys):
+    results = tmp_path / "results"
+    results.mkdir()
+    holders = [
+        subprocess.Popen([sys.executable, "-c", HOLDER, str(folder)], stdout=subprocess.PIPE, text=True)
+        for folder in (copy, results)
+    ]
+    try:
+        for proc in holders:
+            assert proc.stdout.readline().strip() == "locked"
+        pid = holders[0].pid
+        before = snapshot(copy)
+        with pytest.raises(rundir.FolderInUse, match=f"in use by another uavpath process \\(PID {pid}\\)"):
+            train.run(tiny(steps=450), resume=copy)
+        assert cli.main(["train", "--resume", str(copy), "--steps", "450"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"PID {pid}" in err
+        assert snapshot(copy) == before
+        with pytest.raises(rundir.FolderInUse, match=f"PID {holders[1].pid}"), benchmark.hold(results):
+            pass
+    finally:
+        for proc in holders:
+            proc.send_signal(signal.SIGKILL)  # a crashed holder: the OS releases its lock
+            proc.wait()
+    with rundir.lock(copy), rundir.lock(copy):  # free again, and re-entrant in one process
+        assert (copy / rundir.LOCK_FILE).read_text().strip() == str(__import__("os").getpid())
+
+
+# --------------------------------------------------------------------------- start-up
+
+
+@pytest.mark.parametrize("delay", [0.2, 0.8])
+def test_ctrl_c_soon_after_start_is_not_lost(tmp_path, delay):
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY_TOML)
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uavpath.cli", "train", "--algo", "td3", "--scenario", "E0", "--steps",
+         "10000000", "--config", str(config), "--out", str(out), "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.time() + 300
+        while not (out / "run.json").exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.02)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    assert "interrupted: checkpoint written at env step" in stdout
+    _, meta = checkpoint.load(out / checkpoint.CHECKPOINT_FILE)
+    assert meta["env_step"] < 10000000
+
+
+def test_a_budget_before_learning_starts_warns_and_the_steps_taken_are_reported(tmp_path, capsys):
+    config = tmp_path / "late.toml"
+    config.write_text(TINY_TOML.replace("learning_starts = 150", "learning_starts = 1000"))
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "td3", "--scenario", "E0", "--steps", "250", "--config", str(config),
+            "--out", str(out), "--no-progress"]
+    assert cli.main(argv) == 0
+    captured = capsys.readouterr()
+    assert "warning: the budget of 250 env steps ends before learning starts" in captured.err
+    assert "learning_starts = 1000" in captured.err
+    assert f"{out}: " in captured.out and " 300 env steps" in captured.out  # two chunks of 150
+
+
+# --------------------------------------------------------------------------- sizes
+
+
+def test_sizes_that_cannot_fit_in_memory_are_refused_with_what_they_need():
+    with pytest.raises(ConfigError, match=r"'agent.replay.capacity'.*replay buffer .*GB.*would need about"):
+        tiny(agent={**TINY["agent"], "replay": {"capacity": 2**31 - 1}})
+    with pytest.raises(ConfigError, match=r"'agent.hidden'.*the networks"):
+        tiny(agent={**TINY["agent"], "hidden": [60000, 60000]})
+    parts = train.memory_estimate(tiny(), tiny().agent_config())
+    assert 0 < sum(n for _, n in parts.values()) < 10**8  # the tiny run needs little
+    expected = r"'x': a buffer would need about 2.0 kB of memory; this machine has 1.0 kB"
+    with pytest.raises(ConfigError, match=expected):
+        check_memory(2000, "x", "a buffer", available=1000)

@@ -1,0 +1,185 @@
+"""Fuzzed TOML files: mutations of the shipped scenario, run and benchmark files are valid or a
+ConfigError naming the file and the field, and at the command line one line with status 2;
+never another exception. Validation only (no layout sampling, no training): a few seconds.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import random
+from pathlib import Path
+
+import pytest
+import tomli_w
+
+from uavpath import cli
+from uavpath.experiments.benchmark import BenchmarkConfig
+from uavpath.experiments.train import RunConfig
+from uavpath.validate import ConfigError, read_toml
+from uavpath.world import scenario as scenario_lib
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = 15
+CASES_PER_FILE = 30
+
+RUN_TOML = {  # docs/agents.md's example of a --config file
+    "run": {"chunk": 1000},
+    "agent": {"hidden": [64, 64], "learning_starts": 5000, "replay": {"alpha": 0.7}},
+    "env": {"reward": "progress"},
+}
+
+
+def _bases() -> list[tuple[str, str, dict]]:
+    """(kind, name, data) of every file to mutate: the presets as scenario files, a run
+    config, and the shipped benchmark files."""
+    presets = sorted(scenario_lib.PRESETS.items())
+    bases = [("scenario", name, scenario_lib.to_dict(sc)) for name, sc in presets]
+    custom = {"lidar_range": 80.0, "world_size": [400.0, 400.0, 100.0]}
+    e5 = scenario_lib.to_dict(scenario_lib.PRESETS["E5"])
+    bases.append(("scenario", "E5-custom", {**e5, "env": custom}))
+    bases.append(("run", "agents-md", RUN_TOML))
+    for path in sorted((ROOT / "benchmarks").glob("*.toml")):
+        bases.append(("benchmark", path.stem, read_toml(path)))
+    return bases
+
+
+def _load(kind: str, path: Path) -> None:
+    """Read and validate ``path`` as a file of ``kind``, as the CLI does before any work."""
+    if kind == "scenario":
+        scenario_lib.from_dict(read_toml(path), source=str(path), default_name=path.stem)
+    elif kind == "run":
+        RunConfig.from_toml(path)
+    else:
+        BenchmarkConfig.from_toml(path)
+
+
+def _paths(data, prefix=()):
+    """Every (path, value) below ``data``: keys of tables, indices of arrays."""
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        yield (*prefix, key), value
+        yield from _paths(value, (*prefix, key))
+
+
+def _set(data, path, value):
+    for key in path[:-1]:
+        data = data[key]
+    data[path[-1]] = value
+
+
+NASTY = [1e308, -1e308, math.nan, math.inf, -math.inf, 10**30, -(10**30), 0, -1, True, "", "x" * 300,
+         [], [1, "a"], {}, {"k": 1}, [{"a": 1}], 1.5]
+
+
+def _mutate(data: dict, rng: random.Random) -> tuple[str, tuple]:
+    """Change ``data`` in place one way; returns (what, path changed)."""
+    paths = list(_paths(data))
+    op = rng.choice(["type", "type", "number", "table-as-scalar", "array-of-tables", "unknown-key",
+                     "deep", "drop"])
+    tables = [(p, v) for p, v in paths if isinstance(v, dict)] + [((), data)]
+    if op == "table-as-scalar" and len(tables) > 1:
+        path, _ = rng.choice(tables[:-1])
+        _set(data, path, rng.choice([5, "x", 1.5, True, [1, 2]]))
+    elif op == "array-of-tables" and len(tables) > 1:
+        path, value = rng.choice(tables[:-1])
+        _set(data, path, [value, value])
+    elif op == "unknown-key":
+        path, table = rng.choice(tables)
+        table["bogus_key"] = rng.choice([1, "x", {"a": 1}])
+        path = (*path, "bogus_key")
+    elif op == "deep":
+        path, _ = rng.choice(paths)
+        value = 1
+        for _ in range(rng.choice([50, 200])):
+            value = [value] if rng.random() < 0.5 else {"d": value}
+        _set(data, path, value)
+    elif op == "drop" and paths:
+        path, _ = rng.choice(paths)
+        parent = data
+        for key in path[:-1]:
+            parent = parent[key]
+        del parent[path[-1]]
+    elif op == "number":
+        numeric = [(p, v) for p, v in paths if isinstance(v, int | float) and not isinstance(v, bool)]
+        path, _ = rng.choice(numeric or paths)
+        _set(data, path, rng.choice(NASTY[:7]))
+    else:
+        path, _ = rng.choice(paths)
+        _set(data, path, copy.deepcopy(rng.choice(NASTY)))
+    return op, path
+
+
+RAW = [  # mutations of the text itself
+    lambda text, rng: text + "\nx = " + "[" * 3000 + "]" * 3000 + "\n",
+    lambda text, rng: text + "\n[" + ".".join(["deep"] * 2000) + "]\nk = 1\n",
+    lambda text, rng: text[: rng.randrange(len(text))],
+    lambda text, rng: text + "\n" + "".join(chr(rng.randrange(1, 0x7F)) for _ in range(40)),
+]
+
+
+def _cases():
+    rng = random.Random(SEED)
+    cases = []
+    for kind, name, base in _bases():
+        for i in range(CASES_PER_FILE):
+            data = copy.deepcopy(base)
+            if i % 6 == 5:
+                text = RAW[(i // 6) % len(RAW)](tomli_w.dumps(base), rng)
+                cases.append((kind, f"{name}-{i}-raw", text.encode(), ()))
+                continue
+            try:
+                op, path = _mutate(data, rng)
+                text = tomli_w.dumps(data)
+            except (TypeError, ValueError, RecursionError):  # not writable as TOML: write the base raw
+                continue
+            cases.append((kind, f"{name}-{i}-{op}", text.encode(), path))
+        binary = bytes(rng.randrange(256) for _ in range(200))
+        cases.append((kind, f"{name}-binary", binary, ()))
+    return cases
+
+
+CASES = _cases()
+
+
+def test_the_fuzz_covers_every_kind_of_mutation():
+    names = " ".join(c[1] for c in CASES)
+    for op in ("type", "number", "table-as-scalar", "array-of-tables", "unknown-key", "deep", "raw",
+               "binary"):
+        assert f"-{op}" in names
+    assert len(CASES) > 300
+
+
+def test_fuzzed_files_are_valid_or_name_the_file_and_field(tmp_path, capsys):
+    refused = 0
+    for kind, name, content, path in CASES:
+        file = tmp_path / f"{name}.toml"
+        file.write_bytes(content)
+        try:
+            _load(kind, file)
+        except ConfigError as err:
+            refused += 1
+            message = str(err)
+            assert str(file) in message and err.field, (name, message)
+            assert "\n" not in message and len(message) < 1000, (name, message)
+            keys = [str(k) for k in path if isinstance(k, str)]
+            assert err.field == "<file>" or not keys or any(k in message for k in keys), (name, path, message)
+        else:
+            continue
+        # ... and the command line says it in one line with status 2, before any work.
+        argv = {"scenario": ["show", str(file), "--out", str(tmp_path / "x.png")],
+                "run": ["train", "--config", str(file)],
+                "benchmark": ["benchmark", str(file), "--out", str(tmp_path / "results")]}[kind]
+        assert cli.main(argv) == 2, name
+        err_text = capsys.readouterr().err.strip()
+        assert len(err_text.splitlines()) == 1 and str(file) in err_text, (name, err_text)
+    assert refused > len(CASES) // 2  # the mutations do break the files
+
+
+@pytest.mark.parametrize("kind", ["scenario", "run", "benchmark"])
+def test_the_unmutated_files_load(tmp_path, kind):
+    for base_kind, name, data, *_ in _bases():
+        if base_kind == kind:
+            file = tmp_path / f"{name}.toml"
+            file.write_text(tomli_w.dumps(data))
+            _load(kind, file)
