@@ -1,0 +1,193 @@
+"""A run's greedy policy as an ONNX graph, for flying it without JAX.
+
+``uavpath export RUN_DIR --onnx policy.onnx`` runs :func:`export_run`. The graph maps
+``observation (N, 36) float32`` to ``action (N, 4) float32`` (``N`` a dynamic batch axis) and
+computes exactly the action ``algo.act(agent, obs, key, explore=False)`` gives: ``tanh`` of the
+actor MLP for the TD3 family (``ddpg``, ``td3``, ``itd3`` and the ablations), ``tanh`` of the
+mean head for ``sac``. The graph is traced from that JAX function by ``jax2onnx`` (the
+weights become initializers), checked by ``onnx.checker``, and run by ``onnxruntime`` on
+:data:`CHECK_OBSERVATIONS` random observations before anything is written: an export whose
+actions differ from JAX's by more than :data:`TOLERANCE` is refused.
+
+Beside the ``.onnx`` file, ``<name>.onnx.json`` records the algorithm, the run, the env steps
+trained, the observation and action layouts, the input and output names, the opset, the
+SHA-256 of the ``.onnx`` file and the versions that wrote it. Both files are written
+atomically (:func:`uavpath.files.atomic_writer`).
+
+``onnx``, ``onnxruntime`` and ``jax2onnx`` are the ``export`` extra
+(``pip install -e ".[export]"``), imported only when exporting.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import json
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from uavpath import files
+from uavpath.agents import loop
+from uavpath.experiments import checkpoint, evaluate, rundir
+from uavpath.validate import UserError
+from uavpath.world import env as core
+
+OPSET = 17  # every operator used (Gemm, Add, Max, Split, Tanh) is older; ONNX Runtime >= 1.13 runs it
+INPUT_NAME, OUTPUT_NAME = "observation", "action"
+BATCH_AXIS = "N"
+CHECK_OBSERVATIONS = 1000  # random observations the exported graph is checked on
+TOLERANCE = 1e-5  # largest |ONNX − JAX| accepted on them
+MANIFEST_FORMAT = "uavpath-onnx-policy"
+INSTALL_HINT = 'pip install -e ".[export]"'
+
+ACTION_LAYOUT = ["forward", "right", "up", "rotation"]  # each in [-1, 1] (eq. 21)
+
+
+class ExportError(UserError):
+    """An export that cannot be made: the extra is missing, or the graph is not faithful."""
+
+
+def _require() -> tuple[Any, Any, Any]:
+    """``(onnx, onnxruntime, jax2onnx)``, or an :class:`ExportError` naming the extra."""
+    try:
+        import jax2onnx
+        import onnx
+        import onnxruntime
+    except ImportError as exc:
+        missing = f" (missing: {exc.name})" if exc.name else ""
+        raise ExportError(
+            f"exporting to ONNX needs the 'export' extra{missing}; install it with: {INSTALL_HINT}"
+        ) from None
+    return onnx, onnxruntime, jax2onnx
+
+
+def greedy_function(agent_cfg, agent):
+    """``obs (N, obs_size) -> action (N, action_size)``: the deterministic policy of ``agent``."""
+    algo = loop.algorithm(agent_cfg)
+    key = jax.random.PRNGKey(0)  # unused without exploration
+
+    def greedy(obs: jax.Array) -> jax.Array:
+        return algo.act(agent, obs, key, explore=False)
+
+    return greedy
+
+
+def onnx_model(agent_cfg, agent, obs_size: int = core.OBS_SIZE, doc: str = ""):
+    """The ONNX ``ModelProto`` of the greedy policy of ``agent``, checked by ``onnx.checker``."""
+    onnx, _, jax2onnx = _require()
+    model = jax2onnx.to_onnx(
+        greedy_function(agent_cfg, agent), [(BATCH_AXIS, obs_size)], opset=OPSET,
+        model_name="uavpath_policy", input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
+    )
+    model.doc_string = doc
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def run_onnx(model_bytes: bytes, obs: np.ndarray) -> np.ndarray:
+    """Actions of a serialised policy graph for ``obs (N, obs_size)``, by ONNX Runtime on CPU."""
+    _, ort, _ = _require()
+    session = ort.InferenceSession(model_bytes, providers=["CPUExecutionProvider"])
+    return session.run([OUTPUT_NAME], {INPUT_NAME: np.asarray(obs, np.float32)})[0]
+
+
+def random_observations(params: core.EnvParams, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` observations uniform in the observation space's bounds (hit flags 0 or 1)."""
+    low, high = core.observation_bounds(params)
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(low, high, (n, low.size)).astype(np.float32)
+    obs[:, :14] = rng.integers(0, 2, (n, 14))  # ξ_i are flags
+    return obs
+
+
+def check_faithful(model_bytes: bytes, agent_cfg, agent, obs: np.ndarray) -> float:
+    """``max |ONNX − JAX|`` over ``obs``; an :class:`ExportError` above :data:`TOLERANCE`."""
+    got = run_onnx(model_bytes, obs)
+    want = np.asarray(jax.jit(greedy_function(agent_cfg, agent))(obs))
+    if got.shape != want.shape or got.dtype != np.float32:
+        raise ExportError(f"the ONNX graph gives {got.dtype} {got.shape}, JAX float32 {want.shape}")
+    diff = float(np.max(np.abs(got - want)))
+    if not diff <= TOLERANCE:  # NaN fails too
+        raise ExportError(f"the ONNX graph's actions differ from JAX's by {diff:.3g} (> {TOLERANCE:g})")
+    return diff
+
+
+def observation_layout(obs_frame: str) -> list[dict[str, Any]]:
+    """The 36 observation values (:func:`uavpath.world.env.observe`) as index ranges."""
+    axes = "(right, forward, up)" if obs_frame == "body" else "(x, y, z)"
+    return [
+        {"index": [0, 14], "what": "LIDAR hit flags xi_1..xi_14: 1 if ray i hits within range, else 0"},
+        {"index": [14, 28], "what": "LIDAR distances d_1..d_14 / lidar_range, in [0, 1]"},
+        {"index": [28, 31], "what": f"goal minus position / world size, along {axes}"},
+        {"index": [31, 34], "what": f"velocity / max_speed, along {axes}"},
+        {"index": [34, 35], "what": "beta / pi: horizontal angle between heading and goal, in [0, 1]"},
+        {"index": [35, 36], "what": "distance to the goal / world diagonal, in [0, 1]"},
+    ]
+
+
+def _versions(*names: str) -> dict[str, str | None]:
+    found: dict[str, str | None] = {}
+    for name in names:
+        try:
+            found[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            found[name] = None
+    return found
+
+
+def manifest_path(onnx_path: str | Path) -> Path:
+    """``policy.onnx`` → ``policy.onnx.json``."""
+    p = Path(onnx_path)
+    return p.with_name(p.name + ".json")
+
+
+def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
+    """Write the greedy policy of ``run_dir``'s latest checkpoint to ``onnx_path`` and its
+    manifest to ``onnx_path + ".json"``; returns the manifest.
+
+    Raises :class:`ExportError` without the ``export`` extra or if the graph's actions differ
+    from JAX's; ``checkpoint.CheckpointError`` / ``rundir.RunDirError`` for a run folder that
+    cannot be loaded. Nothing is written unless the graph passed both checks.
+    """
+    _require()
+    rundir.read_manifest(run_dir)  # a missing or foreign folder is named as such first
+    if checkpoint.latest(run_dir) is None:
+        raise ExportError(f"{run_dir}: no checkpoint to export (the run stopped before its first one)")
+    cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
+    params = core.make_params(cfg.scenario, **cfg.env)
+    env_steps = meta.get("env_step")
+    model = onnx_model(agent_cfg, agent, core.OBS_SIZE,
+                       doc=f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)")
+    data = model.SerializeToString()
+    diff = check_faithful(data, agent_cfg, agent, random_observations(params, CHECK_OBSERVATIONS))
+
+    onnx_path = Path(onnx_path)
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "version": 1,
+        "file": onnx_path.name,
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+        "algo": cfg.algo,
+        "run_dir": str(Path(run_dir).resolve()),
+        "seed": cfg.seed,
+        "scenario_trained_on": cfg.scenario,
+        "env_steps_trained": env_steps,
+        "hidden": list(agent_cfg.hidden),
+        "policy": "greedy: algo.act(agent, obs, key, explore=False)",
+        "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.OBS_SIZE], "dtype": "float32",
+                  "obs_frame": params.obs_frame, "layout": observation_layout(params.obs_frame)},
+        "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
+                   "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
+        "opset": OPSET,
+        "check": {"observations": CHECK_OBSERVATIONS, "max_abs_difference": diff,
+                  "tolerance": TOLERANCE},
+        "versions": _versions("uavpath", "jax", "jax2onnx", "onnx", "onnxruntime"),
+    }
+    with files.atomic_writer(onnx_path, binary=True) as f:
+        f.write(data)
+    files.atomic_write_text(manifest_path(onnx_path), json.dumps(manifest, indent=2) + "\n")
+    return manifest
