@@ -8,6 +8,7 @@
     uavpath render RUN_DIR --scenario E5 --gif episode.gif      # the trained policy of a run
     uavpath show RUN_DIR --scenario E4 --steps 1000 --out trajectory.png
     uavpath train / evaluate / plot                             # see `uavpath train -h`
+    uavpath export RUN_DIR --onnx policy.onnx                   # greedy policy as ONNX (+ .json)
     uavpath benchmark benchmarks/paper.toml --out results/paper [--workers N | --ray-address A]
     uavpath report results/paper                                # report.md, report.html
 
@@ -33,7 +34,7 @@ from pathlib import Path
 import jax
 
 from uavpath.validate import ConfigError, UserError, check_output_file, check_output_folder
-from uavpath.world import env, render
+from uavpath.world import compile_cache, env, render
 from uavpath.world.catalog import get
 from uavpath.world.scenario import PRESETS, Scenario
 
@@ -390,13 +391,32 @@ def _evaluate(args: argparse.Namespace) -> int:
     for name in scenarios:
         load_scenario(name)
     try:
-        results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed)
+        results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True)
     except (checkpoint.CheckpointError, FileNotFoundError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
     print(evaluate.table(results))
     if args.json:
         evaluate.write_json(args.json, results)
         print(f"wrote {args.json}")
+    return 0
+
+
+def _export_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", help="a run folder written by `uavpath train`")
+    parser.add_argument("--onnx", required=True, metavar="FILE",
+                        help="ONNX file to write; its manifest goes beside it as FILE.json")
+
+
+def _export(args: argparse.Namespace) -> int:
+    """Write the run's greedy policy as an ONNX graph, with a JSON manifest beside it."""
+    from uavpath.experiments import export
+
+    _run_dir(args.run_dir)
+    check_output_file(args.onnx, "--onnx")
+    m = export.export_run(args.run_dir, args.onnx)  # errors: UserError / OSError, reported by main
+    print(f"wrote {args.onnx} ({m['algo']}, {m['env_steps_trained']} env steps: observation "
+          f"(N, {m['input']['shape'][1]}) -> action (N, {m['output']['shape'][1]}), opset {m['opset']}) "
+          f"and {export.manifest_path(args.onnx)}")
     return 0
 
 
@@ -508,6 +528,7 @@ COMMANDS: dict[str, Command] = {
     "train": Command("train an agent (I-TD3, TD3, DDPG, SAC, ...)", _train_arguments, _train),
     "evaluate": Command("test a trained policy (AR, LR, CR, SR)", _evaluate_arguments, _evaluate),
     "plot": Command("plot the training curves of a run", _plot_arguments, _plot),
+    "export": Command("write a run's greedy policy as ONNX", _export_arguments, _export),
     "benchmark": Command("run a multi-seed benchmark (TOML)", _benchmark_arguments, _benchmark),
     "report": Command("write the report of a benchmark", _report_arguments, _report),
 }
@@ -532,6 +553,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 for usage errors)."""
     args = build_parser().parse_args(argv)
+    compile_cache.enable()  # a second command skips most compilation
     try:
         return args.run(args)
     except UserError as exc:  # UsageError, ConfigError, RunDirError, CheckpointError, ...
