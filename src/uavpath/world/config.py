@@ -19,7 +19,10 @@ OBS_FRAMES = ("body", "world")
 
 Box3 = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 
-MAX_SUBSTEPS = 100  # a substep is unrolled in the jitted step: more would compile for hours
+# Substeps are unrolled in the jitted step: `uavpath render` of 20 steps took 12 s with 20,
+# 22 s with 50 and 136 s with 100 substeps on our 2-core machine; collisions are swept, so
+# more substeps only refine the integration of the drag.
+MAX_SUBSTEPS = 50
 MAX_EPISODE_STEPS = 100_000
 # The physical range of every float field (and of each number in a tuple field):
 # name -> (low, high, open_low). Units beside the fields of EnvConfig.
@@ -76,7 +79,7 @@ class EnvConfig:
     yaw_gain: float = 2.0  # rad per unit of a_rotation and step, [0, 100]
     max_speed: float = 20.0  # m/s, (0, 200]
     control_dt: float = 0.5  # s per agent step, [0.01, 10]
-    substeps: int = 5  # integration and collision substeps per agent step, [1, 100]
+    substeps: int = 5  # integration and collision substeps per agent step, [1, 50]
     max_steps: int = 1000  # agent steps per episode before the time limit, [1, 100 000]
     # LIDAR: 14 rays (7 horizontal, 7 vertical, 30° apart, forward ray shared).
     lidar_range: float = 50.0  # m, [0.1, 10 000]
