@@ -287,3 +287,16 @@ def test_the_process_exit_status_is_2_without_a_traceback(tmp_path):
                           env={**os.environ, "JAX_PLATFORMS": "cpu"})
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "missing" in proc.stderr
+
+
+@pytest.mark.skipif(not Path("/sys").is_dir(), reason="needs Linux's read-only /sys")
+@pytest.mark.parametrize("argv", [
+    ["show", "E0", "--out", "/sys/uavpath-probe.png"],
+    ["train", "--out", "/sys/uavpath-probe-run"],
+    ["benchmark", str(SMOKE), "--out", "/sys/uavpath-probe-results"],
+], ids=["show-out", "train-out", "benchmark-out"])
+def test_an_output_in_sys_is_refused_before_any_work(capsys, argv):
+    # os.access says "writable" to root there; the check tries a file instead.
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and "/sys is not writable" in err

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -122,7 +123,7 @@ def check_output_file(path: str | Path, name: str) -> Path:
         raise ConfigError(name, f"cannot write {p}: the folder {parent} does not exist (create it first)")
     if not parent.is_dir():
         raise ConfigError(name, f"cannot write {p}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK):
+    if not _writable(parent):
         raise ConfigError(name, f"cannot write {p}: the folder {parent} is not writable")
     return p
 
@@ -139,9 +140,23 @@ def check_output_folder(path: str | Path, name: str) -> Path:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
         raise ConfigError(name, f"cannot make the folder {p}: {ancestor} is a file, not a folder")
-    if not os.access(ancestor, os.W_OK):
+    if not _writable(ancestor):
         raise ConfigError(name, f"cannot write into {p}: {ancestor} is not writable")
     return p
+
+
+def _writable(folder: Path) -> bool:
+    """Whether a file can be made in ``folder``: tried with a hidden file, removed at once
+    (``os.access`` says yes to root on read-only mounts such as ``/sys``)."""
+    if not os.access(folder, os.W_OK):
+        return False
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".uavpath-write-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(probe)
+    return True
 
 
 # --------------------------------------------------------------------------- memory
