@@ -300,3 +300,36 @@ def test_an_output_in_sys_is_refused_before_any_work(capsys, argv):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--out" in err and "/sys is not writable" in err
+
+
+UNREADABLE = [  # (file made unreadable, argv)
+    ("s.toml", lambda b: ["show", toml(b, "s.toml", SCENARIO), "--out", f"{b}/u.png"]),
+    ("c.toml", lambda b: ["train", "--config", toml(b, "c.toml", TINY_TOML)]),
+    ("b.toml", lambda b: ["benchmark", toml(b, "b.toml", SMOKE.read_text()), "--out", f"{b}/ru"]),
+    ("run.json", lambda b: ["evaluate", f"{b}/run", "--scenarios", "E0"]),
+    ("run.json", lambda b: ["train", "--resume", f"{b}/run"]),
+    ("checkpoint.npz", lambda b: ["evaluate", f"{b}/run", "--scenarios", "E0"]),
+    ("episodes.csv", lambda b: ["plot", f"{b}/run", "--out", f"{b}/u.png"]),
+]
+
+
+@pytest.mark.parametrize(("name", "argv"), UNREADABLE, ids=[f"{u[0]}-{i}" for i, u in enumerate(UNREADABLE)])
+def test_an_unreadable_file_is_named(world, capsys, monkeypatch, name, argv):
+    """Permission denied on one file (simulated: the tests may run as root, who reads anything)."""
+    import builtins
+    import io
+
+    args = argv(world)
+    real_open = io.open
+
+    def guarded(file, *a, **k):
+        if isinstance(file, str | os.PathLike) and Path(file).name == name:
+            raise PermissionError(13, "Permission denied", str(file))
+        return real_open(file, *a, **k)
+
+    monkeypatch.setattr(io, "open", guarded)
+    monkeypatch.setattr(builtins, "open", guarded)
+    code = cli.main(args)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "Traceback" not in err, err
+

@@ -359,6 +359,8 @@ def load(path: str | Path, like: Any = None) -> tuple[Any, dict[str, Any]]:
         raise CheckpointError(f"no checkpoint at {path}")
     try:
         zf = zipfile.ZipFile(path)
+    except PermissionError as e:
+        raise CheckpointError(f"cannot read the checkpoint {path}: {e.strerror or e}") from e
     except (zipfile.BadZipFile, OSError, EOFError) as e:
         raise CheckpointError(
             f"{path} is not a complete checkpoint (truncated or not a zip file: {e})"
@@ -401,6 +403,8 @@ def metadata(path: str | Path) -> dict[str, Any]:
     try:
         with zipfile.ZipFile(path) as zf:
             return _read_header(zf, path)["metadata"]
+    except PermissionError as e:
+        raise CheckpointError(f"cannot read the checkpoint {path}: {e.strerror or e}") from e
     except (zipfile.BadZipFile, OSError, EOFError) as e:
         raise CheckpointError(
             f"{path} is not a complete checkpoint (truncated or not a zip file: {e})"
