@@ -332,4 +332,4 @@ def test_an_unreadable_file_is_named(world, capsys, monkeypatch, name, argv):
     code = cli.main(args)
     err = capsys.readouterr().err.strip()
     assert code == 2 and "Traceback" not in err, err
-
+    assert len(err.splitlines()) == 1 and name in err, err
