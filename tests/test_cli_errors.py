@@ -53,9 +53,13 @@ def world(tmp_path_factory):
     copy("no-checkpoint", lambda d: (d / checkpoint.CHECKPOINT_FILE).unlink())
     copy("garbage-checkpoint", lambda d: (d / checkpoint.CHECKPOINT_FILE).write_bytes(b"PK\x03\x04junk"))
     copy("garbage-episodes", lambda d: (d / "episodes.csv").write_bytes(b"\xff\xfe garbage\n1,2\n"))
+    for name, file in (("manifest-folder", "run.json"), ("episodes-folder", "episodes.csv"),
+                       ("metrics-folder", "metrics.jsonl")):
+        copy(name, lambda d, file=file: ((d / file).unlink(), (d / file).mkdir()))
     results = base / "results"
     results.mkdir()
     (results / "benchmark.json").write_text("{garbage")
+    (base / "results-folder" / "benchmark.json").mkdir(parents=True)
     return base
 
 
@@ -116,6 +120,15 @@ CASES = [
     ("evaluate-huge-seed", lambda b: ["evaluate", f"{b}/run", "--seed", "99999999999999999999"], 2,
      "--seed"),
     ("evaluate-negative-seed", lambda b: ["evaluate", f"{b}/run", "--seed", "-1"], 2, "--seed"),
+    ("evaluate-manifest-is-a-folder", lambda b: ["evaluate", f"{b}/manifest-folder"], 2, "run.json"),
+    ("train-resume-manifest-is-a-folder", lambda b: ["train", "--resume", f"{b}/manifest-folder"], 2,
+     "run.json"),
+    ("train-resume-episodes-is-a-folder",
+     lambda b: ["train", "--resume", f"{b}/episodes-folder", "--steps", "450"], 2, "episodes.csv"),
+    ("train-resume-metrics-is-a-folder",
+     lambda b: ["train", "--resume", f"{b}/metrics-folder", "--steps", "450"], 2, "metrics.jsonl"),
+    ("plot-episodes-is-a-folder", lambda b: ["plot", f"{b}/episodes-folder", "--out", f"{b}/p.png"], 2,
+     "episodes.csv"),
     ("plot-missing", lambda b: ["plot", f"{b}/nonexistent"], 2, "no such folder"),
     ("plot-no-manifest", lambda b: ["plot", f"{b}/empty"], 2, "no run.json"),
     ("plot-garbage-episodes", lambda b: ["plot", f"{b}/garbage-episodes", "--out", f"{b}/p.png"], 2,
@@ -225,6 +238,9 @@ CASES = [
     ("benchmark-seeds-float",
      lambda b: ["benchmark", toml(b, "b3.toml", '[benchmark]\nname = "x"\nalgos = ["td3"]\nseeds = 1e12\n'),
                 "--out", f"{b}/r4"], 2, "seeds"),
+    ("benchmark-record-is-a-folder",
+     lambda b: ["benchmark", str(SMOKE), "--out", f"{b}/results-folder"], 2, "benchmark.json"),
+    ("report-record-is-a-folder", lambda b: ["report", f"{b}/results-folder"], 2, "benchmark.json"),
     ("report-missing", lambda b: ["report", f"{b}/nonexistent"], 2, "nonexistent"),
     ("report-file", lambda b: ["report", f"{b}/afile"], 2, "afile"),
     # --- valid input still works
