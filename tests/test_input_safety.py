@@ -119,6 +119,21 @@ def test_a_checkpoint_of_another_run_with_the_same_shapes_is_refused(copy, chang
     assert snapshot(copy) == before
 
 
+def test_evaluate_and_render_refuse_a_checkpoint_of_another_run(copy, capsys):
+    from uavpath.agents import loop
+
+    cfg = tiny()
+    template = loop.init_carry(train.make_env(cfg), cfg.agent_config(), cfg.seed, cfg.n_envs)
+    path = copy / checkpoint.CHECKPOINT_FILE
+    tree, meta = checkpoint.load(path, like=template)
+    checkpoint.save(path, tree, {**meta, "config": {**meta["config"], "seed": 5}})
+    for argv in (["evaluate", str(copy), "--scenarios", "E0"], ["render", str(copy)],
+                 ["train", "--resume", str(copy), "--steps", "450"]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "written by another run" in err and "seed: checkpoint 5" in err
+
+
 def test_the_checkpoint_header_is_covered_by_the_hash(copy):
     path = copy / checkpoint.CHECKPOINT_FILE
 

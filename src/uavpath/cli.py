@@ -123,9 +123,10 @@ def _number_in(low: float, high: float, open_low: bool = False) -> Callable[[str
     return parse
 
 
-def _run_dir(path: str, option: str = "RUN_DIR") -> None:
+def _run_dir(path: str, option: str = "RUN_DIR", check_checkpoint: bool = True) -> None:
     """Refuse a path that is not a readable run folder of ``uavpath train`` (missing, a file,
-    a folder without ``run.json``, a ``run.json`` that is damaged or holds an invalid config)."""
+    a folder without ``run.json``, a ``run.json`` that is damaged or holds an invalid config)
+    and, with ``check_checkpoint``, one whose checkpoint was written by another run."""
     from uavpath.experiments import train
 
     p = Path(path)
@@ -136,6 +137,8 @@ def _run_dir(path: str, option: str = "RUN_DIR") -> None:
     if not (p / "run.json").exists():
         raise UsageError(f"{option} {path}: not a run folder of `uavpath train` (it has no run.json)")
     train.manifest_config(p)
+    if check_checkpoint:
+        train.check_checkpoint_belongs(p)
 
 
 def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
@@ -355,7 +358,7 @@ def _plot(args: argparse.Namespace) -> int:
     """Reward curve and success rate per 100 episodes of a run."""
     from uavpath.experiments import plot
 
-    _run_dir(args.run_dir)
+    _run_dir(args.run_dir, check_checkpoint=False)  # the plot reads episodes.csv only
     check_output_file(args.out or str(Path(args.run_dir) / "training.png"), "--out")
     try:
         out = plot.plot_run(args.run_dir, args.out)

@@ -457,6 +457,27 @@ def _check_checkpoint(path: Path, meta: dict[str, Any], cfg: RunConfig, t: int) 
     return counts[1], counts[2], recent
 
 
+def check_checkpoint_belongs(run_dir: str | Path) -> None:
+    """Raise ``checkpoint.CheckpointError`` if the checkpoint of ``run_dir`` was written by
+    another run: its stored config differs from ``run.json``'s but for :data:`RESUMABLE` keys
+    (another algorithm, seed or setting with the same shapes would otherwise load). Reads the
+    header only; nothing happens without a checkpoint."""
+    path = checkpoint.latest(run_dir)
+    if path is None:
+        return
+    stored = checkpoint.metadata(path).get("config")
+    manifest = rundir.read_manifest(run_dir)["config"]
+    diffs = rundir.differences(stored, manifest, RESUMABLE) if isinstance(stored, dict) else ["config"]
+    if diffs:
+        shown = "; ".join(
+            f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(manifest, d)}" for d in diffs[:4]
+        )
+        raise checkpoint.CheckpointError(
+            f"{path} was written by another run (it differs from the run's {rundir.MANIFEST} in "
+            f"{len(diffs)} key(s): {shown})"
+        )
+
+
 def _check_never_checkpointed(run_dir: Path, manifest: dict[str, Any]) -> None:
     """Refuse to restart a run folder without a checkpoint unless it never had one: a run
     saves after its first ``checkpoint_every`` chunks, so more chunks in its metrics log mean
