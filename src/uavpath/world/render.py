@@ -27,7 +27,7 @@ from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from uavpath import files
-from uavpath.world import env, lidar
+from uavpath.world import env, lidar, policies
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
@@ -368,40 +368,24 @@ def _hover_policy(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.zeros(env.ACTION_SIZE, np.float32)
 
 
-def _goal_policy(params: env.EnvParams) -> Policy:
-    """Turn toward the goal, fly forward when facing it (slower when near), match its height.
-
-    Reads the relative goal of the observation (indices 28–30, eq. 27), body frame; with
-    ``obs_frame="world"`` the turn direction is unknown, so it turns right by β (index 34).
-    Obstacles are ignored: this is a picture-making baseline, not a planner.
-    """
-    extent = np.asarray(params.world, np.float64)
-    yaw_gain = float(params.yaw_gain)
-    body = params.obs_frame == "body"
-
-    def policy(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        right, forward, up = obs[28:31] * extent
-        angle = np.arctan2(right, forward) if body else float(obs[34]) * np.pi  # > 0: right
-        turn = np.clip(angle / yaw_gain, -1.0, 1.0)  # one step turns by yaw_gain · turn
-        slow = np.clip(np.hypot(right, forward) / 40.0, 0.2, 1.0)  # avoid orbiting the goal
-        ahead = max(np.cos(angle), 0.0) ** 2 * slow
-        climb = np.clip(up / 10.0, -1.0, 1.0)
-        return np.array([ahead, 0.0, climb, turn], np.float32)
-
-    return policy
+@jax.jit
+def _act(policy, obs: jax.Array) -> jax.Array:
+    return policy(obs)
 
 
-POLICIES = ("random", "hover", "goal")
+POLICIES = ("random", "hover", *policies.JITTABLE)
 
 
 def make_policy(name: str, params: env.EnvParams) -> Policy:
-    """A policy ``(obs, rng) -> action`` by name: ``random``, ``hover`` or ``goal``."""
+    """A policy ``(obs, rng) -> action`` by name: ``random``, ``hover``, or one of the jittable
+    baselines of :mod:`uavpath.world.policies` (``goal``, ``reactive``), called jitted."""
     if name == "random":
         return _random_policy
     if name == "hover":
         return _hover_policy
-    if name == "goal":
-        return _goal_policy(params)
+    if name in policies.JITTABLE:
+        policy = policies.make(name, params)
+        return lambda obs, rng: np.asarray(_act(policy, obs))
     raise ValueError(f"unknown policy {name!r}: use one of {', '.join(POLICIES)}")
 
 
