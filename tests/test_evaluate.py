@@ -19,7 +19,7 @@ def test_q_bias_matches_brute_force_discounted_returns(algo):
     agent = td3.init(jax.random.PRNGKey(1), cfg, 36, 4)
     params = core.make_params("E1", max_steps=40)
     key, n = jax.random.PRNGKey(7), 4
-    acc = evaluate.rollout_episodes(cfg, agent, params, key, n, q_bias=True)
+    acc = evaluate.rollout_episodes(evaluate.Greedy(cfg, agent), params, key, n, q_bias=True)
 
     # the same episodes, stepped one by one; G_t by the backward recursion G_t = r_t + γ G_{t+1}
     k_reset, k_act = jax.random.split(key)
@@ -88,7 +88,7 @@ def test_rollout_stops_early_and_equals_episodes_stepped_alone():
     cfg = dataclasses.replace(PRESETS["td3"], hidden=(16, 16))
     agent = td3.init(jax.random.PRNGKey(3), cfg, 36, 4)
     params = core.make_params("E4", max_steps=400)
-    acc = evaluate.rollout_episodes(cfg, agent, params, jax.random.PRNGKey(5), 4)
+    acc = evaluate.rollout_episodes(evaluate.Greedy(cfg, agent), params, jax.random.PRNGKey(5), 4)
     ref = step_each_episode(cfg, agent, params, jax.random.PRNGKey(5), 4)
     assert len(set(ref["length"])) > 1 and ref["length"].max() < 400 - evaluate.CHUNK
     for k, v in ref.items():
@@ -100,10 +100,10 @@ def test_batches_give_the_episodes_of_one_rollout(monkeypatch):
     agent = td3.init(jax.random.PRNGKey(0), cfg, 36, 4)
     params = core.make_params("E2", max_steps=60)
     key = jax.random.PRNGKey(11)
-    whole = evaluate.rollout_episodes(cfg, agent, params, key, 7)
+    whole = evaluate.rollout_episodes(evaluate.Greedy(cfg, agent), params, key, 7)
     monkeypatch.setattr(evaluate, "BATCH", 3)  # batches of 3, 3 and 1 (padded to 3)
     seen = []
-    batched = evaluate.rollout_episodes(cfg, agent, params, key, 7, on_batch=seen.append)
+    batched = evaluate.rollout_episodes(evaluate.Greedy(cfg, agent), params, key, 7, on_batch=seen.append)
     assert seen == [3, 6, 7]
     for k in whole:
         assert batched[k].shape == (7,)

@@ -2,6 +2,11 @@
 
 ``uavpath evaluate RUN_DIR --scenarios E1,...,E8 --episodes 2000 [--json out.json]``
 
+``uavpath evaluate --policy goal|reactive|oracle ... [--seed S]`` tests a baseline of
+:mod:`uavpath.world.policies` the same way, on the worlds of a run of seed ``S``
+(:func:`evaluate_policy`): the jittable ones in the same rollout as a learner, the oracle one
+episode at a time on the same reset keys (:func:`oracle_episodes`).
+
 The episodes of a scenario run together, up to ``BATCH`` at a time, in one jitted loop
 (finished episodes are frozen, not reset) that stops as soon as every episode has ended, on
 held-out seeds: layouts, starts and goals are drawn from keys that training never uses.
@@ -28,6 +33,7 @@ import contextlib
 import functools
 import json
 import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +46,7 @@ from uavpath.agents import loop
 from uavpath.experiments import checkpoint, rundir
 from uavpath.experiments.train import RunConfig, make_env
 from uavpath.world import env as core
+from uavpath.world import policies
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
 BATCH = 2048  # episodes per jitted rollout: bounds memory for any episode count
@@ -52,48 +59,78 @@ def episode_keys(key: jax.Array, n_episodes: int) -> tuple[jax.Array, jax.Array]
     return jax.random.split(k_reset, n_episodes), k_act
 
 
-@functools.partial(jax.jit, static_argnames=("config", "q_bias"))
-def rollout(config, agent, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Array,
-            q_bias: bool = False) -> dict[str, jax.Array]:
-    """Greedy episodes from ``reset_keys`` (E, 2), all at once; per-episode totals, each (E,).
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Greedy:
+    """A learner's deterministic policy π(s) (``explore=False``) as a rollout policy, with the
+    critic estimate its target uses (:func:`rollout`'s ``q_bias``)."""
 
-    Steps in chunks of ``CHUNK`` and stops after the chunk in which the last episode ended
-    (at most ``max_steps`` steps: the time limit ends every episode): finished episodes are
-    frozen, so the totals equal those of a scan over all ``max_steps`` steps.
-    With ``q_bias``, also ``q_sum`` (Σ_t Q(s_t, π(s_t))) and ``return_sum`` (Σ_t G_t).
-    """
-    algo = loop.algorithm(config)
-    n_episodes = reset_keys.shape[0]
-    obs, states = jax.vmap(core.reset, in_axes=(0, None))(reset_keys, params)
-    v_step = jax.vmap(core.step, in_axes=(None, 0, 0, None))
+    config: Any = field(metadata={"static": True})
+    agent: Any
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        """``obs (E, 36) -> action (E, 4)``; greedy acting draws no noise, so needs no key."""
+        return loop.algorithm(self.config).act(self.agent, obs, None, explore=False)
+
+    def q_value(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return loop.algorithm(self.config).q_value(self.agent, obs, action)
+
+
+def _totals(n_episodes: int, q_bias: bool) -> dict[str, jax.Array]:
+    """The per-episode totals of :func:`rollout` before the first step, each (E,)."""
     zeros = jnp.zeros(n_episodes)
-    init = {
+    return {
         "return": zeros, "length": jnp.zeros(n_episodes, jnp.int32), "travelled": zeros,
         "min_clearance": jnp.full(n_episodes, jnp.inf), "success": zeros > 1, "collision": zeros > 1,
         "out_of_bounds": zeros > 1, "timeout": zeros > 1, "done": zeros > 1,
         **({"q_sum": zeros, "return_sum": zeros} if q_bias else {}),
     }
-    gamma = config.gamma
+
+
+def _add_step(acc: dict[str, jax.Array], reward, terminated, truncated, info) -> dict[str, jax.Array]:
+    """``acc`` after one step of the episodes that had not ended (later steps of ended ones
+    add nothing)."""
+    live = ~acc["done"]
+    new = dict(acc)
+    new["return"] = acc["return"] + jnp.where(live, reward, 0.0)
+    new["length"] = acc["length"] + live
+    new["travelled"] = acc["travelled"] + jnp.where(live, info["travelled"], 0.0)
+    new["min_clearance"] = jnp.where(live, jnp.minimum(acc["min_clearance"], info["clearance"]),
+                                     acc["min_clearance"])
+    for k in ("success", "collision", "out_of_bounds", "timeout"):
+        new[k] = acc[k] | (live & info[k])
+    new["done"] = acc["done"] | terminated | truncated
+    return new
+
+
+@functools.partial(jax.jit, static_argnames=("q_bias",))
+def rollout(policy, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Array,
+            q_bias: bool = False) -> dict[str, jax.Array]:
+    """Episodes of ``policy`` from ``reset_keys`` (E, 2), all at once; per-episode totals, each (E,).
+
+    ``policy`` is a pytree callable ``obs (E, 36) -> action (E, 4)``: a :class:`Greedy`
+    learner or a jittable baseline of :mod:`uavpath.world.policies`.
+    Steps in chunks of ``CHUNK`` and stops after the chunk in which the last episode ended
+    (at most ``max_steps`` steps: the time limit ends every episode): finished episodes are
+    frozen, so the totals equal those of a scan over all ``max_steps`` steps.
+    With ``q_bias`` (a :class:`Greedy` policy only), also ``q_sum`` (Σ_t Q(s_t, π(s_t))) and
+    ``return_sum`` (Σ_t G_t).
+    """
+    obs, states = jax.vmap(core.reset, in_axes=(0, None))(reset_keys, params)
+    v_step = jax.vmap(core.step, in_axes=(None, 0, 0, None))
 
     def body(carry, _):
         obs, states, acc = carry
-        action = algo.act(agent, obs, k_act, explore=False)
+        action = policy(obs)
         obs2, states2, reward, term, trunc, info = v_step(k_act, states, action, params)
         live = ~acc["done"]
-        new = dict(acc)
-        new["return"] = acc["return"] + jnp.where(live, reward, 0.0)
-        new["length"] = acc["length"] + live
+        new = _add_step(acc, reward, term, trunc, info)
         if q_bias:
-            q = algo.q_value(agent, obs, action)
+            gamma = policy.config.gamma
+            q = policy.q_value(obs, action)
             discount_sum = (1.0 - gamma ** (acc["length"] + 1.0)) / (1.0 - gamma)
             new["q_sum"] = acc["q_sum"] + jnp.where(live, q, 0.0)
             new["return_sum"] = acc["return_sum"] + jnp.where(live, reward * discount_sum, 0.0)
-        new["travelled"] = acc["travelled"] + jnp.where(live, info["travelled"], 0.0)
-        new["min_clearance"] = jnp.where(live, jnp.minimum(acc["min_clearance"], info["clearance"]),
-                                         acc["min_clearance"])
-        for k in ("success", "collision", "out_of_bounds", "timeout"):
-            new[k] = acc[k] | (live & info[k])
-        new["done"] = acc["done"] | term | trunc
         keep = lambda a, b: jnp.where(live.reshape(live.shape + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         return (keep(obs2, obs), jax.tree.map(keep, states2, states), new), None
 
@@ -105,15 +142,17 @@ def rollout(config, agent, params: core.EnvParams, reset_keys: jax.Array, k_act:
         (_, _, acc), steps = carry
         return (steps < params.max_steps) & ~jnp.all(acc["done"])
 
+    init = _totals(reset_keys.shape[0], q_bias)
     (_, _, acc), _ = jax.lax.while_loop(running, chunk, ((obs, states, init), 0))
     return acc
 
 
-def rollout_episodes(config, agent, params: core.EnvParams, key: jax.Array, n_episodes: int,
+def rollout_episodes(policy, params: core.EnvParams, key: jax.Array, n_episodes: int,
                      q_bias: bool = False, on_batch=None) -> dict[str, np.ndarray]:
-    """``n_episodes`` greedy episodes of ``key`` in batches of at most ``BATCH`` (the last one
-    padded, so every batch has one compiled shape); per-episode totals as numpy arrays.
-    ``on_batch(done)`` is called after each batch with the episodes finished so far."""
+    """``n_episodes`` episodes of ``policy`` (see :func:`rollout`) from ``key`` in batches of at
+    most ``BATCH`` (the last one padded, so every batch has one compiled shape); per-episode
+    totals as numpy arrays. ``on_batch(done)`` is called after each batch with the episodes
+    finished so far."""
     reset_keys, k_act = episode_keys(key, n_episodes)
     size = min(n_episodes, BATCH)
     parts = []
@@ -121,10 +160,44 @@ def rollout_episodes(config, agent, params: core.EnvParams, key: jax.Array, n_ep
         keys = reset_keys[start : start + size]
         if keys.shape[0] < size:
             keys = jnp.concatenate([keys, jnp.broadcast_to(keys[-1:], (size - keys.shape[0], 2))])
-        acc = jax.device_get(rollout(config, agent, params, keys, k_act, q_bias))
+        acc = jax.device_get(rollout(policy, params, keys, k_act, q_bias))
         parts.append({k: v[: n_episodes - start] for k, v in acc.items()})
         if on_batch is not None:
             on_batch(min(start + size, n_episodes))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+@jax.jit
+def _step_one(state: core.EnvState, action: jax.Array, acc: dict[str, jax.Array], k_act: jax.Array,
+              params: core.EnvParams) -> tuple[core.EnvState, dict[str, jax.Array]]:
+    """One step of one episode and its totals ``acc`` (each (1,)), as :func:`rollout` adds them."""
+    _, state, reward, term, trunc, info = core.step(k_act, state, action, params)
+    one = lambda x: jnp.asarray(x)[None]  # noqa: E731
+    return state, _add_step(acc, one(reward), one(term), one(trunc), jax.tree.map(one, info))
+
+
+_reset_one = jax.jit(core.reset)
+
+
+def oracle_episodes(params: core.EnvParams, key: jax.Array, n_episodes: int,
+                    on_batch=None) -> dict[str, np.ndarray]:
+    """The episodes of :func:`rollout_episodes` (the same reset keys) flown by the oracle of
+    :mod:`uavpath.world.policies`, one at a time: plan from the reset state, then track the
+    plan step by step. Per-episode totals as :func:`rollout` gives them; ``on_batch(done)``
+    after each episode."""
+    reset_keys, k_act = episode_keys(key, n_episodes)
+    host = jax.device_get(params)  # numpy leaves: the planner and controller read them often
+    parts = []
+    for i in range(n_episodes):
+        _, state = _reset_one(reset_keys[i], params)
+        plan = policies.plan(host, jax.device_get(state))
+        acc = _totals(1, False)
+        while not bool(acc["done"][0]):
+            action = policies.track(plan, jax.device_get(state), host)
+            state, acc = _step_one(state, action, acc, k_act, params)
+        parts.append(jax.device_get(acc))
+        if on_batch is not None:
+            on_batch(i + 1)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
@@ -202,11 +275,40 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
         with _progress(name, episodes, progress) as on_batch:
-            acc = rollout_episodes(agent_cfg, agent, params, scenario_key(base, name), episodes,
+            acc = rollout_episodes(Greedy(agent_cfg, agent), params, scenario_key(base, name), episodes,
                                    q_bias, on_batch)
         results["scenarios"][name] = summarize(acc)
         if q_bias:
             results["q_bias"][name] = summarize_q_bias(acc)
+    return results
+
+
+def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, seed: int = 0,
+                    progress: bool = False) -> dict[str, Any]:
+    """Evaluate the baseline ``policy`` (:data:`uavpath.world.policies.NAMES`) on each
+    scenario, on the worlds :func:`evaluate_run` draws for a run of seed ``seed``.
+
+    The results have :func:`evaluate_run`'s layout, with ``algo`` the policy's name and the
+    training fields ``None``. ``oracle`` flies its episodes one at a time
+    (:func:`oracle_episodes`); the others run batched in :func:`rollout`.
+    """
+    if policy not in policies.NAMES:
+        raise ValueError(f"unknown policy {policy!r}: use one of {', '.join(policies.NAMES)}")
+    base = seed + EVAL_SEED_OFFSET
+    results: dict[str, Any] = {
+        "run": None, "algo": policy, "trained_on": None, "env_steps_trained": None,
+        "eval_seed": base, "scenarios": {},
+    }
+    for name in scenarios:
+        params = core.make_params(name)
+        key = scenario_key(base, name)
+        with _progress(name, episodes, progress) as on_batch:
+            if policy == "oracle":
+                acc = oracle_episodes(params, key, episodes, on_batch)
+            else:
+                acc = rollout_episodes(policies.make(policy, params), params, key, episodes,
+                                       on_batch=on_batch)
+        results["scenarios"][name] = summarize(acc)
     return results
 
 
@@ -228,9 +330,10 @@ def _progress(name: str, episodes: int, show: bool):
 
 def table(results: dict[str, Any]) -> str:
     """Markdown in the layout of Tables 2–3 (one algorithm's four columns) plus the extras."""
+    trained = ("(no training)" if results["trained_on"] is None else
+               f"trained on {results['trained_on']} ({results['env_steps_trained']} env steps)")
     lines = [
-        f"{results['algo']} trained on {results['trained_on']} "
-        f"({results['env_steps_trained']} env steps), evaluation seed {results['eval_seed']}",
+        f"{results['algo']} {trained}, evaluation seed {results['eval_seed']}",
         "",
         "| Env | AR | LR(%) | CR(%) | SR(%) | OOB(%) | path (m) | steps to goal | min clearance (m) |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",

@@ -1,0 +1,131 @@
+"""Baseline policies: valid actions, the goal policy unchanged by its move to JAX, evaluation
+like a learner's, the reactive policy's avoidance, the oracle's plans."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavpath import cli
+from uavpath.agents import td3
+from uavpath.experiments import evaluate, train
+from uavpath.world import env as core
+from uavpath.world import policies, render
+
+E4 = core.make_params("E4")
+
+
+def random_observations(params, n, seed=0):
+    """``n`` observations: half uniform in the observation space, half real resets of E4."""
+    low, high = core.observation_bounds(params)
+    rng = np.random.default_rng(seed)
+    uniform = rng.uniform(low, high, (n // 2, core.OBS_SIZE)).astype(np.float32)
+    uniform[:, :14] = rng.random((n // 2, 14)) < 0.5  # hit flags are 0 or 1
+    keys = jax.random.split(jax.random.PRNGKey(seed), n - n // 2)
+    real = jax.vmap(core.reset, in_axes=(0, None))(keys, params)[0]
+    return np.concatenate([uniform, np.asarray(real)])
+
+
+@pytest.mark.parametrize("name", policies.JITTABLE)
+def test_policies_return_valid_actions_in_batch(name):
+    policy = policies.make(name, E4)
+    obs = random_observations(E4, 64)
+    actions = np.asarray(jax.jit(lambda p, o: p(o))(policy, obs))
+    assert actions.shape == (64, core.ACTION_SIZE) and actions.dtype == np.float32
+    assert np.all(np.isfinite(actions)) and np.all(np.abs(actions) <= 1.0)
+    np.testing.assert_allclose(np.asarray(policy(obs[0])), actions[0], rtol=1e-5, atol=1e-6)
+
+
+def goal_numpy(params):
+    """The goal policy as render.py wrote it in numpy before it moved to JAX (the reference)."""
+    extent = np.asarray(params.world, np.float64)
+    yaw_gain = float(params.yaw_gain)
+    body = params.obs_frame == "body"
+
+    def policy(obs):
+        right, forward, up = obs[28:31] * extent
+        angle = np.arctan2(right, forward) if body else float(obs[34]) * np.pi
+        turn = np.clip(angle / yaw_gain, -1.0, 1.0)
+        slow = np.clip(np.hypot(right, forward) / 40.0, 0.2, 1.0)
+        ahead = max(np.cos(angle), 0.0) ** 2 * slow
+        climb = np.clip(up / 10.0, -1.0, 1.0)
+        return np.array([ahead, 0.0, climb, turn], np.float32)
+
+    return policy
+
+
+@pytest.mark.parametrize("frame", ["body", "world"])
+def test_goal_policy_in_jax_acts_as_the_numpy_one(frame):
+    params = core.make_params("E4", obs_frame=frame)
+    obs = random_observations(params, 200, seed=1)
+    reference = np.stack([goal_numpy(params)(o) for o in obs])
+    batched = np.asarray(policies.make("goal", params)(jnp.asarray(obs)))
+    np.testing.assert_allclose(batched, reference, atol=2e-5)
+    numpy_face = render.make_policy("goal", params)  # what render and show fly
+    np.testing.assert_allclose(np.stack([numpy_face(o, None) for o in obs[:8]]), reference[:8], atol=2e-5)
+
+
+def test_evaluate_policy_has_the_layout_of_evaluate_run_dir(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "goal.json"
+    assert cli.main(["evaluate", "--policy", "goal", "--scenarios", "E1", "--episodes", "3",
+                     "--seed", "2", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "goal (no training), evaluation seed 1000002" in printed and "| E1 |" in printed
+    baseline = json.loads(out.read_text())
+    # The same figures for an untrained learner through evaluate_run (a run folder's reader
+    # replaced by a fresh agent, to spare the test a training run).
+    cfg = train.RunConfig(algo="td3", scenario="E1", seed=2, agent={"hidden": [8]})
+    agent = td3.init(jax.random.PRNGKey(0), cfg.agent_config(), core.OBS_SIZE, core.ACTION_SIZE)
+    monkeypatch.setattr(evaluate, "load_run", lambda _: (cfg, cfg.agent_config(), agent, {"env_step": 0}))
+    learner = json.loads(json.dumps(evaluate.evaluate_run("run", ["E1"], episodes=3)))
+    assert baseline.keys() == learner.keys()
+    assert baseline["scenarios"]["E1"].keys() == learner["scenarios"]["E1"].keys()
+    assert baseline["eval_seed"] == learner["eval_seed"] == 2 + evaluate.EVAL_SEED_OFFSET
+    assert baseline["algo"] == "goal" and baseline["scenarios"]["E1"]["episodes"] == 3
+    assert baseline["run"] is baseline["trained_on"] is baseline["env_steps_trained"] is None
+
+
+def test_reactive_beats_goal_on_training_worlds():
+    # E4 worlds of a training key (never a held-out one): the goal policy flies into what is
+    # in the way, the reactive one goes round it.
+    key = evaluate.scenario_key(3, "E4")
+    sr = {name: evaluate.summarize(evaluate.rollout_episodes(policies.make(name, E4), E4, key, 48))["SR"]
+          for name in ("goal", "reactive")}
+    assert sr["reactive"] >= sr["goal"] + 40.0, sr
+
+
+def flown_points(plan, params, dt=0.05):
+    """The plan sampled every ``dt`` seconds: times (S,) and points (S, 3)."""
+    t = np.arange(0.0, plan.times[-1] + dt, dt)
+    return t, np.stack([np.interp(t, plan.times, plan.points[:, k]) for k in range(3)], axis=-1)
+
+
+@pytest.mark.parametrize("scenario, seed", [("E4", 0), ("E4", 1), ("E8", 0), ("E8", 1)])
+def test_oracle_plan_keeps_its_margin_from_every_obstacle(scenario, seed):
+    params = core.make_params(scenario)
+    _, state = core.reset(jax.random.PRNGKey(seed), params)
+    plan = policies.plan(jax.device_get(params), jax.device_get(state))
+    assert plan.found
+    np.testing.assert_allclose(plan.points[0], state.pos, atol=1e-4)
+    np.testing.assert_allclose(plan.points[-1], state.goal, atol=1e-4)
+    # Brute force: the environment's own 3-D clearance at every sample, obstacles where the
+    # environment moves them by then.
+    t, points = flown_points(plan, params)
+    xy = core.obstacle_track(state.obstacle_xy, state.obstacle_vel, jnp.asarray(t, jnp.float32), params)[0]
+    def clearance_at(pos, obstacle_xy):
+        return core.clearance(dataclasses.replace(state, pos=pos, obstacle_xy=obstacle_xy), params)
+
+    clearance = np.asarray(jax.vmap(clearance_at)(jnp.asarray(points, jnp.float32), xy))
+    assert clearance.min() >= policies.MARGIN - 1e-3, clearance.min()
+    walls = np.minimum(points[:, :2], np.asarray(params.world)[:2] - points[:, :2]).min()
+    assert walls >= policies.MARGIN - 1e-3
+
+
+def test_oracle_reaches_the_goal_in_a_simple_world():
+    params = core.make_params("E2")
+    acc = evaluate.oracle_episodes(params, evaluate.scenario_key(0, "E2"), 2)
+    assert acc["success"].all(), acc
+    assert (acc["min_clearance"] > 0.5).all()
