@@ -371,30 +371,41 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", help="a run folder written by `uavpath train`")
+    from uavpath.world.policies import NAMES
+
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("run_dir", nargs="?", help="a run folder written by `uavpath train`")
+    which.add_argument("--policy", choices=NAMES,
+                       help="a baseline instead of a run: goal (fly straight at it), reactive "
+                       "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time)")
     parser.add_argument("--scenarios", default="E1,E2,E3,E4,E5,E6,E7,E8",
                         help="comma-separated presets or TOML files (default E1..E8)")
     parser.add_argument("--episodes", type=_positive, default=2000, help="per scenario (2000)")
     parser.add_argument("--seed", type=_seed,
                         help="evaluation seed S: the worlds are drawn from S + 1 000 000, which "
-                        "training never uses (default: the run's seed)")
+                        "training never uses (default: the run's seed; 0 with --policy)")
     parser.add_argument("--json", help="write every figure to this JSON file")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    """Test the run's greedy policy; print Tables 2-3 figures."""
+    """Test the run's greedy policy or a baseline on the same worlds; print Tables 2-3 figures."""
     from uavpath.experiments import checkpoint, evaluate
 
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     if not scenarios:
         raise UsageError(f"--scenarios names no scenario: {args.scenarios!r}")
-    _run_dir(args.run_dir)
+    if args.run_dir is not None:
+        _run_dir(args.run_dir)
     if args.json:
         check_output_file(args.json, "--json")
     for name in scenarios:
         load_scenario(name)
     try:
-        results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True)
+        if args.policy is not None:
+            results = evaluate.evaluate_policy(args.policy, scenarios, args.episodes,
+                                               0 if args.seed is None else args.seed, progress=True)
+        else:
+            results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True)
     except (checkpoint.CheckpointError, FileNotFoundError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
     print(evaluate.table(results))
