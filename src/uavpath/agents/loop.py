@@ -55,8 +55,10 @@ def algorithm(config: Config):
     raise TypeError(f"not a learner config: {type(config).__name__}")
 
 
+@functools.partial(jax.jit, static_argnames=("config", "n_envs"))
 def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Carry:
-    """Fresh agent, empty replay and ``n_envs`` freshly reset environments."""
+    """Fresh agent, empty replay and ``n_envs`` freshly reset environments, in one jitted
+    call (eagerly, the vmapped reset alone dispatched thousands of operations one by one)."""
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
     obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n_envs), env.params)

@@ -336,8 +336,9 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         if path is None:
             _check_never_checkpointed(run_dir, manifest)
     env = make_env(cfg)
-    template = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)
     if path is not None:
+        # Shapes only: a concrete carry would allocate the replay buffer and reset the envs.
+        template = jax.eval_shape(lambda: loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs))
         carry, meta = checkpoint.load(path, like=template)
         episodes_logged, metrics_logged, recent_outcomes = _check_checkpoint(path, meta, cfg, int(carry.t))
         _check_logs(run_dir, episodes_logged, metrics_logged)
@@ -357,9 +358,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
             for name in ("episodes.csv", METRICS_FILE):
                 (run_dir / name).unlink(missing_ok=True)
             resume_step = 0
-        carry, episodes_logged, metrics_logged = template, 0, 0
+        carry, episodes_logged, metrics_logged = None, 0, 0
         recent = deque(maxlen=100)
-    del template
     logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
     info_keys = ("success", "collision", "out_of_bounds")
 
@@ -380,7 +380,9 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         by_steps = cfg.steps is not None and int(carry.t) >= cfg.steps
         return by_steps or (cfg.episodes is not None and logs.episodes >= cfg.episodes)
 
-    bar = _progress(cfg, logs.episodes, int(carry.t))
+    bar = _progress(cfg, logs.episodes, 0 if carry is None else int(carry.t))
+    if carry is None:
+        carry = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)  # one jitted call
     chunks = 0
     try:
         while not done() and not interrupt.requested:
@@ -576,14 +578,19 @@ def _progress(cfg: RunConfig, episodes: int, steps: int):
         return None
     from tqdm.auto import tqdm
 
+    # Named as such until the first chunk returns: compiling it (cold) takes most of a minute.
     if cfg.steps is not None:
-        return tqdm(total=cfg.steps, initial=steps, unit="step", dynamic_ncols=True)
-    return tqdm(total=cfg.episodes, initial=episodes, unit="ep", dynamic_ncols=True)
+        bar = tqdm(total=cfg.steps, initial=steps, unit="step", dynamic_ncols=True)
+    else:
+        bar = tqdm(total=cfg.episodes, initial=episodes, unit="ep", dynamic_ncols=True)
+    bar.set_description("compiling")
+    return bar
 
 
 def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float) -> None:
     if bar is None:
         return
+    bar.set_description("training", refresh=False)
     bar.update(cfg.chunk * cfg.n_envs if cfg.steps is not None else len(rows))
     postfix = {"SR100": f"{100 * np.mean(recent):.0f}%" if recent else "-", "steps/s": f"{rate:,.0f}"}
     if rows:
