@@ -148,6 +148,10 @@ def test_success_blocks_and_moving_average():
     np.testing.assert_array_equal(ends, [100, 200])
     np.testing.assert_allclose(rates, [0.3, 1.0])
     np.testing.assert_allclose(plot.moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1, 2, 4, 6])
+    # The success panel: both full blocks, then the 5 episodes after them.
+    assert plot.success_bars(outcomes) == [(0, 100, 0.3), (100, 100, 1.0), (200, 5, 0.0)]
+    # A run shorter than one block still gets a bar (it used to leave the panel blank).
+    assert plot.success_bars(outcomes[:40]) == [(0, 40, 0.75)]
 
 
 def test_summarize_by_hand():

@@ -28,6 +28,19 @@ def success_per_block(outcomes: np.ndarray, block: int = 100) -> tuple[np.ndarra
     return (np.arange(1, n + 1) * block), wins
 
 
+def success_bars(outcomes: np.ndarray, block: int = 100) -> list[tuple[int, int, float]]:
+    """Bars of the success panel: ``(first episode, episodes, rate)`` of every full block of
+    ``block`` episodes, then of the episodes after the last full block, if any (so a run
+    shorter than one block still shows its rate)."""
+    ends, rates = success_per_block(outcomes, block)
+    bars = [(int(e) - block, block, float(r)) for e, r in zip(ends, rates, strict=True)]
+    rest = len(outcomes) % block
+    if rest:
+        tail = np.asarray(outcomes[len(outcomes) - rest :]) == "success"
+        bars.append((len(outcomes) - rest, rest, float(tail.mean())))
+    return bars
+
+
 def plot_run(run_dir: str | Path, out: str | Path | None = None, window: int = 100) -> Path:
     """Write ``training.png`` (reward curve and success rate per 100 episodes) for a run."""
     run_dir = Path(run_dir)
@@ -45,9 +58,12 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, window: int = 1
     ax1.set_ylabel("return")
     ax1.set_title("average reward (Fig. 9)")
     ax1.legend(fontsize=8)
-    ends, rates = success_per_block(ep["outcome"])
-    if len(ends):
-        ax2.bar(ends - 50, 100 * rates, width=90, color="#1e9e3a")
+    for first, n, rate in success_bars(ep["outcome"]):
+        full = n == 100
+        ax2.bar(first + n / 2, 100 * rate, width=0.9 * n, color="#1e9e3a", alpha=1.0 if full else 0.4)
+        if not full:  # a partial block: say how many episodes it holds
+            ax2.annotate(f"last {n}\nepisodes", (first + n / 2, 100 * rate), ha="center",
+                         va="bottom", fontsize=7)
     ax2.set_xlabel("episode")
     ax2.set_ylabel("success rate (%)")
     ax2.set_ylim(0, 100)
