@@ -20,9 +20,7 @@ Prioritised experience replay follows Schaul et al. (2016) and the paper's eq. 9
   the start;
 * proportional: ``P(i) = p_i^α / Σ_k p_k^α`` (eq. 10), sampled i.i.d. (not stratified) by
   descending a sum tree of ``p^α`` stored as a flat array (O(log C) per draw and per
-  priority write). Measured on CPU at C = 2^17, B = 128, sampling plus priority write-back
-  inside a jitted scan costs ≈ 0.4 ms with the tree against ≈ 2.3 ms for the exact
-  alternative ``cumsum(p^α)`` + ``searchsorted`` (which is O(C) per sample);
+  priority write, against O(C) per sample for the exact ``cumsum(p^α)`` + ``searchsorted``);
 * rank-based: ``p_i = 1 / rank(i)`` with ranks by ``|δ|`` descending (eq. 11), computed
   exactly with an ``argsort`` over the buffer at every ``sample`` (O(C log C) per sample, so
   meant for accelerators or small buffers);
