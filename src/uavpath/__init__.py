@@ -10,7 +10,7 @@ from uavpath.validate import ConfigError
 from uavpath.world.config import EnvConfig
 from uavpath.world.scenario import PRESETS, Scenario
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
 __all__ = ["ConfigError", "EnvConfig", "PRESETS", "Scenario", "__version__"]
 
 for _name in PRESETS:
