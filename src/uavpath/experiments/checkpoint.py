@@ -355,17 +355,7 @@ def load(path: str | Path, like: Any = None) -> tuple[Any, dict[str, Any]]:
         message names the first differing leaf, expected vs found).
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"no checkpoint at {path}")
-    try:
-        zf = zipfile.ZipFile(path)
-    except PermissionError as e:
-        raise CheckpointError(f"cannot read the checkpoint {path}: {e.strerror or e}") from e
-    except (zipfile.BadZipFile, OSError, EOFError) as e:
-        raise CheckpointError(
-            f"{path} is not a complete checkpoint (truncated or not a zip file: {e})"
-        ) from e
-    with zf:
+    with _open(path) as zf:
         header = _read_header(zf, path)
         entries = header["leaves"]
         arrays = []
@@ -398,11 +388,17 @@ def metadata(path: str | Path) -> dict[str, Any]:
       CheckpointError: the file is missing, not a zip file or not a uavpath checkpoint.
     """
     path = Path(path)
+    with _open(path) as zf:
+        return _read_header(zf, path)["metadata"]
+
+
+def _open(path: Path) -> zipfile.ZipFile:
+    """The checkpoint at ``path`` as an open zip file, or a :class:`CheckpointError` saying why
+    it cannot be read."""
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
     try:
-        with zipfile.ZipFile(path) as zf:
-            return _read_header(zf, path)["metadata"]
+        return zipfile.ZipFile(path)
     except PermissionError as e:
         raise CheckpointError(f"cannot read the checkpoint {path}: {e.strerror or e}") from e
     except (zipfile.BadZipFile, OSError, EOFError) as e:

@@ -21,7 +21,6 @@ atomically (:func:`uavpath.files.atomic_writer`).
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
 from pathlib import Path
 from typing import Any
@@ -128,16 +127,6 @@ def observation_layout(obs_frame: str) -> list[dict[str, Any]]:
     ]
 
 
-def _versions(*names: str) -> dict[str, str | None]:
-    found: dict[str, str | None] = {}
-    for name in names:
-        try:
-            found[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            found[name] = None
-    return found
-
-
 def manifest_path(onnx_path: str | Path) -> Path:
     """``policy.onnx`` → ``policy.onnx.json``."""
     p = Path(onnx_path)
@@ -185,7 +174,7 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
         "opset": OPSET,
         "check": {"observations": CHECK_OBSERVATIONS, "max_abs_difference": diff,
                   "tolerance": TOLERANCE},
-        "versions": _versions("uavpath", "jax", "jax2onnx", "onnx", "onnxruntime"),
+        "versions": rundir.versions(("uavpath", "jax", "jax2onnx", "onnx", "onnxruntime")),
     }
     with files.atomic_writer(onnx_path, binary=True) as f:
         f.write(data)

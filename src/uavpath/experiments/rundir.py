@@ -190,10 +190,11 @@ def lock(folder: str | Path, what: str = "run folder") -> Iterator[None]:
 # --------------------------------------------------------------------------- manifest
 
 
-def versions() -> dict[str, str | None]:
-    """Installed versions of uavpath and its main dependencies (``None`` if missing)."""
+def versions(names: Iterable[str] = _VERSIONED) -> dict[str, str | None]:
+    """Installed versions of ``names`` (default: uavpath and its main dependencies; ``None``
+    if missing)."""
     found: dict[str, str | None] = {}
-    for name in _VERSIONED:
+    for name in names:
         try:
             found[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
