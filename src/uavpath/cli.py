@@ -127,7 +127,7 @@ def _run_dir(path: str, option: str = "RUN_DIR", check_checkpoint: bool = True) 
     """Refuse a path that is not a readable run folder of ``uavpath train`` (missing, a file,
     a folder without ``run.json``, a ``run.json`` that is damaged or holds an invalid config)
     and, with ``check_checkpoint``, one whose checkpoint was written by another run."""
-    from uavpath.experiments import train
+    from uavpath.experiments import resume_checks, train
 
     p = Path(path)
     if not p.exists():
@@ -138,7 +138,7 @@ def _run_dir(path: str, option: str = "RUN_DIR", check_checkpoint: bool = True) 
         raise UsageError(f"{option} {path}: not a run folder of `uavpath train` (it has no run.json)")
     train.manifest_config(p)
     if check_checkpoint:
-        train.check_checkpoint_belongs(p)
+        resume_checks.check_checkpoint_belongs(p)
 
 
 def _add_common(parser: argparse.ArgumentParser, size: str) -> None:

@@ -28,7 +28,6 @@ import contextlib
 import csv
 import dataclasses
 import functools
-import json
 import math
 import sys
 import time
@@ -43,8 +42,9 @@ import numpy as np
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.agents.replay import ReplayConfig
-from uavpath.experiments import checkpoint, rundir
+from uavpath.experiments import checkpoint, resume_checks, rundir
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
+from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
     ConfigError,
     check_bool,
@@ -59,8 +59,6 @@ from uavpath.world.config import EnvConfig
 from uavpath.world.env import ACTION_SIZE, OBS_SIZE
 
 # May differ between the first run and a resume: how long to train, how often to write.
-RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
-METRICS_FILE = "metrics.jsonl"
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
 MAX_COUNT = 2**31 - 1  # env steps and episodes: the step counters are int32
 
@@ -233,7 +231,7 @@ def _outcome(flags: dict[str, np.ndarray], i: int) -> str:
 
 def _truncate_lines(path: Path, keep: int) -> None:
     """Keep the first ``keep`` lines of ``path`` byte for byte (rewritten atomically)."""
-    lines = _lines(path)
+    lines = resume_checks.read_lines(path)
     if len(lines) > keep or (lines and not lines[-1].endswith(b"\n")):
         with files.atomic_writer(path, binary=True) as f:
             f.write(b"".join(line for line in lines[:keep] if line.endswith(b"\n")))
@@ -334,14 +332,16 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE)
         path = checkpoint.latest(run_dir)
         if path is None:
-            _check_never_checkpointed(run_dir, manifest)
+            resume_checks.check_never_checkpointed(run_dir, manifest)
     env = make_env(cfg)
     if path is not None:
         # Shapes only: a concrete carry would allocate the replay buffer and reset the envs.
         template = jax.eval_shape(lambda: loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs))
         carry, meta = checkpoint.load(path, like=template)
-        episodes_logged, metrics_logged, recent_outcomes = _check_checkpoint(path, meta, cfg, int(carry.t))
-        _check_logs(run_dir, episodes_logged, metrics_logged)
+        episodes_logged, metrics_logged, recent_outcomes = resume_checks.check_checkpoint(
+            path, meta, cfg.to_dict(), int(carry.t)
+        )
+        resume_checks.check_logs(run_dir, episodes_logged, metrics_logged)
         recent = deque(recent_outcomes, maxlen=100)
         resume_step = int(carry.t)
     else:
@@ -425,136 +425,6 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         if bar is not None:
             bar.close()
     return run_dir
-
-
-def _check_checkpoint(path: Path, meta: dict[str, Any], cfg: RunConfig, t: int) -> tuple[int, int, list]:
-    """The log counts and recent outcomes a checkpoint's metadata gives, after checking that
-    it was written by this run: the same config as ``cfg`` but for :data:`RESUMABLE` keys
-    (algorithm, preset overrides, scenario, seed...) and the env step of its state."""
-    stored = meta.get("config")
-    if not isinstance(stored, dict):
-        raise checkpoint.CheckpointError(
-            f"{path}: its metadata holds no run config; it was not written by uavpath train"
-        )
-    diffs = rundir.differences(stored, cfg.to_dict(), RESUMABLE)
-    if diffs:
-        shown = "; ".join(
-            f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(cfg.to_dict(), d)}"
-            for d in diffs[:4]
-        )
-        raise checkpoint.CheckpointError(
-            f"{path} was written by another run (it differs from the run's {rundir.MANIFEST} in "
-            f"{len(diffs)} key(s): {shown}); it cannot continue this run"
-        )
-    counts = [meta.get(k) for k in ("env_step", "episodes_logged", "metrics_logged")]
-    recent = meta.get("recent_outcomes")
-    if not (all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts)
-            and isinstance(recent, list) and all(isinstance(x, bool) for x in recent)):
-        raise checkpoint.CheckpointError(
-            f"{path}: its metadata lacks valid env_step, episodes_logged, metrics_logged or "
-            "recent_outcomes"
-        )
-    if counts[0] != t:
-        raise checkpoint.CheckpointError(f"{path}: its metadata says env step {counts[0]}, its state {t}")
-    return counts[1], counts[2], recent
-
-
-def check_checkpoint_belongs(run_dir: str | Path) -> None:
-    """Raise ``checkpoint.CheckpointError`` if the checkpoint of ``run_dir`` was written by
-    another run: its stored config differs from ``run.json``'s but for :data:`RESUMABLE` keys
-    (another algorithm, seed or setting with the same shapes would otherwise load). Reads the
-    header only; nothing happens without a checkpoint."""
-    path = checkpoint.latest(run_dir)
-    if path is None:
-        return
-    stored = checkpoint.metadata(path).get("config")
-    manifest = rundir.read_manifest(run_dir)["config"]
-    diffs = rundir.differences(stored, manifest, RESUMABLE) if isinstance(stored, dict) else ["config"]
-    if diffs:
-        shown = "; ".join(
-            f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(manifest, d)}" for d in diffs[:4]
-        )
-        raise checkpoint.CheckpointError(
-            f"{path} was written by another run (it differs from the run's {rundir.MANIFEST} in "
-            f"{len(diffs)} key(s): {shown})"
-        )
-
-
-def _check_never_checkpointed(run_dir: Path, manifest: dict[str, Any]) -> None:
-    """Refuse to restart a run folder without a checkpoint unless it never had one: a run
-    saves after its first ``checkpoint_every`` chunks, so more chunks in its metrics log mean
-    that a checkpoint was written and has been lost since (restarting would discard them)."""
-    every = manifest["config"].get("checkpoint_every", 10)
-    chunks = sum(line.endswith(b"\n") for line in _lines(run_dir / METRICS_FILE))
-    if not isinstance(every, int) or chunks > every:
-        raise checkpoint.CheckpointError(
-            f"{run_dir}: no checkpoint to resume from, yet its {METRICS_FILE} logs {chunks} "
-            f"chunks (one is saved every {every}), so a checkpoint was written and is lost; "
-            "restore it, or start a new run"
-        )
-
-
-def _lines(path: Path) -> list[bytes]:
-    """The complete lines of ``path`` (ending in a newline), as bytes; none if it is missing."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        return []
-    except OSError as e:
-        raise rundir.RunDirError(f"cannot read {path}: {e.strerror or e}") from None
-    return data.splitlines(keepends=True)
-
-
-def _episode_row_ok(line: bytes, number: int) -> bool:
-    try:
-        (fields,) = list(csv.reader([line.decode("utf-8")]))
-        episode, step, ret, length, outcome = fields
-        return (int(episode) == number and int(step) >= 0 and math.isfinite(float(ret))
-                and int(length) >= 0 and outcome in OUTCOMES)
-    except ValueError:  # also UnicodeDecodeError, a wrong field count, csv.Error is not one
-        return False
-    except csv.Error:
-        return False
-
-
-def _check_logs(run_dir: Path, episodes_logged: int, metrics_logged: int) -> None:
-    """Refuse a resume, before anything is written, whose logs lack the rows the checkpoint
-    counts or whose counted rows are not rows of these logs."""
-    path = run_dir / "episodes.csv"
-    lines = _lines(path)
-    header = ",".join(EPISODE_FIELDS)
-    if lines and lines[0].rstrip(b"\r\n") != header.encode():
-        raise rundir.RunDirError(
-            f"{path}:1: not the header of an episode log ({header}); the file is damaged"
-        )
-    rows = [line for line in lines[1:] if line.endswith(b"\n")]
-    if len(rows) < episodes_logged:
-        raise rundir.RunDirError(
-            f"{path} holds {len(rows)} episodes but the checkpoint counts {episodes_logged}: the log "
-            "was cut or replaced, so the run cannot resume exactly"
-        )
-    for i, line in enumerate(rows[:episodes_logged]):
-        if not _episode_row_ok(line, i):
-            raise rundir.RunDirError(
-                f"{path}:{i + 2}: not the row of episode {i} ({short_repr(line)}); the file is damaged"
-            )
-    path = run_dir / METRICS_FILE
-    records = [line for line in _lines(path) if line.endswith(b"\n")]
-    if len(records) < metrics_logged:
-        raise rundir.RunDirError(
-            f"{path} holds {len(records)} records but the checkpoint counts {metrics_logged}: the log "
-            "was cut or replaced, so the run cannot resume exactly"
-        )
-    for i, line in enumerate(records[:metrics_logged]):
-        try:
-            record = json.loads(line)
-            ok = isinstance(record, dict) and isinstance(record.get("env_step"), int)
-        except (ValueError, RecursionError):
-            ok = False
-        if not ok:
-            raise rundir.RunDirError(
-                f"{path}:{i + 1}: not a metrics record ({short_repr(line)}); the file is damaged"
-            )
 
 
 def _nanmean(v: np.ndarray) -> float | None:

@@ -1,0 +1,157 @@
+"""Checks before a run folder is resumed: everything a resume reads, before anything is written.
+
+A checkpoint must have been written by this run (its stored config equals ``run.json``'s but
+for the :data:`RESUMABLE` keys), its metadata must agree with its state, and the logs must hold
+every row the checkpoint counts, intact. A folder without a checkpoint restarts from scratch
+only if it never had one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from uavpath.experiments import checkpoint, rundir
+from uavpath.experiments.episodes import EPISODE_FIELDS, OUTCOMES
+from uavpath.validate import short_repr
+
+# Run settings a resume may change: the budget, the checkpoint and snapshot cadence, the bar.
+RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
+METRICS_FILE = "metrics.jsonl"
+
+
+def check_checkpoint(
+    path: Path, meta: dict[str, Any], config: dict[str, Any], t: int
+) -> tuple[int, int, list]:
+    """The log counts and recent outcomes a checkpoint's metadata gives, after checking that
+    it was written by this run: the same ``config`` (the run's, as a dict) but for
+    :data:`RESUMABLE` keys (algorithm, preset overrides, scenario, seed...) and the env step
+    of its state."""
+    stored = meta.get("config")
+    if not isinstance(stored, dict):
+        raise checkpoint.CheckpointError(
+            f"{path}: its metadata holds no run config; it was not written by uavpath train"
+        )
+    _refuse_foreign(path, stored, config, "; it cannot continue this run")
+    counts = [meta.get(k) for k in ("env_step", "episodes_logged", "metrics_logged")]
+    recent = meta.get("recent_outcomes")
+    if not (all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts)
+            and isinstance(recent, list) and all(isinstance(x, bool) for x in recent)):
+        raise checkpoint.CheckpointError(
+            f"{path}: its metadata lacks valid env_step, episodes_logged, metrics_logged or "
+            "recent_outcomes"
+        )
+    if counts[0] != t:
+        raise checkpoint.CheckpointError(f"{path}: its metadata says env step {counts[0]}, its state {t}")
+    return counts[1], counts[2], recent
+
+
+def check_checkpoint_belongs(run_dir: str | Path) -> None:
+    """Raise ``checkpoint.CheckpointError`` if the checkpoint of ``run_dir`` was written by
+    another run: its stored config differs from ``run.json``'s but for :data:`RESUMABLE` keys
+    (another algorithm, seed or setting with the same shapes would otherwise load). Reads the
+    header only; nothing happens without a checkpoint."""
+    path = checkpoint.latest(run_dir)
+    if path is None:
+        return
+    stored = checkpoint.metadata(path).get("config")
+    manifest = rundir.read_manifest(run_dir)["config"]
+    if not isinstance(stored, dict):
+        raise checkpoint.CheckpointError(
+            f"{path}: its metadata holds no run config; it was not written by uavpath train"
+        )
+    _refuse_foreign(path, stored, manifest)
+
+
+def _refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], then: str = "") -> None:
+    """Raise ``checkpoint.CheckpointError`` if the checkpoint config ``stored`` differs from the
+    run's ``config`` in any key but the :data:`RESUMABLE` ones, naming the first differences."""
+    diffs = rundir.differences(stored, config, RESUMABLE)
+    if diffs:
+        shown = "; ".join(
+            f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(config, d)}" for d in diffs[:4]
+        )
+        raise checkpoint.CheckpointError(
+            f"{path} was written by another run (it differs from the run's {rundir.MANIFEST} in "
+            f"{len(diffs)} key(s): {shown}){then}"
+        )
+
+
+def check_never_checkpointed(run_dir: Path, manifest: dict[str, Any]) -> None:
+    """Refuse to restart a run folder without a checkpoint unless it never had one: a run
+    saves after its first ``checkpoint_every`` chunks, so more chunks in its metrics log mean
+    that a checkpoint was written and has been lost since (restarting would discard them)."""
+    every = manifest["config"].get("checkpoint_every", 10)
+    chunks = sum(line.endswith(b"\n") for line in read_lines(run_dir / METRICS_FILE))
+    if not isinstance(every, int) or chunks > every:
+        raise checkpoint.CheckpointError(
+            f"{run_dir}: no checkpoint to resume from, yet its {METRICS_FILE} logs {chunks} "
+            f"chunks (one is saved every {every}), so a checkpoint was written and is lost; "
+            "restore it, or start a new run"
+        )
+
+
+def read_lines(path: Path) -> list[bytes]:
+    """The complete lines of ``path`` (ending in a newline), as bytes; none if it is missing."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return []
+    except OSError as e:
+        raise rundir.RunDirError(f"cannot read {path}: {e.strerror or e}") from None
+    return data.splitlines(keepends=True)
+
+
+def _episode_row_ok(line: bytes, number: int) -> bool:
+    try:
+        (fields,) = list(csv.reader([line.decode("utf-8")]))
+        episode, step, ret, length, outcome = fields
+        return (int(episode) == number and int(step) >= 0 and math.isfinite(float(ret))
+                and int(length) >= 0 and outcome in OUTCOMES)
+    except ValueError:  # also UnicodeDecodeError, a wrong field count, csv.Error is not one
+        return False
+    except csv.Error:
+        return False
+
+
+def check_logs(run_dir: Path, episodes_logged: int, metrics_logged: int) -> None:
+    """Refuse a resume, before anything is written, whose logs lack the rows the checkpoint
+    counts or whose counted rows are not rows of these logs."""
+    path = run_dir / "episodes.csv"
+    lines = read_lines(path)
+    header = ",".join(EPISODE_FIELDS)
+    if lines and lines[0].rstrip(b"\r\n") != header.encode():
+        raise rundir.RunDirError(
+            f"{path}:1: not the header of an episode log ({header}); the file is damaged"
+        )
+    rows = [line for line in lines[1:] if line.endswith(b"\n")]
+    if len(rows) < episodes_logged:
+        raise rundir.RunDirError(
+            f"{path} holds {len(rows)} episodes but the checkpoint counts {episodes_logged}: the log "
+            "was cut or replaced, so the run cannot resume exactly"
+        )
+    for i, line in enumerate(rows[:episodes_logged]):
+        if not _episode_row_ok(line, i):
+            raise rundir.RunDirError(
+                f"{path}:{i + 2}: not the row of episode {i} ({short_repr(line)}); the file is damaged"
+            )
+    path = run_dir / METRICS_FILE
+    records = [line for line in read_lines(path) if line.endswith(b"\n")]
+    if len(records) < metrics_logged:
+        raise rundir.RunDirError(
+            f"{path} holds {len(records)} records but the checkpoint counts {metrics_logged}: the log "
+            "was cut or replaced, so the run cannot resume exactly"
+        )
+    for i, line in enumerate(records[:metrics_logged]):
+        try:
+            record = json.loads(line)
+            ok = isinstance(record, dict) and isinstance(record.get("env_step"), int)
+        except (ValueError, RecursionError):
+            ok = False
+        if not ok:
+            raise rundir.RunDirError(
+                f"{path}:{i + 1}: not a metrics record ({short_repr(line)}); the file is damaged"
+            )
