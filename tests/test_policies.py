@@ -2,6 +2,7 @@
 like a learner's, the reactive policy's avoidance, the oracle's plans."""
 
 import dataclasses
+import functools
 import json
 
 import jax
@@ -18,23 +19,24 @@ from uavpath.world import policies, render
 E4 = core.make_params("E4")
 
 
-def random_observations(params, n, seed=0):
-    """``n`` observations: half uniform in the observation space, half real resets of E4."""
-    low, high = core.observation_bounds(params)
-    rng = np.random.default_rng(seed)
+@functools.cache
+def observations(n=200):
+    """``n`` observations: half uniform in E4's observation space, half of real E4 resets."""
+    low, high = core.observation_bounds(E4)
+    rng = np.random.default_rng(0)
     uniform = rng.uniform(low, high, (n // 2, core.OBS_SIZE)).astype(np.float32)
     uniform[:, :14] = rng.random((n // 2, 14)) < 0.5  # hit flags are 0 or 1
-    keys = jax.random.split(jax.random.PRNGKey(seed), n - n // 2)
-    real = jax.vmap(core.reset, in_axes=(0, None))(keys, params)[0]
+    keys = jax.random.split(jax.random.PRNGKey(0), n - n // 2)
+    real = jax.jit(jax.vmap(core.reset, in_axes=(0, None)))(keys, E4)[0]
     return np.concatenate([uniform, np.asarray(real)])
 
 
 @pytest.mark.parametrize("name", policies.JITTABLE)
 def test_policies_return_valid_actions_in_batch(name):
     policy = policies.make(name, E4)
-    obs = random_observations(E4, 64)
+    obs = observations()
     actions = np.asarray(jax.jit(lambda p, o: p(o))(policy, obs))
-    assert actions.shape == (64, core.ACTION_SIZE) and actions.dtype == np.float32
+    assert actions.shape == (len(obs), core.ACTION_SIZE) and actions.dtype == np.float32
     assert np.all(np.isfinite(actions)) and np.all(np.abs(actions) <= 1.0)
     np.testing.assert_allclose(np.asarray(policy(obs[0])), actions[0], rtol=1e-5, atol=1e-6)
 
@@ -60,7 +62,7 @@ def goal_numpy(params):
 @pytest.mark.parametrize("frame", ["body", "world"])
 def test_goal_policy_in_jax_acts_as_the_numpy_one(frame):
     params = core.make_params("E4", obs_frame=frame)
-    obs = random_observations(params, 200, seed=1)
+    obs = observations()  # any 36 numbers will do as input, whichever frame made them
     reference = np.stack([goal_numpy(params)(o) for o in obs])
     batched = np.asarray(policies.make("goal", params)(jnp.asarray(obs)))
     np.testing.assert_allclose(batched, reference, atol=2e-5)
@@ -106,7 +108,7 @@ def flown_points(plan, params, dt=0.05):
 @pytest.mark.parametrize("scenario, seed", [("E4", 0), ("E4", 1), ("E8", 0), ("E8", 1)])
 def test_oracle_plan_keeps_its_margin_from_every_obstacle(scenario, seed):
     params = core.make_params(scenario)
-    _, state = core.reset(jax.random.PRNGKey(seed), params)
+    _, state = jax.jit(core.reset)(jax.random.PRNGKey(seed), params)
     plan = policies.plan(jax.device_get(params), jax.device_get(state))
     assert plan.found
     np.testing.assert_allclose(plan.points[0], state.pos, atol=1e-4)
@@ -114,12 +116,15 @@ def test_oracle_plan_keeps_its_margin_from_every_obstacle(scenario, seed):
     # Brute force: the environment's own 3-D clearance at every sample, obstacles where the
     # environment moves them by then.
     t, points = flown_points(plan, params)
-    xy = core.obstacle_track(state.obstacle_xy, state.obstacle_vel, jnp.asarray(t, jnp.float32), params)[0]
-    def clearance_at(pos, obstacle_xy):
-        return core.clearance(dataclasses.replace(state, pos=pos, obstacle_xy=obstacle_xy), params)
 
-    clearance = np.asarray(jax.vmap(clearance_at)(jnp.asarray(points, jnp.float32), xy))
-    assert clearance.min() >= policies.MARGIN - 1e-3, clearance.min()
+    @jax.jit
+    def clearance(t, points):
+        xy = core.obstacle_track(state.obstacle_xy, state.obstacle_vel, t, params)[0]
+        at = lambda p, o: core.clearance(dataclasses.replace(state, pos=p, obstacle_xy=o), params)  # noqa: E731
+        return jax.vmap(at)(points, xy)
+
+    clearance = clearance(jnp.asarray(t, jnp.float32), jnp.asarray(points, jnp.float32))
+    assert float(clearance.min()) >= policies.MARGIN - 1e-3, clearance.min()
     walls = np.minimum(points[:, :2], np.asarray(params.world)[:2] - points[:, :2]).min()
     assert walls >= policies.MARGIN - 1e-3
 
