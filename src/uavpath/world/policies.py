@@ -249,7 +249,8 @@ def make(name: str, params: EnvParams, **constants: float):
 # ---------------------------------------------------------------------------------------
 CELL = 5.0  # m: side of a grid cell of the horizontal plane
 # m kept by the planned path from every obstacle's surface and from the world's walls: the
-# UAV's radius (0.5) and the controller's tracking error (under 2 m on the test paths).
+# UAV's radius (0.5) and room for the controller's tracking error (in the 3200 episodes of
+# docs/results/baselines.md, no flight with a plan collided).
 MARGIN = 3.0
 CRUISE = 14.0  # m/s: a static plan is flown at this speed (70 % of the top speed)
 HORIZON = 400  # control steps a space-time plan may take (200 s at 0.5 s)
@@ -258,7 +259,7 @@ _WAIT = 1.0  # cost of waiting one step in a cell, in cells of flight
 # (dx, dy, cost in m) of a move to each of the 8 neighbours, and of a wait in place.
 _MOVES = [(dx, dy, CELL * math.hypot(dx, dy)) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dx or dy]
 _STAY = (0, 0, CELL * _WAIT)
-_OMEGA = 1.5  # rad/s: the tracking controller's natural frequency (critically damped)
+_OMEGA = 1.5  # rad/s: the tracking controller's natural frequency (critically damped; by hand)
 
 
 class Plan(NamedTuple):
