@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavpath.world import env
+from uavpath.world import catalog, env
 from uavpath.world.scenario import ObstacleGroup, Scenario
 
 KEY = jax.random.PRNGKey(0)
@@ -115,7 +115,7 @@ def test_layout_resampled_each_episode_unless_pinned():
     _, s1 = env.reset(jax.random.PRNGKey(1), params)
     _, s2 = env.reset(jax.random.PRNGKey(2), params)
     assert not np.allclose(s1.obstacle_xy, s2.obstacle_xy)
-    pinned = env.make_params(Scenario.pinned(env.get("E4"), 7))
+    pinned = env.make_params(Scenario.pinned(catalog.get("E4"), 7))
     _, p1 = env.reset(jax.random.PRNGKey(1), pinned)
     _, p2 = env.reset(jax.random.PRNGKey(2), pinned)
     np.testing.assert_array_equal(p1.obstacle_xy, p2.obstacle_xy)
