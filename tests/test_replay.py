@@ -153,6 +153,43 @@ def test_sum_tree_stays_consistent(writes):
     assert np.all(leaves[found] > 0) or t[1] == 0
 
 
+def _binary_refresh(leaves: np.ndarray) -> np.ndarray:
+    """A sum tree built level by level in float32, the layout tree_set documents."""
+    n = len(leaves)
+    tree = np.zeros(2 * n, np.float32)
+    tree[n:] = leaves
+    for node in range(n - 1, 0, -1):
+        tree[node] = tree[2 * node] + tree[2 * node + 1]
+    return tree
+
+
+@pytest.mark.parametrize("n_leaves", [2, 8, 128, 2048])  # depths 1, 3, 7 (4 + 3), 11 (4 + 4 + 3)
+def test_blocked_sum_tree_against_brute_force(n_leaves):
+    rng = np.random.default_rng(n_leaves)
+    leaves = rng.uniform(0, 5, n_leaves).astype(np.float32) * (rng.uniform(size=n_leaves) > 0.4)
+    leaves[-1] = 0.0  # an empty last slot: rounding past the end must not land on it
+    tree = _tree_set(jnp.zeros(2 * n_leaves), jnp.arange(n_leaves), jnp.asarray(leaves))
+    np.testing.assert_array_equal(np.asarray(tree), _binary_refresh(leaves))  # bit-identical sums
+    idx = rng.integers(0, n_leaves, 64)  # with duplicates
+    values = rng.uniform(0, 5, 64).astype(np.float32)
+    tree = _tree_set(tree, jnp.asarray(idx), jnp.asarray(values))
+    t = np.asarray(tree)
+    np.testing.assert_array_equal(t, _binary_refresh(t[n_leaves:]))
+    for i in np.unique(idx):
+        assert t[n_leaves + i] in values[idx == i]
+    # Every mass lands in the leaf whose prefix-sum interval holds it (exact cumsum as reference,
+    # masses kept 1e-4 of the total away from interval ends so rounding cannot decide).
+    cdf = np.cumsum(t[n_leaves:].astype(np.float64))
+    mass = rng.uniform(0, cdf[-1], 4000)
+    gap = np.min(np.abs(mass[:, None] - cdf[None, :]), axis=1)
+    mass = mass[gap > 1e-4 * cdf[-1]]
+    found = np.asarray(_tree_find(tree, jnp.asarray(mass, jnp.float32)))
+    np.testing.assert_array_equal(found, np.searchsorted(cdf, mass, side="right"))
+    # Masses at or past the total (float rounding) go to the last non-empty leaf, never an empty one.
+    edge = np.asarray(_tree_find(tree, jnp.asarray([t[1], t[1] * (1 + 1e-6), np.nextafter(t[1], 0)])))
+    assert np.all(t[n_leaves + edge] > 0)
+
+
 def test_rank_based_frequencies_and_order():
     alpha = 0.7
     rb = jitted(replay.rank_based(capacity=10, alpha=alpha))

@@ -8,7 +8,8 @@ Per step (all ``n_envs`` environments advance together under ``vmap``):
 3. store ``(obs, action, reward, obs, terminated)``: truncation bootstraps from
    the true last observation, termination does not;
 4. from the step the policy takes over: one sample → update → priority write-back (one
-   gradient update per vectorised step).
+   gradient update per vectorised step). Sample and write-back run at every step, the
+   write-back masked before learning starts, so that only the update needs a ``lax.cond``.
 
 The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
 replay data with priorities, env states, keys, counters), ready to checkpoint.
@@ -100,20 +101,17 @@ def train_chunk(
     n_envs = carry.obs.shape[0]
     env_step = env.batched_step()
 
-    def learn(agent, buffer, key):
-        batch, idx, weights = rb.sample(buffer, key, config.batch_size)
-        agent, metrics, td_abs = algo.update(agent, batch, weights)
-        return agent, rb.update(buffer, idx, td_abs), metrics
+    # Sampling and the priority write-back run at every step (``where=learning`` makes the
+    # write-back a no-op while waiting): only the update sits in the ``lax.cond``, because a
+    # buffer inside it made XLA:CPU copy the sum tree twice per step.
+    sample = functools.partial(rb.sample, batch_size=config.batch_size)
+    batch_shapes, _, weight_shapes = jax.eval_shape(sample, carry.replay, carry.key)
+    metric_shapes = jax.eval_shape(algo.update, carry.agent, batch_shapes, weight_shapes)[1]
 
-    metric_shapes = jax.eval_shape(learn, carry.agent, carry.replay, carry.key)[2]
-
-    def wait(agent, buffer, key):
-        del key
-        return (
-            agent,
-            buffer,
-            jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), metric_shapes),
-        )
+    def wait(agent, batch, weights):
+        del batch
+        nan_metrics = jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), metric_shapes)
+        return agent, nan_metrics, jnp.zeros_like(weights)
 
     def one_step(c: Carry, _):
         key, k_rand, k_act, k_env, k_learn = jax.random.split(c.key, 5)
@@ -130,9 +128,10 @@ def train_chunk(
             c.replay,
             replay_lib.Transition(c.obs, action, reward, info["final_obs"], terminated),
         )
-        agent, buffer, metrics = jax.lax.cond(
-            c.t >= config.learning_starts, learn, wait, c.agent, buffer, k_learn
-        )
+        learning = c.t >= config.learning_starts
+        batch, idx, weights = sample(buffer, k_learn)
+        agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, c.agent, batch, weights)
+        buffer = rb.update(buffer, idx, td_abs, learning)
         done = terminated | truncated
         ep_return = c.episode_return + reward
         ep_length = c.episode_length + 1

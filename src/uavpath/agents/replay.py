@@ -8,8 +8,11 @@ Each constructor returns a :class:`Replay`, a named tuple of pure functions in t
     state = rb.add(state, transitions)         # leaves with a leading batch axis (n, ...)
     batch, idx, weights = rb.sample(state, key, 128)
     state = rb.update(state, idx, td_abs)      # new priorities |δ| + ε (no-op for uniform)
+    state = rb.update(state, idx, td_abs, where=learning)  # unchanged where ``learning`` is False
 
-All four are jittable (``batch_size`` is static). The buffer stores
+All four are jittable (``batch_size`` is static). ``where`` (a traced bool allowed) lets a
+training loop write back at every step instead of putting the buffer inside a ``lax.cond``,
+which made XLA:CPU copy the sum tree twice per step. The buffer stores
 ``(obs, action, reward, next_obs, terminated)``; only ``terminated`` stops bootstrapping, so a
 time-limit truncation is stored with ``terminated=False`` and its true last observation.
 
@@ -78,7 +81,7 @@ class Replay(NamedTuple):
     init: Callable[[Transition], ReplayState]
     add: Callable[[ReplayState, Transition], ReplayState]
     sample: Callable[[ReplayState, Array, int], tuple[Transition, Array, Array]]
-    update: Callable[[ReplayState, Array, Array], ReplayState]
+    update: Callable[..., ReplayState]  # (state, idx, td_abs, where=True) -> state
 
 
 @dataclass(frozen=True)
@@ -219,8 +222,8 @@ def uniform(capacity: int = 2**17) -> Replay:
         idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
         return _gather(state, idx), idx, jnp.ones((batch_size,), jnp.float32)
 
-    def update(state: ReplayState, idx: Array, td_abs: Array) -> ReplayState:
-        del idx, td_abs
+    def update(state: ReplayState, idx: Array, td_abs: Array, where: Array | bool = True) -> ReplayState:
+        del idx, td_abs, where
         return state
 
     return Replay(init, add, sample, update)
@@ -233,35 +236,65 @@ def _leaves(capacity: int) -> int:
     return 1 << max(capacity - 1, 0).bit_length()
 
 
+BLOCK_BITS = 4  # levels a tree walk crosses per step: 16 nodes read at once (fastest measured here)
+
+
 def tree_set(tree: Array, idx: Array, values: Array) -> Array:
     """Set leaves ``idx`` (n,) of a flat sum tree to ``values`` (n,) and refresh their ancestors.
 
     Node 1 is the root, node ``k`` has children ``2k`` and ``2k+1``, leaf ``i`` is node
     ``L + i`` with ``L = len(tree) // 2`` a power of two. Duplicate indices are allowed (one
     value wins, and the sums stay consistent with the leaves).
+
+    The refresh climbs :data:`BLOCK_BITS` levels per step: it reads the 16 nodes under each
+    ancestor ``a`` four levels up and rewrites the 15 sums between them and ``a``, pairwise as a
+    binary refresh would (so the tree is bit-identical to one refreshed level by level). On a
+    CPU each step costs a few fixed-size operations, so 5 steps instead of 17 levels for 2^17
+    leaves made sample + write-back 2.2x faster here (``benchmarks/learner_profile.py``).
     """
     n_leaves = tree.shape[0] // 2
     node = n_leaves + idx
     tree = tree.at[node].set(values)
-    for _ in range(n_leaves.bit_length() - 1):
-        node = node // 2
-        tree = tree.at[node].set(tree[2 * node] + tree[2 * node + 1])
+    level = n_leaves.bit_length() - 1  # depth of ``node``
+    while level > 0:
+        k = min(BLOCK_BITS, level)
+        ancestor = node >> k
+        first = ancestor << k  # the 2^k nodes under ``ancestor``, k levels down, are contiguous
+        sums = tree[first[:, None] + jnp.arange(1 << k)]
+        nodes, new = [], []
+        for _ in range(k):
+            sums = sums[:, 0::2] + sums[:, 1::2]
+            first = first >> 1
+            nodes.append(first[:, None] + jnp.arange(sums.shape[1]))
+            new.append(sums)
+        tree = tree.at[jnp.concatenate(nodes, 1).ravel()].set(jnp.concatenate(new, 1).ravel())
+        node, level = ancestor, level - k
     return tree
 
 
 def tree_find(tree: Array, mass: Array) -> Array:
     """Leaf index (n,) whose prefix-sum interval holds each ``mass`` (n,) in ``[0, tree[1])``.
 
-    A child whose subtree sums to 0 is never entered, so float rounding cannot pick an
-    empty slot.
+    The descent crosses :data:`BLOCK_BITS` levels per step: it reads the 16 descendants four
+    levels down and picks the first whose running sum exceeds ``mass``. A subtree that sums to
+    0 is never entered, so float rounding cannot pick an empty slot (a ``mass`` that rounding
+    puts past a block's end goes to its last non-empty node).
     """
     n_leaves = tree.shape[0] // 2
+    depth = n_leaves.bit_length() - 1
     node = jnp.ones_like(mass, dtype=jnp.int32)
-    for _ in range(n_leaves.bit_length() - 1):
-        left, right = tree[2 * node], tree[2 * node + 1]
-        go_left = (mass < left) | (right <= 0.0)
-        mass = jnp.where(go_left, mass, mass - left)
-        node = jnp.where(go_left, 2 * node, 2 * node + 1)
+    level = 0
+    while level < depth:
+        k = min(BLOCK_BITS, depth - level)
+        width = 1 << k
+        below = tree[(node << k)[:, None] + jnp.arange(width)]  # (n, width)
+        running = jnp.cumsum(below, axis=1)
+        j = jnp.sum(running <= mass[:, None], axis=1)  # the first with running sum > mass
+        last = width - 1 - jnp.argmax((below > 0)[:, ::-1], axis=1)
+        j = jnp.where(j >= width, last, j)
+        mass = mass - jnp.take_along_axis(running - below, j[:, None], axis=1)[:, 0]
+        node = (node << k) + j
+        level += k
     return node - n_leaves
 
 
@@ -292,12 +325,12 @@ def prioritized(
         w = _importance_weights(prob, state.size, _beta(state, beta, beta_steps))
         return _gather(state, idx), idx, w
 
-    def update(state: ReplayState, idx: Array, td_abs: Array) -> ReplayState:
+    def update(state: ReplayState, idx: Array, td_abs: Array, where: Array | bool = True) -> ReplayState:
         p = _new_priority(td_abs, eps)
         return state._replace(
-            priority=state.priority.at[idx].set(p),
-            tree=tree_set(state.tree, idx, p**alpha),
-            max_priority=jnp.maximum(state.max_priority, jnp.max(p)),
+            priority=state.priority.at[idx].set(jnp.where(where, p, state.priority[idx])),
+            tree=tree_set(state.tree, idx, jnp.where(where, p**alpha, state.tree[n_leaves + idx])),
+            max_priority=jnp.where(where, jnp.maximum(state.max_priority, jnp.max(p)), state.max_priority),
         )
 
     return Replay(init, add, sample, update)
@@ -338,11 +371,11 @@ def rank_based(
         idx = order[rank0]
         return _gather(state, idx), idx, w
 
-    def update(state: ReplayState, idx: Array, td_abs: Array) -> ReplayState:
+    def update(state: ReplayState, idx: Array, td_abs: Array, where: Array | bool = True) -> ReplayState:
         p = _new_priority(td_abs, eps)
         return state._replace(
-            priority=state.priority.at[idx].set(p),
-            max_priority=jnp.maximum(state.max_priority, jnp.max(p)),
+            priority=state.priority.at[idx].set(jnp.where(where, p, state.priority[idx])),
+            max_priority=jnp.where(where, jnp.maximum(state.max_priority, jnp.max(p)), state.max_priority),
         )
 
     return Replay(init, add, sample, update)
