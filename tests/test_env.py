@@ -265,6 +265,47 @@ def test_collision_and_out_of_bounds_cost_five():
     assert float(info["reward_terms"]["obstacle"]) == -5.0
 
 
+@pytest.mark.parametrize("start_z, thrust", [(95.0, 1.0), (25.0, -1.0)])
+def test_band_clamp_holds_the_altitude_at_the_edge_and_flies_on(start_z, thrust):
+    params = env.make_params("E0", band_exit="clamp")
+    state = hand_state(params, pos=(100.0, 100.0, start_z), vel=(0.0, 0.0, 10.0 * thrust))
+    step = jax.jit(env.step)
+    edge = 100.0 if thrust > 0 else 20.0
+    for _ in range(20):  # full vertical thrust, forward too, for 10 s: would leave the band at once
+        _, state, _, term, _, info = step(KEY, state, jnp.asarray([0.3, 0.0, thrust, 0.0]), params)
+        assert not bool(term) and not bool(info["out_of_bounds"])
+        assert 20.0 <= float(state.pos[2]) <= 100.0
+    assert float(state.pos[2]) == edge and abs(float(state.vel[2])) < 1e-3
+    assert float(state.pos[0]) > 110.0  # it kept flying along the edge
+    # The default reading ends the episode where the band is left.
+    default = env.make_params("E0")
+    ended = hand_state(default, pos=(100.0, 100.0, start_z), vel=(0.0, 0.0, 10.0 * thrust))
+    for _ in range(20):
+        _, ended, _, term, _, info = step(KEY, ended, jnp.asarray([0.3, 0.0, thrust, 0.0]), default)
+        if bool(term):
+            break
+    assert bool(info["out_of_bounds"])
+
+
+def test_band_clamp_still_ends_an_episode_that_leaves_the_world_sideways():
+    params = env.make_params("E0", band_exit="clamp")
+    state = hand_state(params, pos=(2.0, 100.0, 50.0), yaw=math.pi, vel=(-10.0, 0.0, 0.0))
+    _, _, _, term, _, info = env.step(KEY, state, jnp.asarray([1.0, 0.0, 0.0, 0.0]), params)
+    assert bool(term) and bool(info["out_of_bounds"])
+
+
+def test_diameter_reading_halves_every_cylinder_and_its_collisions():
+    sc = Scenario("pillar", (ObstacleGroup("cylinder", 1, (10.0, 100.0)),))
+    xy = jnp.asarray([[200.0, 192.0]], jnp.float32)  # 8 m right of the UAV: inside radius 10
+    for reading, hit in (("radius", True), ("diameter", False)):
+        params = env.make_params(sc, lidar_sees_ground=False, cylinder_size=reading)
+        assert float(params.cyl_radius[0]) == (10.0 if reading == "radius" else 5.0)
+        state = hand_state(params, pos=(200.0, 200.0, 50.0), obstacle_xy=xy, obstacle_vel=jnp.zeros((1, 2)))
+        _, _, _, term, _, info = env.step(KEY, state, HOVER, params)
+        assert bool(info["collision"]) == hit  # a start inside the pillar collides at once
+    assert float(env.make_params("E1", cylinder_size="diameter").cyl_radius[0]) == 7.5
+
+
 def test_success_bonus_and_sphere_of_diameter_20():
     params = env.make_params("E0")
     goal = (300.0, 300.0, 50.0)

@@ -221,9 +221,16 @@ def collision_times(p: Array, state: EnvState, times: Array, params: EnvParams):
 
 
 def exit_times(p0: Array, p1: Array, params: EnvParams) -> Array:
-    """Fraction (K,) at which each segment leaves the world box and flight band (inf if never)."""
-    lo = jnp.stack([0.0, 0.0, params.band[0]])
-    hi = jnp.stack([params.world[0], params.world[1], params.band[1]])
+    """Fraction (K,) at which each segment leaves the world box and flight band (inf if never).
+
+    With ``band_exit="clamp"`` the band is no exit (the dynamics hold the UAV inside it).
+    """
+    if params.band_exit == "clamp":
+        lo = jnp.stack([0.0, 0.0, -1e9])
+        hi = jnp.stack([params.world[0], params.world[1], 1e9])
+    else:
+        lo = jnp.stack([0.0, 0.0, params.band[0]])
+        hi = jnp.stack([params.world[0], params.world[1], params.band[1]])
     _, t_out = geometry.box_interval(p0, p1 - p0, lo, hi)
     inside0 = jnp.all((p0 >= lo) & (p0 <= hi), axis=-1)
     return jnp.where(~inside0, 0.0, jnp.where(t_out < 1.0, jnp.maximum(t_out, 0.0), jnp.inf))

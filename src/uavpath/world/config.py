@@ -16,6 +16,8 @@ from uavpath.validate import ConfigError, check_bool, check_int, check_number, c
 
 REWARD_PRESETS = ("paper", "progress")
 OBS_FRAMES = ("body", "world")
+BAND_EXITS = ("end", "clamp")
+CYLINDER_SIZES = ("radius", "diameter")
 
 Box3 = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 
@@ -63,6 +65,10 @@ class EnvConfig:
     # World (section V-A): 400 × 400 × 100, flight band 20–100.
     world_size: tuple[float, float, float] = (400.0, 400.0, 100.0)  # m, each [10, 10 000]
     flight_band: tuple[float, float] = (20.0, 100.0)  # m, 0 <= low < high <= world height
+    # Leaving the band: "end" the episode as out of bounds (section V-C as we read it) or
+    # "clamp" the altitude at the band's edge and fly on (the strict reading of V-C's three
+    # end conditions: goal, collision, time). Leaving the world's sides always ends it.
+    band_exit: str = "end"
     # Start ("blue") and goal ("green") regions in opposite corners; goal sphere of diameter 20.
     # Both lie in the world and the band, and no start is within goal_radius of a goal.
     start_region: Box3 = ((10.0, 50.0), (10.0, 50.0), (30.0, 70.0))
@@ -73,6 +79,9 @@ class EnvConfig:
     obstacle_gap: float = 5.0  # m, [0, 1000]
     # UAV: point mass with yaw, linear drag; top speed 20 (section V-A).
     uav_radius: float = 0.5  # m, [0, 10]
+    # What a scenario's cylinder "radius" number is: "radius" (we read the paper's "15 × 100"
+    # as radius 15) or "diameter" (the other reading: radius 7.5).
+    cylinder_size: str = "radius"
     mass: float = 15.0  # kg, [0.01, 10 000]
     drag: float = 15.0  # kg/s (N per m/s), (0, 10 000]
     force_scale: tuple[float, float, float] = (300.0, 300.0, 100.0)  # N, each [0, 1e6]
@@ -145,6 +154,10 @@ class EnvConfig:
             fail("reward", f"must be one of {REWARD_PRESETS}, got {self.reward!r}")
         if self.obs_frame not in OBS_FRAMES:
             fail("obs_frame", f"must be one of {OBS_FRAMES}, got {self.obs_frame!r}")
+        if self.band_exit not in BAND_EXITS:
+            fail("band_exit", f"must be one of {BAND_EXITS}, got {self.band_exit!r}")
+        if self.cylinder_size not in CYLINDER_SIZES:
+            fail("cylinder_size", f"must be one of {CYLINDER_SIZES}, got {self.cylinder_size!r}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str | None = None) -> EnvConfig:

@@ -160,7 +160,9 @@ def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
 def _integrate(state: EnvState, a: Array, params: EnvParams) -> tuple[Array, Array, Array]:
     """Semi-implicit Euler over the control period: positions (K + 1, 3), velocities (K, 3)
     and headings (K,) of the K substeps. Force = body-frame thrust rotated by the heading,
-    minus linear drag; the speed is clipped to ``max_speed`` after each substep."""
+    minus linear drag; the speed is clipped to ``max_speed`` after each substep. With
+    ``band_exit="clamp"`` a substep that would leave the flight band ends at its edge (its
+    vertical speed cut to what reaches the edge)."""
     n_sub = params.substeps
     dt = params.control_dt / n_sub
     # α ← α − 2·a_rotation per control step (eq. 21), spread evenly over the substeps.
@@ -175,14 +177,20 @@ def _integrate(state: EnvState, a: Array, params: EnvParams) -> tuple[Array, Arr
         ],
         axis=-1,
     )  # (K, 3)
-    v = state.vel
+    v, z = state.vel, state.pos[2]
     vels = []
     for k in range(n_sub):  # sequential because of the speed clip
         v = v + (force[k] - params.drag * v) / params.mass * dt
         v = v * jnp.minimum(1.0, params.max_speed / jnp.maximum(jnp.linalg.norm(v), 1e-12))
+        if params.band_exit == "clamp":
+            z_next = jnp.clip(z + v[2] * dt, params.band[0], params.band[1])
+            v = v.at[2].set(jnp.where(z_next == z + v[2] * dt, v[2], (z_next - z) / dt))
+            z = z_next
         vels.append(v)
     vels = jnp.stack(vels)
     pos = jnp.concatenate([state.pos[None], state.pos + jnp.cumsum(vels * dt, axis=0)])
+    if params.band_exit == "clamp":  # the cumulative sum must not round past the edge
+        pos = pos.at[:, 2].set(jnp.clip(pos[:, 2], params.band[0], params.band[1]))
     return pos, vels, yaws
 
 

@@ -72,6 +72,7 @@ class EnvParams:
     lidar_sees_ground: bool = _static(True)
     reward: str = _static("paper")
     obs_frame: str = _static("body")
+    band_exit: str = _static("end")
 
     @property
     def n_cylinders(self) -> int:
@@ -116,8 +117,9 @@ def from_scenario(sc: Scenario) -> EnvParams:
     box = [g for g in sc.obstacles if g.kind == "box" for _ in range(g.count)]
     f32 = lambda x: jnp.asarray(x, dtype=jnp.float32)  # noqa: E731
     axis, sign = DIRECTIONS[sc.motion.direction]
+    radius_per_size = 0.5 if cfg.cylinder_size == "diameter" else 1.0
     return EnvParams(
-        cyl_radius=f32([g.size[0] for g in cyl]).reshape(-1),
+        cyl_radius=f32([g.size[0] * radius_per_size for g in cyl]).reshape(-1),
         cyl_height=f32([g.size[1] for g in cyl]).reshape(-1),
         box_half=f32([[s / 2 for s in g.size] for g in box]).reshape(-1, 3),
         world=f32(cfg.world_size),
@@ -154,4 +156,5 @@ def from_scenario(sc: Scenario) -> EnvParams:
         lidar_sees_ground=cfg.lidar_sees_ground,
         reward=cfg.reward,
         obs_frame=cfg.obs_frame,
+        band_exit=cfg.band_exit,
     )
