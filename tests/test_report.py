@@ -6,10 +6,11 @@ import base64
 import json
 import re
 
+import numpy as np
 import pytest
 from fixtures.make_results import build, trial_id, write_benchmark, write_trial
 
-from uavpath.experiments import paper, report
+from uavpath.experiments import paper, report, stats
 
 # itd3 seeds 0-2; ddpg seed 2 fails and td3 seed 2 never finishes.
 MAIN = {
@@ -218,6 +219,52 @@ def test_declines_smallest_drop_and_ablations(tmp_path):
     checks = {c.label: c for c in v["sr-declines-env2"].checks}
     assert checks["DDPG SR(E5) − SR(E8)"].diff.point == pytest.approx(81.0 - (61 + 62.5 + 62) / 3)
     assert checks["DDPG SR(E5) − SR(E8)"].paper == pytest.approx(7.9)
+
+
+def test_holm_correction_can_undo_an_uncorrected_verdict(tmp_path):
+    # E1 separates itd3 from both baselines with p at the bootstrap floor; E5 only just, so its
+    # comparisons pass at 5 % alone but not after Holm-Bonferroni over the whole family.
+    sr = {"ddpg": {"E1": [50.0, 51.0, 52.0, 53.0], "E5": [54.5, 55.5, 56.5, 57.5]},
+          "td3": {"E1": [50.5, 51.5, 52.5, 53.5], "E5": [55.0, 56.0, 57.0, 58.0]},
+          "itd3": {"E1": [90.0, 91.0, 92.0, 93.0], "E5": [57.0, 58.0, 59.0, 60.0]}}
+    v = report.verdicts(report.load(build(tmp_path / "r", sr)), reps=REPS)
+    checks = {c.label: c for t in v.values() for c in t.checks}
+    e1, e5 = checks["E1 SR I-TD3 − TD3"], checks["E5 SR I-TD3 − TD3"]
+    assert e1.uncorrected == e1.verdict == "holds" and e1.p < 1e-3
+    assert e5.uncorrected == "holds" and e5.verdict == "not resolved" and 0.005 < e5.p < 0.05
+    family = [c for t in v.values() for c in t.checks if c.p is not None]
+    expected = stats.holm(np.array([c.p for c in family]))  # the family is every comparison made
+    assert [c.verdict != "not resolved" for c in family] == expected.tolist()
+    assert v["highest-sr-env1"].verdict == "holds" and v["highest-sr-env2"].verdict.startswith("not resolved")
+    md, _ = report.write(build(tmp_path / "w", sr), reps=REPS)
+    text = md.read_text()
+    assert f"Holm–Bonferroni at 5% over all {len(family)} comparisons" in text
+    assert "(uncorrected: holds; p = " in verdict_row(text, "highest-sr-env2")
+
+
+def test_learning_curve_shows_the_goal_policy_when_the_benchmark_flew_it(tmp_path):
+    root = build(tmp_path / "r", MAIN)
+    (root / "baselines").mkdir()
+    (root / "baselines" / "goal.json").write_text(json.dumps(
+        {"algo": "goal", "scenarios": {"E1": {"SR": 60.9, "CR": 39.1}}}))
+    md, _ = report.write(root, reps=REPS)
+    assert "straight-line `goal` policy's SR on E1 (60.9%, `baselines/goal.json`)" in md.read_text()
+    (root / "baselines" / "goal.json").write_text("{not json")  # unreadable: the line is left out
+    md, _ = report.write(root, reps=REPS)
+    assert "straight-line `goal` policy" not in md.read_text()
+
+
+def test_report_regenerates_byte_for_byte(tmp_path):
+    root = build(tmp_path / "results", MAIN, bias=BIAS, failed=[("ddpg", 2)], unfinished=[("td3", 2)])
+    first = tmp_path / "first"
+    report.write(root, first, reps=REPS)
+    snapshot = {p.relative_to(first): p.read_bytes() for p in sorted(first.rglob("*")) if p.is_file()}
+    assert len(snapshot) > 5  # report.md, report.html and the figures
+    report.write(root, first, reps=REPS)  # again, over the committed copy
+    again = {p.relative_to(first): p.read_bytes() for p in sorted(first.rglob("*")) if p.is_file()}
+    assert again.keys() == snapshot.keys()
+    for name, data in snapshot.items():
+        assert again[name] == data, name
 
 
 # --------------------------------------------------------------------------- robustness

@@ -304,3 +304,52 @@ def test_other_bad_arguments_are_rejected():
         stats.performance_profile({"a": x}, np.array([]))
     with pytest.raises(ValueError, match="at least one algorithm"):
         stats.performance_profile({}, np.array([0.0]))
+
+
+# --------------------------------------------------------------------------- p-values and Holm
+def test_p_value_of_separated_identical_and_null_samples():
+    reps = 4000
+    separated = stats.difference_p_value(np.array([10.0, 11, 12]), np.array([0.0, 1, 2]), reps=reps)
+    assert separated == pytest.approx(2 / (reps + 1))  # no replicate crosses 0: the floor
+    assert stats.difference_p_value(np.array([1.0, 2, 3]), np.array([1.0, 2, 3]), reps=reps) == 1.0
+    # Under the null (both samples from one distribution) p is about uniform: P(p <= 0.05) ≈ 5 %.
+    rng = np.random.default_rng(0)
+    ps = [stats.difference_p_value(rng.normal(size=20), rng.normal(size=20), reps=1000, seed=i)
+          for i in range(300)]
+    assert 0.02 <= np.mean(np.array(ps) <= 0.05) <= 0.12
+    assert 0.4 <= np.mean(ps) <= 0.6
+
+
+def test_p_value_agrees_with_the_interval():
+    rng = np.random.default_rng(1)
+    for i in range(40):
+        x, y = rng.normal(0.6, 1, 6), rng.normal(0, 1, 6)
+        iv = stats.difference(x, y, reps=4000, seed=i)
+        p = stats.difference_p_value(x, y, reps=4000, seed=i)  # the same replicates
+        if p < 0.05:
+            assert iv.low > 0 or iv.high < 0
+        if iv.low > 0.05 or iv.high < -0.05:
+            assert p < 0.1
+
+
+def _holm_by_definition(p, alpha):
+    """Reject H_i iff every p_j <= p_i passes its own step-down threshold."""
+    m = len(p)
+    order = sorted(range(m), key=lambda i: (p[i], i))
+    rank = {i: r for r, i in enumerate(order)}
+    return [all(p[j] <= alpha / (m - rank[j]) for j in order[: rank[i] + 1]) for i in range(m)]
+
+
+def test_holm_textbook_case_and_against_its_definition():
+    # Sorted 0.005 <= 0.05/4, 0.01 <= 0.05/3, then 0.03 > 0.05/2 stops: 0.03 and 0.04 are kept.
+    assert stats.holm(np.array([0.01, 0.04, 0.03, 0.005])).tolist() == [True, False, False, True]
+    assert stats.holm(np.array([0.04, 0.04])).tolist() == [False, False]  # Bonferroni would keep both too
+    assert stats.holm(np.array([0.02, 0.04]), alpha=0.05).tolist() == [True, True]  # 0.02<=.025, 0.04<=.05
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        p = rng.uniform(0, 0.1, rng.integers(1, 12)) ** rng.uniform(0.5, 3)
+        assert stats.holm(p, 0.05).tolist() == _holm_by_definition(p.tolist(), 0.05)
+    with pytest.raises(ValueError, match="probabilities"):
+        stats.holm(np.array([0.5, np.nan]))
+    with pytest.raises(ValueError, match="alpha"):
+        stats.holm(np.array([0.5]), alpha=0.0)

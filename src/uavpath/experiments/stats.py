@@ -228,6 +228,42 @@ def difference(
     return Interval(point, float(low), float(high))
 
 
+def difference_p_value(x: np.ndarray, y: np.ndarray, reps: int = 20_000, seed: int = 0) -> float:
+    """Two-sided bootstrap p-value of ``mean(x) - mean(y) = 0``, resampled as :func:`difference`.
+
+    ``p = min(1, 2 · (1 + #replicates on the far side of 0) / (reps + 1))``: the share of
+    replicates that cross 0 from the point estimate's side, doubled, with the usual +1 so that
+    no p is 0. Its smallest value is ``2 / (reps + 1)``, so a correction over ``m`` comparisons
+    at level α needs ``reps`` well above ``2m / α`` (20 000 resolves 0.05 over 500 comparisons).
+    """
+    x, y = _check_pair(x, y)
+    rng = np.random.default_rng(seed)
+    replicates = _batch_mean(_resample(rng, x, reps)) - _batch_mean(_resample(rng, y, reps))
+    point = float(_rly.aggregate_mean(x) - _rly.aggregate_mean(y))
+    far = np.sum(replicates <= 0) if point > 0 else np.sum(replicates >= 0)
+    return float(min(1.0, 2.0 * (1 + far) / (reps + 1)))
+
+
+def holm(p_values: np.ndarray, alpha: float = 0.05) -> np.ndarray:
+    """Holm-Bonferroni step-down over ``m`` p-values: which null hypotheses are rejected, ``(m,)`` bool.
+
+    Sorted ascending, ``p_(i)`` (``i = 1 … m``) is rejected while ``p_(i) ≤ α / (m − i + 1)``;
+    the first that is not stops the procedure, and it and every larger p are kept. Controls the
+    family-wise error rate at ``α`` under any dependence between the comparisons (Holm 1979).
+    """
+    p = np.asarray(p_values, dtype=np.float64)
+    if p.ndim != 1 or np.any(~np.isfinite(p)) or np.any((p < 0) | (p > 1)):
+        raise ValueError(f"p_values must be a vector of probabilities, got {p!r}")
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
+    order = np.argsort(p, kind="stable")
+    m = p.size
+    passed = p[order] <= alpha / (m - np.arange(m))
+    rejected = np.zeros(m, bool)
+    rejected[order] = np.cumprod(passed).astype(bool)  # stop at the first failure
+    return rejected
+
+
 def probability_of_improvement(
     x: np.ndarray,
     y: np.ndarray,

@@ -13,7 +13,8 @@ same content in both files:
   I-TD3, a performance profile), the training curves of Figs. 9 and 10, the time to a good
   policy, the critics' Q-value bias and a typical successful trajectory (Fig. 11);
 * one verdict per claim of the paper: "holds", "does not hold", "not resolved at N seeds" or
-  "not tested", decided by :func:`uavpath.experiments.stats.verdict` on intervals of differences.
+  "not tested", from bootstrap intervals and p-values of differences, corrected over all of the
+  report's comparisons by Holm-Bonferroni (:func:`uavpath.experiments.stats.holm`).
 
 Figures are PNGs under ``<out>/figures/``; the markdown links them, the HTML embeds them as
 ``data:`` URIs. Every part copes with one seed, missing algorithms or scenarios, failed or

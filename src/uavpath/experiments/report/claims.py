@@ -1,10 +1,13 @@
 """The paper's claims put to the test: one :class:`Tested` per claim of :data:`paper.CLAIMS`.
 
 Each claim becomes comparisons (:class:`Check`): intervals of differences the claim says are
-positive (:func:`uavpath.experiments.stats.difference`, 95% bootstrap over seeds), judged by
-:func:`uavpath.experiments.stats.verdict`. A claim holds if all its comparisons hold, does not
-hold if any does not, and is "not resolved" otherwise; one that needs an algorithm or a
-scenario the benchmark lacks is "not tested", with the reason. :func:`verdicts` tests them all.
+positive (:func:`uavpath.experiments.stats.difference`, 95% bootstrap over seeds) with a
+bootstrap p-value. :func:`verdicts` tests every claim, then corrects the verdicts of all the
+report's comparisons together (Holm-Bonferroni at 5%, :func:`uavpath.experiments.stats.holm`):
+a comparison holds or does not hold only if its p survives the correction, and keeps its
+uncorrected interval and verdict beside the corrected one. A claim holds if all its
+comparisons hold, does not hold if any does not, and is "not resolved" otherwise; one that
+needs an algorithm or a scenario the benchmark lacks is "not tested", with the reason.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from uavpath.experiments.report.text import algo_name, ci_text
 
 OTHER_PAPER_ALGOS = ("ddpg", "td3", "sac")  # the baselines I-TD3 is compared with
 HIGHER_IS_BETTER = {"AR": True, "LR": False, "CR": False, "SR": True}
+FAMILY_ALPHA = 0.05  # Holm-Bonferroni level over every comparison of a report
 
 
 @dataclass
@@ -37,14 +41,24 @@ class Check:
     diff: stats.Interval
     runs: int  # the fewer runs of the two sides
     paper: float | None = None
+    p: float | None = None  # two-sided bootstrap p of "no difference" (None below 2 runs)
+    corrected: str | None = None  # the verdict after Holm-Bonferroni, set by :func:`verdicts`
+
+    @property
+    def uncorrected(self) -> str:
+        """The verdict of the 95% interval alone."""
+        return stats.verdict(self.diff) if self.runs >= 2 else "not resolved"
 
     @property
     def verdict(self) -> str:
-        return stats.verdict(self.diff) if self.runs >= 2 else "not resolved"
+        return self.corrected if self.corrected is not None else self.uncorrected
 
     def text(self, digits: int = 1) -> str:
         published = "" if self.paper is None else f" (paper {self.paper:+.2f})"
-        return f"{self.label}: {ci_text(self.diff, self.runs, digits, True)} → {self.verdict}{published}"
+        if self.p is None:
+            return f"{self.label}: {ci_text(self.diff, self.runs, digits, True)} → {self.verdict}{published}"
+        return (f"{self.label}: {ci_text(self.diff, self.runs, digits, True)} "
+                f"(uncorrected: {self.uncorrected}; p = {self.p:.2g}) → {self.verdict}{published}")
 
 
 @dataclass
@@ -80,7 +94,9 @@ def _diff(x: np.ndarray, y: np.ndarray, label: str, reps: int,
     """A check of ``mean(x) - mean(y) > 0``; None when a side has no run."""
     if x.size == 0 or y.size == 0:
         return None
-    return Check(label, stats.difference(x, y, reps=reps), min(x.size, y.size), paper_diff)
+    runs = min(x.size, y.size)
+    p = stats.difference_p_value(x, y) if runs >= 2 else None
+    return Check(label, stats.difference(x, y, reps=reps), runs, paper_diff, p)
 
 
 def _paper_diff(a: str, b: str, scenario: str, key: str) -> float | None:
@@ -301,5 +317,23 @@ _TESTS: dict[str, Callable[[Results, int], Tested]] = {
 
 
 def verdicts(res: Results, reps: int = 2000) -> dict[str, Tested]:
-    """Every claim of :data:`uavpath.experiments.paper.CLAIMS` tested on ``res``, by claim id."""
-    return {c.id: _TESTS[c.id](res, reps) for c in paper.CLAIMS}
+    """Every claim of :data:`uavpath.experiments.paper.CLAIMS` tested on ``res``, by claim id,
+    with every comparison's verdict corrected over all of them (:func:`correct`)."""
+    tested = {c.id: _TESTS[c.id](res, reps) for c in paper.CLAIMS}
+    correct([ch for t in tested.values() for ch in t.checks])
+    return tested
+
+
+def correct(checks: Sequence[Check], alpha: float = FAMILY_ALPHA) -> None:
+    """Set each check's ``corrected`` verdict by Holm-Bonferroni over the checks with a p-value:
+    one whose null survives is "not resolved", one rejected holds or does not by its sign."""
+    family = [ch for ch in checks if ch.p is not None]
+    if not family:
+        return
+    for ch, rejected in zip(family, stats.holm(np.array([ch.p for ch in family]), alpha), strict=True):
+        ch.corrected = ("holds" if ch.diff.point > 0 else "does not hold") if rejected else "not resolved"
+
+
+def family_size(tested: dict[str, Tested]) -> int:
+    """How many comparisons the Holm-Bonferroni correction covered."""
+    return sum(ch.p is not None for t in tested.values() for ch in t.checks)

@@ -115,9 +115,9 @@ def training_success(logs: dict[str, list[Log]], block: int, colour: dict[str, s
 
 
 def learning_curve_sr(curves: dict[str, list[Trial]], threshold: float, colour: dict[str, str],
-                      out_dir: Path) -> str:
+                      out_dir: Path, goal_sr: float | None = None) -> str:
     """Greedy SR during training per algorithm, its seeds' curves interpolated onto the env steps
-    they all cover, and the success ``threshold``."""
+    they all cover, the success ``threshold`` and, if given, the straight-line ``goal`` policy's SR."""
     fig = _new_figure()
     ax = fig.subplots()
     for a, trials in curves.items():
@@ -130,6 +130,8 @@ def learning_curve_sr(curves: dict[str, list[Trial]], threshold: float, colour: 
         mean, low, high, _ = _t_band(rows_sr)
         _band(ax, grid, mean, low, high, colour[a], _legend(a, len(trials)))
     ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}%")
+    if goal_sr is not None:
+        ax.axhline(goal_sr, color="0.45", ls=":", lw=1.5, label=f"straight-line goal policy {goal_sr:.1f}%")
     ax.set_xlabel("training env steps")
     ax.set_ylabel("greedy success rate (%)")
     ax.set_ylim(-2, 102)

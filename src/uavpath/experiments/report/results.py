@@ -12,14 +12,20 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uavpath.experiments import paper
-from uavpath.experiments.benchmark import BENCHMARK_FILE, TRIALS_DIR, format_trial_id, parse_trial_id
+from uavpath.experiments.benchmark import (
+    BASELINES_DIR,
+    BENCHMARK_FILE,
+    TRIALS_DIR,
+    format_trial_id,
+    parse_trial_id,
+)
 from uavpath.experiments.report.text import algo_name
 
 
@@ -52,6 +58,11 @@ class Results:
     dir: Path
     bench: dict[str, Any]
     trials: list[Trial]
+    baselines: dict[str, dict[str, Any]] = field(default_factory=dict)  # policy -> evaluate JSON
+
+    def baseline_sr(self, policy: str, scenario: str) -> float | None:
+        """SR (%) of the scripted ``policy`` on ``scenario`` from ``baselines/``, or None."""
+        return finite(((self.baselines.get(policy) or {}).get("scenarios") or {}).get(scenario, {}).get("SR"))
 
     @property
     def config(self) -> dict[str, Any]:
@@ -172,7 +183,18 @@ def load(results_dir: str | Path) -> Results:
             tid = format_trial_id(algo, config.get("train_scenario", "E1"), seed)
             if tid not in present:
                 trials.append(Trial(tid, algo, seed, "not started", trials_dir / tid))
-    return Results(results_dir, bench, trials)
+    return Results(results_dir, bench, trials, _load_baselines(results_dir / BASELINES_DIR))
+
+
+def _load_baselines(folder: Path) -> dict[str, dict[str, Any]]:
+    """``{policy: results}`` of the readable ``<policy>.json`` files under ``folder``."""
+    out = {}
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        try:
+            out[path.stem] = _read_json(path)
+        except (OSError, UnicodeDecodeError, ValueError):
+            continue  # an unreadable reference line is left out, never the report
+    return out
 
 
 def learning_curve(t: Trial) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

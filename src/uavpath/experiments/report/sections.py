@@ -21,7 +21,7 @@ from uavpath import files
 from uavpath.experiments import paper, stats
 from uavpath.experiments.episodes import read_episodes
 from uavpath.experiments.report import figures
-from uavpath.experiments.report.claims import HIGHER_IS_BETTER, Tested, verdicts
+from uavpath.experiments.report.claims import HIGHER_IS_BETTER, Tested, family_size, verdicts
 from uavpath.experiments.report.document import Doc
 from uavpath.experiments.report.results import (
     Results,
@@ -371,10 +371,15 @@ def section_time_to_threshold(doc: Doc, ctx: Context) -> None:
                "median train wall (s)", "last curve SR (%), mean"], rows,
               caption=f"First greedy evaluation during training with SR ≥ {threshold:g}% (median over the "
                       "seeds that reached it; '–': none did). Wall time counts training only.")
-    doc.figure(figures.learning_curve_sr(curves, threshold, ctx.colour, ctx.out),
-               f"Greedy SR on {res.config.get('train_scenario', 'the training scenario')} during training, "
+    train_scenario = res.config.get("train_scenario", "E1")
+    goal_sr = res.baseline_sr("goal", train_scenario)
+    reference = ("" if goal_sr is None else
+                 f" Dotted: the straight-line `goal` policy's SR on {train_scenario} "
+                 f"({goal_sr:.1f}%, `baselines/goal.json`), the bar any learner must clear.")
+    doc.figure(figures.learning_curve_sr(curves, threshold, ctx.colour, ctx.out, goal_sr),
+               f"Greedy SR on {train_scenario} during training, "
                f"{res.config.get('curve_episodes', '?')} episodes per point; line: mean over seeds (curves "
-               "interpolated onto common env steps); band: 95% t-interval over seeds.")
+               "interpolated onto common env steps); band: 95% t-interval over seeds." + reference)
 
 
 def section_q_bias(doc: Doc, ctx: Context) -> None:
@@ -404,14 +409,15 @@ def section_q_bias(doc: Doc, ctx: Context) -> None:
 def section_verdicts(doc: Doc, ctx: Context, tested: dict[str, Tested]) -> None:
     """One row per claim: the paper's words, what we tested, the numbers and the verdict."""
     doc.heading("Verdicts on the paper's claims")
-    doc.para("Each comparison is an interval (95% bootstrap over seeds) of a difference that the claim "
-             "says is positive: it **holds** if the whole interval is above 0, **does not hold** if the "
-             "whole interval is below 0, and is **not resolved** otherwise (more seeds would narrow it). "
-             "A claim holds if all its comparisons hold and does not hold if any does not; with 1 seed "
-             "there is no interval and nothing is resolved. The intervals are not corrected for "
-             "multiple comparisons: a claim of 12 comparisons that 'does not hold' because of one of "
-             "them is weaker evidence than one whose every comparison goes against it, so every "
-             "comparison is listed. The paper's own difference is in parentheses. "
+    doc.para("Each comparison is a difference that the claim says is positive, with its 95% bootstrap "
+             "interval over seeds and a two-sided bootstrap p-value of no difference. The verdicts are "
+             f"**corrected for multiple comparisons**: Holm–Bonferroni at 5% over all {family_size(tested)} "
+             "comparisons of this report (every one is listed below). A comparison **holds** if its "
+             "p survives the correction and the difference is positive, **does not hold** if it survives "
+             "and the difference is negative, and is **not resolved** otherwise (more seeds would "
+             "narrow it); its uncorrected verdict (the interval alone) stands beside it. A claim holds "
+             "if all its comparisons hold and does not hold if any does not; with 1 seed there is no "
+             "interval and nothing is resolved. The paper's own difference is in parentheses. "
              "Rows marked *ours* are ablations this project adds, not claims of the paper.")
     rows = []
     for c in paper.CLAIMS:
