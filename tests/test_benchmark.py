@@ -52,6 +52,10 @@ def test_smoke_benchmark_runs_every_trial(smoke):
         assert r["curve"][0]["train_wall_s"] < r["curve"][1]["train_wall_s"] == r["train_wall_s"]
         for name in r["figures"].values():
             assert (out / "trials" / trial.id / name).is_file()
+    # The straight-line policy flew the training and evaluation scenarios beside the trials.
+    goal = json.loads((out / "baselines" / "goal.json").read_text())
+    assert goal["algo"] == "goal" and set(goal["scenarios"]) == {"E0", "E5"}
+    assert all(s["episodes"] == 16 for s in goal["scenarios"].values())
 
 
 def test_rerun_skips_finished_trials_and_resumes_unfinished(smoke):
@@ -100,10 +104,24 @@ def test_a_results_folder_of_another_benchmark_is_refused(smoke):
         benchmark.run(other, out, workers=1)
 
 
+def test_a_folder_written_before_a_field_existed_holds_its_default(smoke, tmp_path):
+    bench, out, _, _ = smoke
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    record = json.loads((old / "benchmark.json").read_text())
+    del record["config"]["baselines"]  # as benchmark.json files written before the field
+    (old / "benchmark.json").write_text(json.dumps(record))
+    assert benchmark.prepare(bench, old) == old
+    changed = benchmark.BenchmarkConfig(**{**bench.to_dict(), "baselines": ()})
+    with pytest.raises(ConfigError, match="baselines"):
+        benchmark.prepare(changed, old)
+
+
 def _small_smoke(tmp_path) -> Path:
     """The smoke benchmark cut to one algorithm and scenario: each worker compiles once."""
     text = SMOKE.read_text().replace('["itd3", "td3"]', '["td3"]').replace('["E0", "E5"]', '["E0"]')
     text = text.replace("curve_every = 300", "curve_every = 0")
+    text = text.replace("chunk = 150", "chunk = 150\nbaselines = []")
     assert text != SMOKE.read_text()
     small = tmp_path / "small.toml"
     small.write_text(text)
@@ -121,6 +139,18 @@ def test_local_workers_run_each_trial_in_a_child_process(tmp_path):
     for t in bench.trials():
         assert (out / "trials" / t.id / "worker.log").is_file()
     assert any((out / ".jax-cache").iterdir())  # the children share compiled programs
+    groups = benchmark.core_groups(2)
+    if groups[0] is not None:  # each child ran pinned to its own share of the cores
+        cores = [frozenset(json.loads((out / "trials" / t.id / "result.json").read_text())["cores"])
+                 for t in bench.trials()]
+        assert sorted(cores, key=min) == sorted(groups, key=min)
+
+
+def test_core_groups_split_the_cores_and_never_overlap(monkeypatch):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3, 4, 5, 6}, raising=False)
+    assert benchmark.core_groups(2) == [frozenset({0, 1, 2}), frozenset({3, 4, 5})]
+    assert benchmark.core_groups(7) == [frozenset({i}) for i in range(7)]
+    assert benchmark.core_groups(8) == [None] * 8  # more workers than cores: nothing pinned
 
 
 class _DeadProcess:

@@ -465,7 +465,12 @@ def _run_benchmark(args: argparse.Namespace, bench) -> int:
 
     trials = bench.trials()
     todo = sum(benchmark.status(args.out, t.id) != "done" for t in trials)
-    where = f"Ray ({args.ray_address})" if args.ray_address else f"{args.workers or 'one per CPU'} workers"
+    if args.ray_address:
+        where = f"Ray ({args.ray_address})"
+    elif args.workers == 1:
+        where = "1 worker (this process)"
+    else:
+        where = f"{args.workers or 'one per CPU'} workers, each pinned to its share of the cores"
     print(f"{bench.name}: {len(trials)} trials, {len(trials) - todo} already done, {todo} to run on {where}")
     start, finished = time.perf_counter(), 0
 

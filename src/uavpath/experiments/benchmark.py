@@ -55,6 +55,8 @@ ERROR_FILE = "error.json"
 CURVE_FILE = "curve.jsonl"
 BENCHMARK_FILE = "benchmark.json"
 TRIALS_DIR = "trials"
+BASELINES_DIR = "baselines"
+CORES_ENV = "UAVPATH_WORKER_CORES"  # the cores a worker child pins itself to (core_groups)
 PAPER_SUCCESS_RATE = 82.55  # the paper's I-TD3 success rate on E1 (Table 2)
 MAX_SEEDS = 10_000  # per benchmark
 MAX_SEED = 2**31 - 1  # as uavpath.experiments.train.MAX_SEED
@@ -83,6 +85,7 @@ class BenchmarkConfig:
     success_threshold: float = PAPER_SUCCESS_RATE  # "time to a good policy" threshold (SR, %)
     stop_at_threshold: bool = False  # end training at the first curve point with SR >= threshold
     trajectory_scenarios: tuple[str, ...] = ("E1", "E5")
+    baselines: tuple[str, ...] = ("goal",)  # scripted policies evaluated beside the trials (write_baseline)
     chunk: int = 1000
     checkpoint_every: int = 10  # chunks
     agent: dict[str, Any] = field(default_factory=dict)
@@ -94,7 +97,7 @@ class BenchmarkConfig:
         # RunConfig's; eval_episodes and curve_episodes [1, 10^7]; curve_every [0, 2^31 - 1]
         # env steps; success_threshold [0, 100] %; chunk and checkpoint_every as RunConfig's.
         from uavpath.agents import PRESETS
-        from uavpath.world import scenario
+        from uavpath.world import policies, scenario
 
         if not isinstance(self.name, str) or not self.name:
             raise ConfigError("name", f"must be a non-empty string, got {short_repr(self.name)}")
@@ -117,6 +120,7 @@ class BenchmarkConfig:
         _check_names((self.train_scenario,), "train_scenario", scenario.PRESETS)
         _check_names(self.eval_scenarios, "eval_scenarios", scenario.PRESETS)
         _check_names(self.trajectory_scenarios, "trajectory_scenarios", scenario.PRESETS, empty_ok=True)
+        _check_names(self.baselines, "baselines", policies.NAMES, empty_ok=True)
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps (the training budget)")
         for name in ("episodes", "steps"):
@@ -342,7 +346,7 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
         # with no curve to carry it, the wall time of a resumed trial counts since the resume
         "train_wall_s": wall, "resumed": resumed, "eval_wall_s": time.perf_counter() - start,
         "eval": results["scenarios"], "q_bias": results["q_bias"], "eval_seed": results["eval_seed"],
-        "curve": curve, "figures": figures,
+        "curve": curve, "figures": figures, "cores": _cores(),
     }
 
 
@@ -403,6 +407,11 @@ def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> di
 # --------------------------------------------------------------------------- many trials
 
 
+def _cores() -> list[int] | None:
+    """The cores this process may run on (a pinned worker's share), where the OS says."""
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+
+
 def _machine() -> dict[str, Any]:
     return {"platform": platform.platform(), "machine": platform.machine(), "cpus": os.cpu_count(),
             "python": platform.python_version()}
@@ -449,6 +458,17 @@ def _stored_benchmark(manifest: Path) -> dict[str, Any]:
         ) from None
 
 
+def _defaults() -> dict[str, Any]:
+    """The default of every :class:`BenchmarkConfig` field that has one, as stored (JSON)."""
+    out = {}
+    for f in dataclasses.fields(BenchmarkConfig):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+    return json.loads(json.dumps(out))
+
+
 def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[str] = ()) -> Path:
     """Create the results folder, or check that an existing one holds this same benchmark."""
     results_dir = Path(results_dir)
@@ -457,7 +477,8 @@ def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[s
     if results_dir.exists() and not results_dir.is_dir():
         raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
     if manifest.exists():
-        stored = _stored_benchmark(manifest)
+        # A folder written before a field existed ran with that field's default.
+        stored = {**_defaults(), **_stored_benchmark(manifest)}
         if stored != config:
             diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
             raise ConfigError(
@@ -484,7 +505,26 @@ def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = N
     The results folder is locked meanwhile (:func:`hold`).
     """
     with hold(results_dir):
-        return _run_trials(bench, prepare(bench, results_dir, command), workers, ray_address, on_done)
+        states = _run_trials(bench, prepare(bench, results_dir, command), workers, ray_address, on_done)
+        for policy in bench.baselines:
+            write_baseline(bench, results_dir, policy)
+        return states
+
+
+def write_baseline(bench: BenchmarkConfig, results_dir: str | Path, policy: str) -> Path:
+    """``RESULTS_DIR/baselines/<policy>.json``: the scripted ``policy`` on the benchmark's
+    training and evaluation scenarios, ``eval_episodes`` each, with its env overrides, in the
+    layout of ``uavpath evaluate --json`` (the report draws the straight-line ``goal``
+    policy's SR as a reference). An existing file is kept."""
+    from uavpath.experiments import evaluate
+
+    path = Path(results_dir) / BASELINES_DIR / f"{policy}.json"
+    if not path.is_file():
+        scenarios = list(dict.fromkeys([bench.train_scenario, *bench.eval_scenarios]))
+        results = evaluate.evaluate_policy(policy, scenarios, bench.eval_episodes, env=bench.env)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        evaluate.write_json(path, results)
+    return path
 
 
 def _run_trials(bench: BenchmarkConfig, results_dir: Path, workers: int | None, ray_address: str | None,
@@ -513,21 +553,22 @@ def _run_local(jobs: list[tuple], workers: int) -> Iterable[dict[str, Any]]:
     A child per trial, not a process pool: a worker that dies (a segfault in native code, the
     OOM killer) then costs only its own trial, recorded as failed, and never the pool; JAX's
     persistent compilation cache (``RESULTS_DIR/.jax-cache``) spares the children most of the
-    recompiling.
+    recompiling. Each child is pinned to its own share of the cores (:func:`core_groups`).
     """
     if workers == 1:
         for job in jobs:
             yield run_trial(*job)
         return
-    queue, running = list(jobs), {}
+    queue, running, free = list(jobs), {}, core_groups(workers)
     try:
         while queue or running:
             while queue and len(running) < workers:
-                job = queue.pop(0)
-                running[_spawn(job)] = (job, time.perf_counter())
+                job, cores = queue.pop(0), free.pop(0)
+                running[_spawn(job, cores)] = (job, time.perf_counter(), cores)
             time.sleep(0.2)
             for proc in [p for p in running if p.poll() is not None]:
-                job, start = running.pop(proc)
+                job, start, cores = running.pop(proc)
+                free.append(cores)
                 yield {**_collect(proc, job), "wall_s": time.perf_counter() - start}
     finally:
         for proc in running:
@@ -536,13 +577,33 @@ def _run_local(jobs: list[tuple], workers: int) -> Iterable[dict[str, Any]]:
             proc.wait()
 
 
-def _spawn(job: tuple):
+def core_groups(workers: int) -> list[frozenset[int] | None]:
+    """Disjoint sets of this process's cores, one per worker (``None``: not pinned).
+
+    One trial's update is matmul-bound and gains nothing from a second thread at these sizes,
+    while XLA:CPU's intra-op threads of two processes contend for the same cores; pinned, a
+    prioritized-replay training step ran 10 % faster here (``benchmarks/learner_profile.py``).
+    With more workers than cores, or where affinity cannot be set, nothing is pinned.
+    """
+    if not hasattr(os, "sched_getaffinity"):
+        return [None] * workers
+    cores = sorted(os.sched_getaffinity(0))
+    if workers > len(cores):
+        return [None] * workers
+    share = len(cores) // workers
+    return [frozenset(cores[i * share:(i + 1) * share]) for i in range(workers)]
+
+
+def _spawn(job: tuple, cores: frozenset[int] | None = None):
     import subprocess
 
     spec, algo, seed, results_dir = job
     out = trial_dir(results_dir, Trial(BenchmarkConfig(**_tuples(spec)), algo, seed).id)
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(Path(results_dir) / ".jax-cache")}
+    env.pop(CORES_ENV, None)
+    if cores is not None:
+        env[CORES_ENV] = ",".join(map(str, sorted(cores)))
     with open(out / "worker.log", "ab") as log:
         return subprocess.Popen(
             [sys.executable, "-m", "uavpath.experiments.benchmark",
@@ -594,4 +655,6 @@ def _run_ray(jobs: list[tuple], address: str) -> Iterable[dict[str, Any]]:
 
 # A child of _run_local: python -m uavpath.experiments.benchmark '[spec, algo, seed, dir]'
 if __name__ == "__main__":
+    if os.environ.get(CORES_ENV):  # pinned before JAX starts: XLA sizes its thread pool then
+        os.sched_setaffinity(0, {int(c) for c in os.environ[CORES_ENV].split(",")})
     print(json.dumps(run_trial(*json.loads(sys.argv[1]))))

@@ -284,9 +284,10 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
 
 
 def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, seed: int = 0,
-                    progress: bool = False) -> dict[str, Any]:
+                    progress: bool = False, env: dict[str, Any] | None = None) -> dict[str, Any]:
     """Evaluate the baseline ``policy`` (:data:`uavpath.world.policies.NAMES`) on each
-    scenario, on the worlds :func:`evaluate_run` draws for a run of seed ``seed``.
+    scenario, on the worlds :func:`evaluate_run` draws for a run of seed ``seed`` (with the
+    EnvConfig overrides ``env``, as a run's ``env`` table).
 
     The results have :func:`evaluate_run`'s layout, with ``algo`` the policy's name and the
     training fields ``None``. ``oracle`` flies its episodes one at a time
@@ -300,7 +301,7 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
         "eval_seed": base, "scenarios": {},
     }
     for name in scenarios:
-        params = core.make_params(name)
+        params = core.make_params(name, **(env or {}))
         key = scenario_key(base, name)
         with _progress(name, episodes, progress) as on_batch:
             if policy == "oracle":
