@@ -11,8 +11,8 @@ that every step updates:
   agent-steps/s summed over the seeds (one agent-step = one env step + one update);
 * Stable-Baselines3's TD3 through the Gymnasium adapter (``bench`` extra), ``train_freq=1``,
   ``gradient_steps=1``;
-* the float32 matmul floor of one TD3 update (forward + backward of the critic and actor
-  matmuls at these shapes, timed as jitted matmuls alone).
+* the float32 matmul floor of one TD3 update (``learner_profile.matmul_floor``: every
+  matmul of ``td3.update`` timed alone at its own shapes, summed).
 
 Medians of ``--repeats`` timed chunks after a compile/warm-up chunk; ratios are taken
 between figures measured in this one invocation. Prints a Markdown table.
@@ -79,49 +79,14 @@ def _sb3(steps: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
-def _matmul_floor(repeats: int) -> float:
-    """Seconds of the float32 matmuls of one TD3 update (2 critics + actor, fwd + bwd)."""
-    import jax
-    import jax.numpy as jnp
-
-    b, obs, act, h = 128, 36, 4, 256
-    k = jax.random.PRNGKey(0)
-    shapes = [(obs + act, h), (h, h), (h, 1)]
-    critic = [jax.random.normal(k, s) for s in shapes]
-    actor = [jax.random.normal(k, s) for s in [(obs, h), (h, h), (h, act)]]
-
-    def mlp(ws, x):
-        for w in ws:
-            x = x @ w
-        return x
-
-    def update(critic, actor, x, xa):
-        # target (2 critics fwd on next obs) + loss (2 critics fwd + bwd) + actor (fwd + bwd)
-        tgt = mlp(critic, xa) + mlp(critic, xa)
-        lc = jax.grad(lambda c: jnp.sum(mlp(c, xa)) + jnp.sum(mlp(c, xa)))(critic)
-        la = jax.grad(lambda a: jnp.sum(mlp(critic, jnp.concatenate([x, mlp(a, x)], 1))))(actor)
-        return tgt, lc, la
-
-    x = jax.random.normal(k, (b, obs))
-    xa = jax.random.normal(k, (b, obs + act))
-    f = jax.jit(update)
-    jax.block_until_ready(f(critic, actor, x, xa))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(200):
-            out = f(critic, actor, x, xa)
-        jax.block_until_ready(out)
-        times.append((time.perf_counter() - t) / 200)
-    return statistics.median(times)
-
-
 def _child(args) -> None:
     kind = args.child
     if kind == "sb3":
         print(json.dumps({"rate": _sb3(args.steps, args.repeats)}))
     elif kind == "floor":
-        print(json.dumps({"seconds": _matmul_floor(args.repeats)}))
+        from learner_profile import matmul_floor
+
+        print(json.dumps({"seconds": matmul_floor(args.repeats)}))
     else:
         algo, seeds = kind.split(":")
         print(json.dumps({"rate": _ours(algo, args.steps, args.repeats, int(seeds))}))
