@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from uavpath.world import catalog, env
-from uavpath.world.scenario import ObstacleGroup, Scenario
+from uavpath.world.scenario import Motion, ObstacleGroup, Scenario
 
 KEY = jax.random.PRNGKey(0)
 HOVER = jnp.zeros(4)
@@ -54,17 +54,48 @@ def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
 
 
 # --- observations ------------------------------------------------------------------------
-@pytest.mark.parametrize("name, frame", [("E0", "body"), ("E4", "world"), ("E6", "body"), ("E8", "world")])
-def test_observations_stay_in_declared_space(name, frame):
-    params = env.make_params(name, obs_frame=frame, max_steps=40)
+@pytest.mark.parametrize("name, frame, rate", [("E0", "body", False), ("E4", "world", False),
+                                               ("E6", "body", True), ("E8", "world", False)])
+def test_observations_stay_in_declared_space(name, frame, rate):
+    params = env.make_params(name, obs_frame=frame, max_steps=40, lidar_rate=rate)
     low, high = env.observation_bounds(params)
     obs0, (obs, final_obs, reward, *_rest) = random_rollout(params, n_envs=32, n_steps=120)
     for o in (np.asarray(obs0), np.asarray(obs), np.asarray(final_obs)):
-        assert o.dtype == np.float32 and o.shape[-1] == env.OBS_SIZE
+        assert o.dtype == np.float32 and o.shape[-1] == env.obs_size(params) == (50 if rate else 36)
         assert np.all(o >= low - 1e-6) and np.all(o <= high + 1e-6)
         flags = o[..., :14]
         assert set(np.unique(flags)) <= {0.0, 1.0}
     assert np.all(np.isfinite(np.asarray(reward)))
+
+
+def test_lidar_rate_is_each_rays_change_over_the_last_period():
+    # A pillar 20 m ahead (surface) of a UAV flying at it at 8 m/s; a second world has the pillar
+    # coming at a hovering UAV at 8 m/s. Either way the forward ray shortens by 8 m · 0.5 s.
+    # (The pillar "moves" at 8 m/s along -x: 1 of 1 obstacles, so a step moves it too.)
+    sc = Scenario("pillar", (ObstacleGroup("cylinder", 1, (5.0, 100.0)),), Motion(1.0, 8.0, "-x"))
+    params = env.make_params(sc, lidar_sees_ground=False, lidar_rate=True)
+    plain = env.make_params(sc, lidar_sees_ground=False)
+    xy = jnp.asarray([[225.0, 200.0]], jnp.float32)  # heading +x: forward ray along +x
+    flying = hand_state(params, pos=(200.0, 200.0, 50.0), vel=(8.0, 0.0, 0.0), obstacle_xy=xy,
+                        obstacle_vel=jnp.zeros((1, 2)))
+    coming = hand_state(params, pos=(200.0, 200.0, 50.0), obstacle_xy=xy,
+                        obstacle_vel=jnp.asarray([[-8.0, 0.0]], jnp.float32))
+    for state in (flying, coming):
+        obs, dist = env.observe(state, params)
+        rate = np.asarray(obs[36:])
+        assert obs.shape == (50,)
+        np.testing.assert_array_equal(np.asarray(obs[:36]), np.asarray(env.observe(state, plain)[0]))
+        forward = int(np.argmin(np.asarray(dist)))
+        assert float(dist[forward]) == pytest.approx(20.0, abs=1e-3)
+        assert rate[forward] == pytest.approx(-8.0 * 0.5 / 50.0, abs=1e-5)
+        # rays that miss the pillar now and one period ago see no change
+        assert np.all(rate[np.asarray(dist) >= 50.0] == 0.0)
+    # A step of the dynamics agrees: the change after one step is what the next observation reports.
+    _, after, *_ = env.step(KEY, coming, HOVER, params)
+    d_before = np.asarray(env.observe(coming, params)[1])
+    d_after = np.asarray(env.observe(after, params)[1])
+    np.testing.assert_allclose(np.asarray(env.observe(after, params)[0][36:]),
+                               (d_after - d_before) / 50.0, atol=1e-5)
 
 
 def test_observation_components_by_hand():

@@ -33,11 +33,13 @@ needs_extra = pytest.mark.skipif(
 )
 
 
-def random_agent(agent_cfg, seed: int, scale: float = 3.0):
+def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36):
     """An agent in the shapes ``init`` gives, its actor uniform in ±scale/√fan_in (three times
     PyTorch's default, so that the tanh saturates in part), the rest zeros: made with numpy,
     so no JAX program is compiled for it."""
-    template = jax.eval_shape(lambda: loop.algorithm(agent_cfg).init(jax.random.PRNGKey(0), agent_cfg, 36, 4))
+    template = jax.eval_shape(
+        lambda: loop.algorithm(agent_cfg).init(jax.random.PRNGKey(0), agent_cfg, obs_size, 4)
+    )
     agent = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     rng = np.random.default_rng(seed)
     actor = [{k: (scale / np.sqrt(layer["w"].shape[0]) * rng.uniform(-1, 1, v.shape)).astype(np.float32)
@@ -45,17 +47,18 @@ def random_agent(agent_cfg, seed: int, scale: float = 3.0):
     return dataclasses.replace(agent, actor=actor)
 
 
-def make_run(folder: Path, algo: str, env_step: int = 1234) -> Path:
+def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = None) -> Path:
     """A run folder of ``algo`` whose checkpoint holds a :func:`random_agent`, without training."""
     cfg = train.RunConfig(algo=algo, scenario="E0", steps=1000, episodes=None, progress=False,
-                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}})
+                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}}, env=env or {})
     agent_cfg = cfg.agent_config()
     run = rundir.create(folder, "")
     rundir.write_manifest(run, cfg.to_dict(), cfg.seed, ["test_export"])
     # Zeros in the checkpoint's shapes (no environment reset), with the agent in them.
     template = jax.eval_shape(lambda: loop.init_carry(train.make_env(cfg), agent_cfg, cfg.seed, 1))
     carry = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
-    carry = carry._replace(agent=random_agent(agent_cfg, seed=len(algo)))
+    obs_size = template.obs.shape[-1]
+    carry = carry._replace(agent=random_agent(agent_cfg, seed=len(algo), obs_size=obs_size))
     checkpoint.save(run / checkpoint.CHECKPOINT_FILE, carry, {"env_step": env_step, "config": cfg.to_dict()})
     return run
 
@@ -109,6 +112,14 @@ def test_every_preset_exports_its_greedy_action(algo):
 
 
 @needs_extra
+def test_a_policy_with_lidar_rates_exports_its_50_inputs(tmp_path):
+    run = make_run(tmp_path / "run", "td3", env={"lidar_rate": True})
+    manifest = export.export_run(run, tmp_path / "rates.onnx")  # refuses unless ONNX equals JAX
+    assert manifest["input"]["shape"] == ["N", 50]
+    assert manifest["input"]["layout"][-1]["index"] == [36, 50]
+    assert manifest["check"]["max_abs_difference"] <= export.TOLERANCE
+
+
 def test_graph_has_the_documented_interface(exported):
     import onnx
 

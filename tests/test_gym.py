@@ -39,6 +39,12 @@ def test_gymnasium_env_checker(e5):
     check_env(e5.unwrapped, skip_render_check=False)
 
 
+def test_gymnasium_env_checker_with_lidar_rates():
+    env = gymnasium.make("uavpath/E6-v0", lidar_rate=True)
+    assert env.observation_space.shape == (50,)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
 def test_stable_baselines3_env_checker():
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     env = UAVPathEnv("E2")

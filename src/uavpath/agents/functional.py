@@ -51,12 +51,13 @@ class FunctionalEnv:
 
 def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
     """The UAV world of :mod:`uavpath.world.env` for a scenario name/path, with EnvConfig overrides."""
+    params = uav_env.make_params(scenario, **env_changes)
     return FunctionalEnv(
         reset=uav_env.reset,
         step=uav_env.autoreset_step,
         vector_step=uav_env.vector_autoreset_step,
-        params=uav_env.make_params(scenario, **env_changes),
-        obs_size=uav_env.OBS_SIZE,
+        params=params,
+        obs_size=uav_env.obs_size(params),
         action_size=uav_env.ACTION_SIZE,
     )
 

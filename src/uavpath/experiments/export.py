@@ -114,9 +114,11 @@ def check_faithful(model_bytes: bytes, agent_cfg, agent, obs: np.ndarray) -> flo
     return diff
 
 
-def observation_layout(obs_frame: str) -> list[dict[str, Any]]:
-    """The 36 observation values (:func:`uavpath.world.env.observe`) as index ranges."""
+def observation_layout(obs_frame: str, lidar_rate: bool = False) -> list[dict[str, Any]]:
+    """The observation values (:func:`uavpath.world.env.observe`) as index ranges."""
     axes = "(right, forward, up)" if obs_frame == "body" else "(x, y, z)"
+    rates = [{"index": [36, 50], "what": "LIDAR change over the last control period, (d_i - d_i before) "
+              "/ lidar_range, in [-1, 1]"}] if lidar_rate else []
     return [
         {"index": [0, 14], "what": "LIDAR hit flags xi_1..xi_14: 1 if ray i hits within range, else 0"},
         {"index": [14, 28], "what": "LIDAR distances d_1..d_14 / lidar_range, in [0, 1]"},
@@ -124,6 +126,7 @@ def observation_layout(obs_frame: str) -> list[dict[str, Any]]:
         {"index": [31, 34], "what": f"velocity / max_speed, along {axes}"},
         {"index": [34, 35], "what": "beta / pi: horizontal angle between heading and goal, in [0, 1]"},
         {"index": [35, 36], "what": "distance to the goal / world diagonal, in [0, 1]"},
+        *rates,
     ]
 
 
@@ -148,7 +151,7 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
     params = core.make_params(cfg.scenario, **cfg.env)
     env_steps = meta.get("env_step")
-    model = onnx_model(agent_cfg, agent, core.OBS_SIZE,
+    model = onnx_model(agent_cfg, agent, core.obs_size(params),
                        doc=f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)")
     data = model.SerializeToString()
     diff = check_faithful(data, agent_cfg, agent, random_observations(params, CHECK_OBSERVATIONS))
@@ -167,8 +170,9 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
         "env_steps_trained": env_steps,
         "hidden": list(agent_cfg.hidden),
         "policy": "greedy: algo.act(agent, obs, key, explore=False)",
-        "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.OBS_SIZE], "dtype": "float32",
-                  "obs_frame": params.obs_frame, "layout": observation_layout(params.obs_frame)},
+        "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
+                  "obs_frame": params.obs_frame,
+                  "layout": observation_layout(params.obs_frame, params.lidar_rate)},
         "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
                    "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
         "opset": OPSET,

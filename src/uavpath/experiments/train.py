@@ -56,7 +56,7 @@ from uavpath.validate import (
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, OBS_SIZE
+from uavpath.world.env import ACTION_SIZE, N_RAYS, OBS_SIZE
 
 # May differ between the first run and a resume: how long to train, how often to write.
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
@@ -191,7 +191,8 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     """
     f32 = 4
     replay = agent.replay
-    transition = (2 * OBS_SIZE + ACTION_SIZE + 1) * f32 + 1
+    obs = OBS_SIZE + N_RAYS * bool(cfg.env.get("lidar_rate", False))
+    transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
     buffer = replay.capacity * transition
     if replay.kind != "uniform":
         buffer += replay.capacity * f32
@@ -205,8 +206,8 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     def params(widths: tuple[int, ...]) -> int:
         return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
 
-    n_params = params((OBS_SIZE, *agent.hidden, actor_out))
-    n_params += n_critics * params((OBS_SIZE + ACTION_SIZE, *agent.hidden, 1))
+    n_params = params((obs, *agent.hidden, actor_out))
+    n_params += n_critics * params((obs + ACTION_SIZE, *agent.hidden, 1))
     networks = 5 * n_params * f32
     batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
     records = cfg.chunk * cfg.n_envs * 16 * f32

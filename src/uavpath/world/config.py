@@ -93,6 +93,9 @@ class EnvConfig:
     # LIDAR: 14 rays (7 horizontal, 7 vertical, 30° apart, forward ray shared).
     lidar_range: float = 50.0  # m, [0.1, 10 000]
     lidar_sees_ground: bool = True
+    # Append each ray's change over the last control period (14 values, observation 36 -> 50),
+    # so that a memoryless policy can see obstacles move (what two LIDAR frames give).
+    lidar_rate: bool = False
     # Reward: "progress" (default, chosen by measurement: docs/results/reward_default.md) or
     # "paper" (eq. 22–26), and their coefficients (each [0, 1000], d_safe in m (0, 1000]).
     reward: str = "progress"
@@ -128,6 +131,7 @@ class EnvConfig:
             check_int(self.substeps, "substeps", 1, MAX_SUBSTEPS)
             check_int(self.max_steps, "max_steps", 1, MAX_EPISODE_STEPS)
             check_bool(self.lidar_sees_ground, "lidar_sees_ground")
+            check_bool(self.lidar_rate, "lidar_rate")
         except ConfigError as exc:
             value = getattr(self, exc.field)
             fail(exc.field, exc.message if not isinstance(value, tuple) else f"{exc.message} (in {value})")

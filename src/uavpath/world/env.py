@@ -29,14 +29,15 @@ from uavpath.world.params import Array, EnvParams, EnvState, from_scenario
 from uavpath.world.scenario import Scenario
 
 __all__ = [
-    "ACTION_SIZE", "OBS_SIZE", "EnvParams", "EnvState", "autoreset_step", "check_placeable",
-    "clearance", "goal_angle", "heading", "make_params", "obstacle_extent", "obstacle_track",
+    "ACTION_SIZE", "N_RAYS", "OBS_SIZE", "EnvParams", "EnvState", "autoreset_step", "check_placeable",
+    "clearance", "goal_angle", "heading", "make_params", "obs_size", "obstacle_extent", "obstacle_track",
     "observation_bounds", "observe", "reset", "reward_terms", "sample_layout", "step",
     "vector_autoreset_step",
 ]
 
-OBS_SIZE = 36
+OBS_SIZE = 36  # the paper's state (eq. 20); obs_size(params) adds the optional LIDAR rates
 ACTION_SIZE = 4
+N_RAYS = 14
 # Finished episodes reset with the first 16 tries of every obstacle's sequence, which is the
 # same layout whenever all obstacles place within them; the rest are redone with all 32.
 # Halves a reset's placement work.
@@ -58,7 +59,7 @@ def make_params(scenario: str | Scenario = "E1", **env_changes: Any) -> EnvParam
 # Reset
 # ---------------------------------------------------------------------------------------
 def reset(key: Array, params: EnvParams) -> tuple[Array, EnvState]:
-    """Sample a layout, start, goal and heading; return ``(obs (36,), state)``."""
+    """Sample a layout, start, goal and heading; return ``(obs (obs_size,), state)``."""
     return _reset(key, params, CANDIDATES)
 
 
@@ -120,15 +121,35 @@ def _to_frame(v: Array, yaw: Array, frame: str) -> Array:
     return jnp.stack([v[:2] @ right, v[:2] @ fwd, v[2]])  # (right, forward, up) = body (x, y, z)
 
 
+def obs_size(params: EnvParams) -> int:
+    """Length of the observation: 36 (eq. 20), plus 14 LIDAR rates with ``lidar_rate``."""
+    return OBS_SIZE + N_RAYS * bool(params.lidar_rate)
+
+
 def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
-    """The 36-value normalised state of eq. 20 and the raw LIDAR distances (14,) in metres.
+    """The normalised state of eq. 20 (36 values, 50 with ``lidar_rate``) and the raw LIDAR
+    distances (14,) in metres.
 
     Layout: ``[ξ_1..ξ_14, d_1..d_14, Δx, Δy, Δz, v_x, v_y, v_z, β, d_0]`` where ``ξ`` are hit
     flags (eq. 17), ``d_i / range`` (eq. 31), ``Δ = (target − position) / extent`` (eq. 27),
     ``v / v_max`` (eq. 28), ``β / π`` (eq. 29) and ``d_0 / diagonal`` (eq. 30). With
     ``obs_frame="body"`` Δ and v are expressed along (right, forward, up).
+
+    ``lidar_rate`` appends ``(d_i − d_i^prev) / range`` in [−1, 1]: the change of each ray
+    over the last control period, with ``d^prev`` cast along the current rays from one period
+    earlier at the current velocities (UAV and obstacles). That is what differencing two LIDAR
+    frames gives, exactly while nothing accelerates or bounces, without keeping a frame in the
+    state (so reset and autoreset stay as they are); at reset it is the frame the same motion
+    would have seen.
     """
     dist = lidar.cast(state, params)
+    rate = []
+    if params.lidar_rate:
+        before = dataclasses.replace(
+            state, pos=state.pos - state.vel * params.control_dt,
+            obstacle_xy=state.obstacle_xy - state.obstacle_vel * params.control_dt,
+        )
+        rate = [(dist - lidar.cast(before, params)) / params.lidar_range]
     hit = (dist < params.lidar_range).astype(jnp.float32)
     rel = state.goal - state.pos
     d0 = jnp.linalg.norm(rel)
@@ -141,6 +162,7 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
             _to_frame(state.vel, state.yaw, params.obs_frame) / params.max_speed,
             (goal_angle(state) / jnp.pi)[None],
             (d0 / jnp.linalg.norm(params.world))[None],
+            *rate,
         ]
     )
     return obs.astype(jnp.float32), dist
@@ -149,8 +171,9 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
 def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
     """Tight ``(low, high)`` of the observation vector, for ``gymnasium.spaces.Box``."""
     rel_xy = np.sqrt(2.0) if params.obs_frame == "body" else 1.0  # a rotated vector can be longer
-    low = np.concatenate([np.zeros(28), [-rel_xy, -rel_xy, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0]])
-    high = np.concatenate([np.ones(28), [rel_xy, rel_xy, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]])
+    rates = np.ones(N_RAYS * bool(params.lidar_rate))
+    low = np.concatenate([np.zeros(28), [-rel_xy, -rel_xy, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0], -rates])
+    high = np.concatenate([np.ones(28), [rel_xy, rel_xy, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0], rates])
     return low.astype(np.float32), high.astype(np.float32)
 
 

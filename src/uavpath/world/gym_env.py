@@ -36,13 +36,14 @@ from uavpath.world.scenario import Scenario
 _OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 _TERMS = ("step", "angle", "obstacle", "distance")
 _EXTRAS = ("distance_to_goal", "clearance", "travelled")
-# Packed step output: obs (36) | reward, terminated, truncated | outcomes | terms | extras | pos.
+# Packed step output: obs (36; 50 with lidar_rate) | reward, terminated, truncated | outcomes |
+# terms | extras | pos.
 _N_SCALARS = 3 + len(_OUTCOMES) + len(_TERMS) + len(_EXTRAS)
 
 
 def _spaces(params: core.EnvParams) -> tuple[spaces.Box, spaces.Box]:
     low, high = core.observation_bounds(params)
-    obs_space = spaces.Box(low, high, (core.OBS_SIZE,), np.float32)
+    obs_space = spaces.Box(low, high, (core.obs_size(params),), np.float32)
     act_space = spaces.Box(-1.0, 1.0, (core.ACTION_SIZE,), np.float32)
     return obs_space, act_space
 
@@ -146,13 +147,14 @@ class UAVPathEnv(gymnasium.Env):
         a = check_action(action, self.action_space.shape)
         self._flat, packed = self._step_flat(self._flat, a)
         row = np.asarray(packed)
-        obs = row[: core.OBS_SIZE]
-        rest = row[core.OBS_SIZE : core.OBS_SIZE + _N_SCALARS].tolist()  # Python floats at once
+        n = self.observation_space.shape[0]
+        obs = row[:n]
+        rest = row[n : n + _N_SCALARS].tolist()  # Python floats at once
         info = _unpack_info(rest)
         terminated, truncated = rest[1] > 0.5, rest[2] > 0.5
         if terminated or truncated:
             info["is_success"] = info["success"]  # the key Stable-Baselines3 logs
-        self._trail.append(row[core.OBS_SIZE + _N_SCALARS :].copy())
+        self._trail.append(row[n + _N_SCALARS :].copy())
         if self.render_mode == "human":
             self.render()
         return obs, rest[0], terminated, truncated, info
@@ -247,8 +249,9 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
         a = check_action(actions, self.action_space.shape)
         self._key, self._states, packed, final_obs = self._step_all(self._key, self._states, a)
         rows, final_obs = jax.device_get((packed, final_obs))
-        obs = rows[:, : core.OBS_SIZE]
-        rest = rows[:, core.OBS_SIZE :]
+        n = self.single_observation_space.shape[0]
+        obs = rows[:, :n]
+        rest = rows[:, n:]
         reward = rest[:, 0]
         terminated, truncated = rest[:, 1] > 0.5, rest[:, 2] > 0.5
         done = terminated | truncated

@@ -73,6 +73,7 @@ class EnvParams:
     reward: str = _static("paper")
     obs_frame: str = _static("body")
     band_exit: str = _static("end")
+    lidar_rate: bool = _static(False)
 
     @property
     def n_cylinders(self) -> int:
@@ -157,4 +158,5 @@ def from_scenario(sc: Scenario) -> EnvParams:
         reward=cfg.reward,
         obs_frame=cfg.obs_frame,
         band_exit=cfg.band_exit,
+        lidar_rate=cfg.lidar_rate,
     )
