@@ -15,6 +15,7 @@ from uavpath.agents import td3
 from uavpath.experiments import evaluate, train
 from uavpath.world import env as core
 from uavpath.world import policies, render
+from uavpath.world.scenario import ObstacleGroup, Scenario
 
 E4 = core.make_params("E4")
 
@@ -97,6 +98,45 @@ def test_reactive_beats_goal_on_training_worlds():
     sr = {name: evaluate.summarize(evaluate.rollout_episodes(policies.make(name, E4), E4, key, 48))["SR"]
           for name in ("goal", "reactive")}
     assert sr["reactive"] >= sr["goal"] + 40.0, sr
+
+
+def _facing_a_pillar(surface_ahead: float, speed: float):
+    """An observation of E0-like worlds: one pillar ``surface_ahead`` m ahead, flying at it."""
+    sc = Scenario("pillar", (ObstacleGroup("cylinder", 1, (5.0, 100.0)),))
+    params = core.make_params(sc, lidar_sees_ground=False)
+    _, state = core.reset(jax.random.PRNGKey(0), params)
+    state = dataclasses.replace(
+        state, pos=jnp.asarray([100.0, 200.0, 50.0]), vel=jnp.asarray([speed, 0.0, 0.0]),
+        yaw=jnp.asarray(0.0), goal=jnp.asarray([380.0, 200.0, 50.0]),
+        obstacle_xy=jnp.asarray([[100.0 + surface_ahead + 5.0, 200.0]]), obstacle_vel=jnp.zeros((1, 2)),
+    )
+    return params, core.observe(state, params)[0]
+
+
+def test_shield_hands_over_only_when_contact_is_close_ahead():
+    # At 15 m/s the shield acts within 15 · 1.5 + 8 = 30.5 m of free reach.
+    for ahead, acts in ((20.0, True), (29.0, True), (33.0, False), (45.0, False)):
+        params, obs = _facing_a_pillar(ahead, 15.0)
+        goal, reactive = policies.make("goal", params), policies.make("reactive", params)
+        shielded = policies.shield(goal, params)
+        assert bool(shielded.takes_over(obs)) == acts, ahead
+        want = reactive(obs) if acts else goal(obs)
+        np.testing.assert_array_equal(np.asarray(shielded(obs)), np.asarray(want))
+    params, obs = _facing_a_pillar(20.0, 0.5)  # hovering: nothing to brake for
+    assert not bool(policies.shield(policies.make("goal", params), params).takes_over(obs))
+
+
+def test_shield_lets_the_straight_line_policy_go_round_obstacles():
+    key = evaluate.scenario_key(3, "E4")  # a training key
+    goal = policies.make("goal", E4)
+    sr = {name: evaluate.summarize(evaluate.rollout_episodes(p, E4, key, 48))["SR"]
+          for name, p in (("goal", goal), ("shielded", policies.shield(goal, E4)))}
+    assert sr["shielded"] >= sr["goal"] + 30.0, sr
+
+
+def test_cli_shield_needs_a_run(capsys):
+    assert cli.main(["evaluate", "--policy", "goal", "--shield", "--episodes", "2"]) == 2
+    assert "--shield protects a run's policy" in capsys.readouterr().err
 
 
 def flown_points(plan, params, dt=0.05):

@@ -385,6 +385,9 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="evaluation seed S: the worlds are drawn from S + 1 000 000, which "
                         "training never uses (default: the run's seed; 0 with --policy)")
     parser.add_argument("--json", help="write every figure to this JSON file")
+    parser.add_argument("--shield", action="store_true",
+                        help="fly the run's policy behind the safety layer: the reactive policy takes "
+                        "over while the LIDAR shows contact ahead within 1.5 s (RUN_DIR only)")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -396,6 +399,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise UsageError(f"--scenarios names no scenario: {args.scenarios!r}")
     if args.run_dir is not None:
         _run_dir(args.run_dir)
+    elif args.shield:
+        raise UsageError("--shield protects a run's policy: give RUN_DIR, not --policy")
     if args.json:
         check_output_file(args.json, "--json")
     for name in scenarios:
@@ -405,7 +410,8 @@ def _evaluate(args: argparse.Namespace) -> int:
             results = evaluate.evaluate_policy(args.policy, scenarios, args.episodes,
                                                0 if args.seed is None else args.seed, progress=True)
         else:
-            results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True)
+            results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True,
+                                            shield=args.shield)
     except (checkpoint.CheckpointError, FileNotFoundError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
     print(evaluate.table(results))

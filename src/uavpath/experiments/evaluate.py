@@ -258,25 +258,31 @@ def scenario_key(eval_seed: int, name: str) -> jax.Array:
 
 
 def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,
-                 seed: int | None = None, q_bias: bool = False, progress: bool = False) -> dict[str, Any]:
+                 seed: int | None = None, q_bias: bool = False, progress: bool = False,
+                 shield: bool = False) -> dict[str, Any]:
     """Evaluate the checkpointed policy of ``run_dir`` on each scenario.
 
     ``results["scenarios"][name]`` holds :func:`summarize`'s figures; with ``q_bias``,
     ``results["q_bias"][name]`` those of :func:`summarize_q_bias`. With ``progress``, a bar
-    per scenario on stderr.
+    per scenario on stderr. With ``shield``, the policy flies behind the safety layer
+    :func:`uavpath.world.policies.shield` (``results["shield"]`` says so) and no Q-value bias
+    is measured (the critic did not choose the shield's actions).
     """
+    q_bias = q_bias and not shield
     cfg, agent_cfg, agent, meta = load_run(run_dir)
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": str(run_dir), "algo": cfg.algo, "trained_on": cfg.scenario,
-        "env_steps_trained": meta.get("env_step"), "eval_seed": base, "scenarios": {},
+        "env_steps_trained": meta.get("env_step"), "eval_seed": base, "shield": shield, "scenarios": {},
         **({"q_bias": {}} if q_bias else {}),
     }
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
         with _progress(name, episodes, progress) as on_batch:
-            acc = rollout_episodes(Greedy(agent_cfg, agent), params, scenario_key(base, name), episodes,
-                                   q_bias, on_batch)
+            policy = Greedy(agent_cfg, agent)
+            if shield:
+                policy = policies.shield(policy, params)
+            acc = rollout_episodes(policy, params, scenario_key(base, name), episodes, q_bias, on_batch)
         results["scenarios"][name] = summarize(acc)
         if q_bias:
             results["q_bias"][name] = summarize_q_bias(acc)
@@ -298,7 +304,7 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
     base = seed + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": policy, "trained_on": None, "env_steps_trained": None,
-        "eval_seed": base, "scenarios": {},
+        "eval_seed": base, "shield": False, "scenarios": {},
     }
     for name in scenarios:
         params = core.make_params(name, **(env or {}))
