@@ -248,3 +248,22 @@ def test_show_and_render_a_trained_policy(straight, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "itd3" in out and png.stat().st_size > 10_000 and gif.stat().st_size > 10_000
     assert cli.main(["show", "E1", "--scenario", "E2"]) == 2  # --scenario needs a run folder
+
+
+def test_a_mixture_of_scenarios_trains_resumes_and_evaluates(tmp_path):
+    from uavpath.experiments import evaluate
+
+    mixed = dict(scenario="E0,E5", n_envs=2, steps=600, chunk=150)
+    with pytest.raises(ConfigError, match="n_envs must be a multiple of 2"):
+        tiny(**{**mixed, "n_envs": 3})
+    first = train.run(tiny(**{**mixed, "steps": 300}), out=tmp_path / "mix")
+    train.run(tiny(**mixed), resume=first)  # resumes the tuple of per-scenario env states
+    whole = train.run(tiny(**mixed), out=tmp_path / "whole")
+    a, _ = leaves(first)
+    b, _ = leaves(whole)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    shapes = sorted(np.shape(x) for x in a if np.ndim(x) == 3 and np.shape(x)[-1] == 2)
+    assert (1, 0, 2) in shapes and (1, 10, 2) in shapes  # obstacle_xy of the E0 and the E5 group
+    assert len(read_episodes(first)) > 0
+    results = evaluate.evaluate_run(first, ["E5"], episodes=4)  # loads through the mixture's template
+    assert results["trained_on"] == "E0,E5" and results["scenarios"]["E5"]["episodes"] == 4

@@ -168,7 +168,7 @@ def _run_episode(args: argparse.Namespace, max_steps: int):
 
         _run_dir(args.scenario, "scenario")
         cfg, agent_cfg, agent, _ = evaluate.load_run(args.scenario)
-        scenario = load_scenario(args.run_scenario or cfg.scenario)
+        scenario = load_scenario(args.run_scenario or cfg.scenarios[0])
         params = env.make_params(scenario, **cfg.env)
         policy = train.greedy_policy(agent_cfg, agent)
         args.policy = f"{cfg.algo} ({args.scenario})"
@@ -271,7 +271,8 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     from uavpath.agents import PRESETS as ALGOS
 
     parser.add_argument("--algo", choices=sorted(ALGOS), help="learner preset (default itd3)")
-    parser.add_argument("--scenario", help="training scenario: preset or TOML (default E1)")
+    parser.add_argument("--scenario", help="training scenario: preset or TOML (default E1), or several "
+                        "comma-separated, trained on together (--n-envs a multiple of their number)")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--episodes", type=_positive, help="stop after this many episodes (2000)")
     budget.add_argument("--steps", type=_positive, help="stop after this many environment steps")
@@ -324,7 +325,8 @@ def _train(args: argparse.Namespace) -> int:
     else:
         cfg = train.RunConfig(**overrides)
     if not args.resume:
-        load_scenario(cfg.scenario)
+        for name in cfg.scenarios:
+            load_scenario(name)
     starts = cfg.agent_config().learning_starts  # the first update is at env step `starts`
     per_chunk = cfg.chunk * cfg.n_envs
     planned = None if cfg.steps is None else -(-cfg.steps // per_chunk) * per_chunk

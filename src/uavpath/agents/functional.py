@@ -9,7 +9,8 @@ observation (needed to bootstrap truncated episodes).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,10 +44,16 @@ class FunctionalEnv:
     # Optional batched step (keys (N, 2), states, actions (N, A), params) with the semantics of
     # vmap(step); uavpath's resets only the finished environments, far cheaper than vmap.
     vector_step: Callable[..., tuple] | None = field(default=None, metadata={"static": True})
+    # Optional batched reset (keys (N, 2), params) -> (obs (N, O), states), as vmap(reset).
+    vector_reset: Callable[..., tuple] | None = field(default=None, metadata={"static": True})
 
     def batched_step(self) -> Callable[..., tuple]:
         """The step of N environments at once."""
         return self.vector_step or jax.vmap(self.step, in_axes=(0, 0, 0, None))
+
+    def batched_reset(self) -> Callable[..., tuple]:
+        """The reset of N environments at once."""
+        return self.vector_reset or jax.vmap(self.reset, in_axes=(0, None))
 
 
 def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
@@ -59,6 +66,89 @@ def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
         params=params,
         obs_size=uav_env.obs_size(params),
         action_size=uav_env.ACTION_SIZE,
+    )
+
+
+@dataclass(frozen=True)
+class _Groups:
+    """Batched reset and step of a :func:`mixture`: group ``k`` is ``counts[k]`` environments of
+    ``envs[k]``, side by side along the env axis. A frozen dataclass of module-level functions,
+    so that equal mixtures compare and hash alike."""
+
+    envs: tuple[FunctionalEnv, ...]  # with their params stripped: only the static parts
+    counts: tuple[int, ...]
+
+    def _split(self, x: Any) -> list[Any]:
+        n = sum(self.counts)
+        if jax.tree.leaves(x)[0].shape[0] != n:
+            raise ValueError(f"a mixture of {self.counts} environments needs {n} along the env axis, "
+                             f"got {jax.tree.leaves(x)[0].shape[0]}")
+        bounds = np.cumsum((0, *self.counts))
+        return [jax.tree.map(lambda a, i=i: a[bounds[i]:bounds[i + 1]], x) for i in range(len(self.counts))]
+
+    def reset(self, keys: Array, params: tuple) -> tuple[Array, tuple]:
+        out = [e.batched_reset()(k, p) for e, k, p in zip(self.envs, self._split(keys), params, strict=True)]
+        return jnp.concatenate([o for o, _ in out]), tuple(s for _, s in out)
+
+    def step(self, keys: Array, states: tuple, actions: Array, params: tuple) -> tuple:
+        out = [e.batched_step()(k, s, a, p) for e, k, s, a, p in
+               zip(self.envs, self._split(keys), states, self._split(actions), params, strict=True)]
+        obs, new_states, reward, terminated, truncated, info = zip(*out, strict=True)
+        cat = lambda parts: jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)  # noqa: E731
+        return cat(obs), tuple(new_states), cat(reward), cat(terminated), cat(truncated), cat(info)
+
+
+@dataclass(frozen=True)
+class _GroupsReset:
+    """``groups.reset`` as a value: bound methods compare their object by identity, and a
+    static field of a jitted argument must compare equal to reuse a compiled program."""
+
+    groups: _Groups
+
+    def __call__(self, keys: Array, params: tuple) -> tuple[Array, tuple]:
+        return self.groups.reset(keys, params)
+
+
+@dataclass(frozen=True)
+class _GroupsStep:
+    """``groups.step`` as a value (see :class:`_GroupsReset`)."""
+
+    groups: _Groups
+
+    def __call__(self, keys: Array, states: tuple, actions: Array, params: tuple) -> tuple:
+        return self.groups.step(keys, states, actions, params)
+
+
+def _no_single_reset(key: Array, params: Any) -> tuple[Array, Any]:
+    raise TypeError("a mixture resets its groups together: use FunctionalEnv.batched_reset()")
+
+
+def mixture(envs: Sequence[FunctionalEnv], counts: Sequence[int]) -> FunctionalEnv:
+    """Several environments trained on at once: ``counts[k]`` copies of ``envs[k]``, their
+    batches side by side along the env axis (so ``n_envs = sum(counts)``, in group order).
+
+    The environments may differ in shapes (obstacle counts, motion): each group is reset and
+    stepped as its own batch, in one jitted program, and their observations, rewards, flags
+    and infos are concatenated. They must share the observation and action sizes and the
+    info layout. ``params`` is the tuple of the groups' params; there is no single-env reset
+    or step, only the batched ones.
+    """
+    envs, counts = tuple(envs), tuple(int(c) for c in counts)
+    if not envs or len(envs) != len(counts) or min(counts) < 1:
+        raise ValueError(f"need one count >= 1 per environment: {len(envs)} environments, counts {counts}")
+    for e in envs[1:]:
+        if (e.obs_size, e.action_size) != (envs[0].obs_size, envs[0].action_size):
+            raise ValueError(f"mixed environments must share observation and action sizes: "
+                             f"{(envs[0].obs_size, envs[0].action_size)} and {(e.obs_size, e.action_size)}")
+    groups = _Groups(tuple(dataclasses.replace(e, params=None) for e in envs), counts)
+    return FunctionalEnv(
+        params=tuple(e.params for e in envs),
+        reset=_no_single_reset,
+        step=_no_single_reset,
+        obs_size=envs[0].obs_size,
+        action_size=envs[0].action_size,
+        vector_step=_GroupsStep(groups),
+        vector_reset=_GroupsReset(groups),
     )
 
 

@@ -62,7 +62,7 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
     call (eagerly, the vmapped reset alone dispatched thousands of operations one by one)."""
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
-    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n_envs), env.params)
+    obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
     example = replay_lib.Transition(
         obs=obs[0],
         action=jnp.zeros(env.action_size, jnp.float32),

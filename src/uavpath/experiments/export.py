@@ -30,7 +30,7 @@ import numpy as np
 
 from uavpath import files
 from uavpath.agents import loop
-from uavpath.experiments import checkpoint, evaluate, rundir
+from uavpath.experiments import checkpoint, evaluate, rundir, train
 from uavpath.validate import UserError
 from uavpath.world import env as core
 
@@ -149,7 +149,7 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
     if checkpoint.latest(run_dir) is None:
         raise ExportError(f"{run_dir}: no checkpoint to export (the run stopped before its first one)")
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
-    params = core.make_params(cfg.scenario, **cfg.env)
+    params = train.first_params(cfg)
     env_steps = meta.get("env_step")
     model = onnx_model(agent_cfg, agent, core.obs_size(params),
                        doc=f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)")

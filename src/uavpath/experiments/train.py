@@ -100,6 +100,11 @@ class RunConfig:
             )
         check_int(self.seed, "seed", 0, MAX_SEED)
         check_int(self.n_envs, "n_envs", 1, 2**16)
+        names = self.scenarios
+        if len(names) > 1 and self.n_envs % len(names):
+            raise ConfigError("n_envs", f"a mixture of {len(names)} scenarios ({self.scenario}) steps the "
+                              f"same number of environments of each: n_envs must be a multiple of "
+                              f"{len(names)}, got {self.n_envs}")
         check_int(self.chunk, "chunk", 1, 10**7)
         check_int(self.checkpoint_every, "checkpoint_every", 1, 10**6)
         check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
@@ -118,6 +123,11 @@ class RunConfig:
         field = max(parts, key=lambda name: parts[name][1])
         detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
+
+    @property
+    def scenarios(self) -> list[str]:
+        """The training scenarios: one, or a comma-separated mixture (``"E1,E4,E8"``)."""
+        return [s.strip() for s in self.scenario.split(",")]
 
     def agent_config(self) -> td3.TD3Config | sac.SACConfig:
         base = PRESETS[self.algo]
@@ -299,7 +309,19 @@ def _finite(tree: Any) -> bool:
 
 
 def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
-    return functional.uavpath_env(cfg.scenario, **cfg.env)
+    """The training environment: the scenario, or a :func:`functional.mixture` of several with
+    ``n_envs / len(scenarios)`` environments each."""
+    envs = [functional.uavpath_env(name, **cfg.env) for name in cfg.scenarios]
+    if len(envs) == 1:
+        return envs[0]
+    return functional.mixture(envs, [cfg.n_envs // len(envs)] * len(envs))
+
+
+def first_params(cfg: RunConfig):
+    """The env params of the (first) training scenario: for pictures, export and observation bounds."""
+    from uavpath.world import env as core
+
+    return core.make_params(cfg.scenarios[0], **cfg.env)
 
 
 def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None = None,
@@ -349,7 +371,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         if resume is None:
             if interrupt.requested:
                 raise KeyboardInterrupt  # before the run folder exists: nothing written
-            run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario}")
+            run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
             held.enter_context(rundir.lock(run_dir))
             rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
             resume_step = None
@@ -413,7 +435,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
             )
             chunks += 1
             if cfg.snapshot_every:
-                _snapshots(run_dir, cfg, env, carry, agent_cfg, rows)
+                _snapshots(run_dir, cfg, carry, agent_cfg, rows)
             if chunks % cfg.checkpoint_every == 0:
                 save()
             _update_progress(bar, cfg, rows, recent, int(carry.t), rate)
@@ -480,7 +502,7 @@ def greedy_policy(agent_cfg, agent):
     return lambda obs, rng: np.asarray(greedy_action(agent_cfg, agent, obs))
 
 
-def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> None:
+def _snapshots(run_dir: Path, cfg: RunConfig, carry, agent_cfg, rows) -> None:
     """A picture of one greedy episode each time the episode count passes a multiple of K."""
     from uavpath.world import render
 
@@ -489,9 +511,10 @@ def _snapshots(run_dir: Path, cfg: RunConfig, env, carry, agent_cfg, rows) -> No
             continue
         key = jax.random.PRNGKey(cfg.seed * 1_000_003 + ep)
         policy = greedy_policy(agent_cfg, carry.agent)
-        episode = render.rollout(env.params, key, policy, int(env.params.max_steps))
+        params = first_params(cfg)
+        episode = render.rollout(params, key, policy, int(params.max_steps))
         path = run_dir / "snapshots" / f"episode_{ep + 1:06d}.png"
-        render.save_picture(path, env.params, episode.states[-1], trail=episode.trail,
+        render.save_picture(path, params, episode.states[-1], trail=episode.trail,
                             title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes · "
                                   f"{render.outcome(episode).replace('_', ' ')}")
 
