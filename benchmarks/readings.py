@@ -6,9 +6,11 @@
 
 For each folder (one reading of the paper each, the same protocol otherwise) prints SR per
 scenario and averaged over scenarios for both algorithms (mean over the given seeds), the
-difference first − second with its 95% bootstrap interval over seeds, and its verdict
-(``uavpath.experiments.stats.verdict``), then the winner of each reading. Only the listed
-seeds are used, so that folders with more seeds compare on the same ones.
+difference first − second with its 95% bootstrap interval over seeds, its verdict from the
+interval alone (``uavpath.experiments.stats.verdict``) and after Holm–Bonferroni at 5% over
+every row of the table (``stats.holm`` on bootstrap p-values), then the winner of each
+reading. Only the listed seeds are used, so that folders with more seeds compare on the same
+ones.
 """
 
 from __future__ import annotations
@@ -42,20 +44,25 @@ def main() -> None:
     scenarios = [s for s in results[0].scenarios if all(s in r.scenarios for r in results)]
     print(f"SR (%), mean over seeds {sorted(seeds)} [95% bootstrap interval]; {a} − {b} and the "
           f"verdict of \"{a} flies better than {b}\"\n")
-    print(f"| reading | scenario | {a} | {b} | {a} − {b} | verdict |\n|---|---|---:|---:|---:|---|")
-    winners = []
+    rows = []
     for label, res in zip(labels, results, strict=True):
         x, y = _sr(res, a, seeds, scenarios), _sr(res, b, seeds, scenarios)
-        rows = [(s, x[:, i], y[:, i]) for i, s in enumerate(scenarios)]
-        rows.append((f"mean of {scenarios[0]}–{scenarios[-1]}", x.mean(axis=1), y.mean(axis=1)))
-        for name, xs, ys in rows:
-            d = stats.difference(xs, ys)
-            print(f"| {label} | {name} | {xs.mean():.1f} (n={xs.size}) | {ys.mean():.1f} (n={ys.size}) | "
-                  f"{d.point:+.1f} [{d.low:+.1f}, {d.high:+.1f}] | {stats.verdict(d)} |")
-        d = stats.difference(x.mean(axis=1), y.mean(axis=1))
-        winner = {"holds": a, "does not hold": b}.get(stats.verdict(d), "neither (not resolved)")
-        winners.append(f"{label}: {winner}")
-    print("\nwinner by mean SR over the scenarios: " + "; ".join(winners))
+        rows += [(label, s, x[:, i], y[:, i]) for i, s in enumerate(scenarios)]
+        rows.append((label, f"mean of {scenarios[0]}–{scenarios[-1]}", x.mean(axis=1), y.mean(axis=1)))
+    diffs = [stats.difference(xs, ys) for *_, xs, ys in rows]
+    rejected = stats.holm(np.array([stats.difference_p_value(xs, ys) for *_, xs, ys in rows]))
+    print(f"| reading | scenario | {a} | {b} | {a} − {b} | verdict (interval) "
+          f"| verdict (Holm, {len(rows)} rows) |")
+    print("|---|---|---:|---:|---:|---|---|")
+    winners = []
+    for (label, name, xs, ys), d, rej in zip(rows, diffs, rejected, strict=True):
+        holm = ("holds" if d.point > 0 else "does not hold") if rej else "not resolved"
+        print(f"| {label} | {name} | {xs.mean():.1f} (n={xs.size}) | {ys.mean():.1f} (n={ys.size}) | "
+              f"{d.point:+.1f} [{d.low:+.1f}, {d.high:+.1f}] | {stats.verdict(d)} | {holm} |")
+        if name.startswith("mean of"):
+            winner = {"holds": a, "does not hold": b}.get(holm, "neither (not resolved)")
+            winners.append(f"{label}: {winner}")
+    print("\nwinner by mean SR over the scenarios, after the correction: " + "; ".join(winners))
 
 
 if __name__ == "__main__":
