@@ -505,17 +505,17 @@ def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = N
     The results folder is locked meanwhile (:func:`hold`).
     """
     with hold(results_dir):
-        states = _run_trials(bench, prepare(bench, results_dir, command), workers, ray_address, on_done)
-        for policy in bench.baselines:
+        results_dir = prepare(bench, results_dir, command)
+        for policy in bench.baselines:  # first: a report of a partial run has its reference too
             write_baseline(bench, results_dir, policy)
-        return states
+        return _run_trials(bench, results_dir, workers, ray_address, on_done)
 
 
 def write_baseline(bench: BenchmarkConfig, results_dir: str | Path, policy: str) -> Path:
     """``RESULTS_DIR/baselines/<policy>.json``: the scripted ``policy`` on the benchmark's
     training and evaluation scenarios, ``eval_episodes`` each, with its env overrides, in the
     layout of ``uavpath evaluate --json`` (the report draws the straight-line ``goal``
-    policy's SR as a reference). An existing file is kept."""
+    policy's SR as a reference). Written before the trials; an existing file is kept."""
     from uavpath.experiments import evaluate
 
     path = Path(results_dir) / BASELINES_DIR / f"{policy}.json"
