@@ -119,8 +119,9 @@ class _GroupsStep:
         return self.groups.step(keys, states, actions, params)
 
 
-def _no_single_reset(key: Array, params: Any) -> tuple[Array, Any]:
-    raise TypeError("a mixture resets its groups together: use FunctionalEnv.batched_reset()")
+def _batched_only(*args: Any) -> tuple:
+    raise TypeError("a mixture resets and steps its groups together: use FunctionalEnv.batched_reset() "
+                    "and batched_step()")
 
 
 def mixture(envs: Sequence[FunctionalEnv], counts: Sequence[int]) -> FunctionalEnv:
@@ -143,8 +144,8 @@ def mixture(envs: Sequence[FunctionalEnv], counts: Sequence[int]) -> FunctionalE
     groups = _Groups(tuple(dataclasses.replace(e, params=None) for e in envs), counts)
     return FunctionalEnv(
         params=tuple(e.params for e in envs),
-        reset=_no_single_reset,
-        step=_no_single_reset,
+        reset=_batched_only,
+        step=_batched_only,
         obs_size=envs[0].obs_size,
         action_size=envs[0].action_size,
         vector_step=_GroupsStep(groups),

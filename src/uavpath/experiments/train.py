@@ -56,7 +56,7 @@ from uavpath.validate import (
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, N_RAYS, OBS_SIZE
+from uavpath.world.env import ACTION_SIZE, N_RAYS, OBS_SIZE, make_params
 
 # May differ between the first run and a resume: how long to train, how often to write.
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
@@ -319,9 +319,7 @@ def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
 
 def first_params(cfg: RunConfig):
     """The env params of the (first) training scenario: for pictures, export and observation bounds."""
-    from uavpath.world import env as core
-
-    return core.make_params(cfg.scenarios[0], **cfg.env)
+    return make_params(cfg.scenarios[0], **cfg.env)
 
 
 def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None = None,
