@@ -131,6 +131,16 @@ def test_run_config_validation(tmp_path):
     assert str(bad) in str(err.value)
 
 
+def test_a_toml_budget_of_steps_is_not_cut_by_the_default_episode_count(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text("[run]\nalgo = 'td3'\nsteps = 5000\n")
+    cfg = train.RunConfig.from_toml(path)
+    assert (cfg.steps, cfg.episodes) == (5000, None)
+    path.write_text("[run]\nsteps = 5000\nepisodes = 7\n")  # both given: whichever comes first
+    assert (train.RunConfig.from_toml(path).steps, train.RunConfig.from_toml(path).episodes) == (5000, 7)
+    assert train.RunConfig.from_toml(path, episodes=9, steps=None).episodes == 9  # the CLI's --episodes
+
+
 def test_plot_and_cli(straight, tmp_path, capsys):
     out = plot.plot_run(straight, tmp_path / "curves.png")
     assert out.stat().st_size > 10_000

@@ -170,7 +170,8 @@ class RunConfig:
 
     @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> RunConfig:
-        """Read ``[run]``, ``[agent]`` and ``[env]`` tables; keyword ``overrides`` win."""
+        """Read ``[run]``, ``[agent]`` and ``[env]`` tables; keyword ``overrides`` win. A ``[run]``
+        table that sets ``steps`` and not ``episodes`` runs for those steps (no episode limit)."""
         source = str(path)
         data = read_toml(path)
         unknown = set(data) - {"run", "agent", "env"}
@@ -179,6 +180,8 @@ class RunConfig:
         for table in ("run", "agent", "env"):
             check_table(data.get(table, {}), table, source)
         kwargs = dict(data.get("run", {}), agent=data.get("agent", {}), env=data.get("env", {}))
+        if "steps" in kwargs and "episodes" not in kwargs:
+            kwargs["episodes"] = None  # as `--steps` does: the default episode count would cut the run short
         known = {f.name for f in dataclasses.fields(cls)}
         for key in kwargs:
             if key not in known:
