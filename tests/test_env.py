@@ -54,14 +54,15 @@ def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
 
 
 # --- observations ------------------------------------------------------------------------
-@pytest.mark.parametrize("name, frame, rate", [("E0", "body", False), ("E4", "world", False),
-                                               ("E6", "body", True), ("E8", "world", False)])
-def test_observations_stay_in_declared_space(name, frame, rate):
-    params = env.make_params(name, obs_frame=frame, max_steps=40, lidar_rate=rate)
+@pytest.mark.parametrize("name, frame, rate, position", [
+    ("E0", "body", False, False), ("E4", "world", False, True), ("E6", "body", True, True),
+    ("E8", "world", False, False)])
+def test_observations_stay_in_declared_space(name, frame, rate, position):
+    params = env.make_params(name, obs_frame=frame, max_steps=40, lidar_rate=rate, obs_position=position)
     low, high = env.observation_bounds(params)
     obs0, (obs, final_obs, reward, *_rest) = random_rollout(params, n_envs=32, n_steps=120)
     for o in (np.asarray(obs0), np.asarray(obs), np.asarray(final_obs)):
-        assert o.dtype == np.float32 and o.shape[-1] == env.obs_size(params) == (50 if rate else 36)
+        assert o.dtype == np.float32 and o.shape[-1] == env.obs_size(params) == 36 + 14 * rate + 3 * position
         assert np.all(o >= low - 1e-6) and np.all(o <= high + 1e-6)
         flags = o[..., :14]
         assert set(np.unique(flags)) <= {0.0, 1.0}
@@ -96,6 +97,22 @@ def test_lidar_rate_is_each_rays_change_over_the_last_period():
     d_after = np.asarray(env.observe(after, params)[1])
     np.testing.assert_allclose(np.asarray(env.observe(after, params)[0][36:]),
                                (d_after - d_before) / 50.0, atol=1e-5)
+
+
+def test_obs_position_is_the_offset_from_the_worlds_centre_in_the_observation_frame():
+    # World 400 x 400 x 100, centre (200, 200, 50); the UAV is (-100, +100, -30) from it, on
+    # the band's floor, heading +x (yaw 0): forward = +x, right = -y.
+    state_at = dict(pos=(100.0, 300.0, 20.0), yaw=0.0, goal=(300.0, 50.0, 60.0))
+    for frame, want in (("world", [-100 / 200, 100 / 200, -30 / 50]),
+                        ("body", [-100 / 200, -100 / 200, -30 / 50])):  # (right, forward, up)
+        params = env.make_params("E0", obs_frame=frame, lidar_sees_ground=False, obs_position=True,
+                                 lidar_rate=True)
+        plain = env.make_params("E0", obs_frame=frame, lidar_sees_ground=False, lidar_rate=True)
+        state = hand_state(params, **state_at)
+        obs = np.asarray(env.observe(state, params)[0])
+        assert obs.shape == (53,)
+        np.testing.assert_array_equal(obs[:50], np.asarray(env.observe(state, plain)[0]))
+        np.testing.assert_allclose(obs[50:], want, atol=1e-6)
 
 
 def test_observation_components_by_hand():

@@ -56,7 +56,7 @@ from uavpath.validate import (
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, N_RAYS, OBS_SIZE, make_params
+from uavpath.world.env import ACTION_SIZE, make_params, obs_length
 
 # May differ between the first run and a resume: how long to train, how often to write.
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
@@ -204,7 +204,7 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     """
     f32 = 4
     replay = agent.replay
-    obs = OBS_SIZE + N_RAYS * bool(cfg.env.get("lidar_rate", False))
+    obs = obs_length(bool(cfg.env.get("lidar_rate", False)), bool(cfg.env.get("obs_position", False)))
     transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
     buffer = replay.capacity * transition
     if replay.kind != "uniform":

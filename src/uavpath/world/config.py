@@ -96,6 +96,9 @@ class EnvConfig:
     # Append each ray's change over the last control period (14 values, observation 36 -> 50),
     # so that a memoryless policy can see obstacles move (what two LIDAR frames give).
     lidar_rate: bool = False
+    # Append the UAV's offset from the world's centre (3 values, after the rates): where the
+    # flight band and the walls are, which the paper's state (eq. 20) does not say.
+    obs_position: bool = False
     # Reward: "progress" (default, chosen by measurement: docs/results/reward_default.md) or
     # "paper" (eq. 22–26), and their coefficients (each [0, 1000], d_safe in m (0, 1000]).
     reward: str = "progress"
@@ -132,6 +135,7 @@ class EnvConfig:
             check_int(self.max_steps, "max_steps", 1, MAX_EPISODE_STEPS)
             check_bool(self.lidar_sees_ground, "lidar_sees_ground")
             check_bool(self.lidar_rate, "lidar_rate")
+            check_bool(self.obs_position, "obs_position")
         except ConfigError as exc:
             value = getattr(self, exc.field)
             fail(exc.field, exc.message if not isinstance(value, tuple) else f"{exc.message} (in {value})")

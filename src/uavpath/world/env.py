@@ -121,9 +121,15 @@ def _to_frame(v: Array, yaw: Array, frame: str) -> Array:
     return jnp.stack([v[:2] @ right, v[:2] @ fwd, v[2]])  # (right, forward, up) = body (x, y, z)
 
 
+def obs_length(lidar_rate: bool = False, obs_position: bool = False) -> int:
+    """Length of the observation: 36 (eq. 20), plus 14 LIDAR rates with ``lidar_rate``, plus
+    3 with ``obs_position``."""
+    return OBS_SIZE + N_RAYS * bool(lidar_rate) + 3 * bool(obs_position)
+
+
 def obs_size(params: EnvParams) -> int:
-    """Length of the observation: 36 (eq. 20), plus 14 LIDAR rates with ``lidar_rate``."""
-    return OBS_SIZE + N_RAYS * bool(params.lidar_rate)
+    """:func:`obs_length` of ``params``' options."""
+    return obs_length(params.lidar_rate, params.obs_position)
 
 
 def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
@@ -134,6 +140,11 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
     flags (eq. 17), ``d_i / range`` (eq. 31), ``Δ = (target − position) / extent`` (eq. 27),
     ``v / v_max`` (eq. 28), ``β / π`` (eq. 29) and ``d_0 / diagonal`` (eq. 30). With
     ``obs_frame="body"`` Δ and v are expressed along (right, forward, up).
+
+    ``obs_position`` then appends the UAV's offset from the world's centre over half the world
+    size, in the observation frame: ``[-√2, √2]`` horizontally in the body frame, ``[-1, 1]``
+    otherwise. The paper's state only has the goal relative to the UAV, so a policy cannot
+    tell how close it flies to the flight band's floor or to a wall.
 
     ``lidar_rate`` appends ``(d_i − d_i^prev) / range`` in [−1, 1]: the change of each ray
     over the last control period, with ``d^prev`` cast along the current rays from one period
@@ -154,6 +165,9 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
     rel = state.goal - state.pos
     d0 = jnp.linalg.norm(rel)
     extent = params.world  # k_max − k_min per axis, eq. 27
+    position = []
+    if params.obs_position:
+        position = [_to_frame(state.pos - extent / 2, state.yaw, params.obs_frame) / (extent / 2)]
     obs = jnp.concatenate(
         [
             hit,
@@ -163,6 +177,7 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
             (goal_angle(state) / jnp.pi)[None],
             (d0 / jnp.linalg.norm(params.world))[None],
             *rate,
+            *position,
         ]
     )
     return obs.astype(jnp.float32), dist
@@ -172,8 +187,11 @@ def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
     """Tight ``(low, high)`` of the observation vector, for ``gymnasium.spaces.Box``."""
     rel_xy = np.sqrt(2.0) if params.obs_frame == "body" else 1.0  # a rotated vector can be longer
     rates = np.ones(N_RAYS * bool(params.lidar_rate))
-    low = np.concatenate([np.zeros(28), [-rel_xy, -rel_xy, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0], -rates])
-    high = np.concatenate([np.ones(28), [rel_xy, rel_xy, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0], rates])
+    position = np.array([rel_xy, rel_xy, 1.0] if params.obs_position else [])
+    paper_low = [-rel_xy, -rel_xy, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0]
+    paper_high = [rel_xy, rel_xy, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    low = np.concatenate([np.zeros(28), paper_low, -rates, -position])
+    high = np.concatenate([np.ones(28), paper_high, rates, position])
     return low.astype(np.float32), high.astype(np.float32)
 
 

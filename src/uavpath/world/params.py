@@ -74,6 +74,7 @@ class EnvParams:
     obs_frame: str = _static("body")
     band_exit: str = _static("end")
     lidar_rate: bool = _static(False)
+    obs_position: bool = _static(False)
 
     @property
     def n_cylinders(self) -> int:
@@ -159,4 +160,5 @@ def from_scenario(sc: Scenario) -> EnvParams:
         obs_frame=cfg.obs_frame,
         band_exit=cfg.band_exit,
         lidar_rate=cfg.lidar_rate,
+        obs_position=cfg.obs_position,
     )
