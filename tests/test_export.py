@@ -105,18 +105,21 @@ def test_every_preset_exports_its_greedy_action(algo):
     cfg = dataclasses.replace(PRESETS[algo], hidden=(8, 8))
     algorithm = loop.algorithm(cfg)
     agent = random_agent(cfg, seed=3)
-    data = export.onnx_model(cfg, agent).SerializeToString()
+    data = export.onnx_model(export.greedy_function(cfg, agent)).SerializeToString()
     obs = observations(1000, seed=2)
     want = np.asarray(algorithm.act(agent, obs, jax.random.PRNGKey(0), explore=False))
     assert np.max(np.abs(export.run_onnx(data, obs) - want)) <= 1e-5
 
 
 @needs_extra
-def test_a_policy_with_lidar_rates_exports_its_50_inputs(tmp_path):
-    run = make_run(tmp_path / "run", "td3", env={"lidar_rate": True})
+@pytest.mark.parametrize("env, size, last", [({"lidar_rate": True}, 50, [36, 50]),
+                                             ({"lidar_rate": True, "obs_position": True}, 53, [50, 53]),
+                                             ({"obs_position": True}, 39, [36, 39])])
+def test_a_policy_with_extra_observations_exports_all_its_inputs(tmp_path, env, size, last):
+    run = make_run(tmp_path / "run", "td3", env=env)
     manifest = export.export_run(run, tmp_path / "rates.onnx")  # refuses unless ONNX equals JAX
-    assert manifest["input"]["shape"] == ["N", 50]
-    assert manifest["input"]["layout"][-1]["index"] == [36, 50]
+    assert manifest["input"]["shape"] == ["N", size]
+    assert manifest["input"]["layout"][-1]["index"] == last
     assert manifest["check"]["max_abs_difference"] <= export.TOLERANCE
 
 
@@ -257,9 +260,9 @@ def test_tolerance_is_enforced(monkeypatch):
     """A graph whose actions are off is refused (the check is not vacuous)."""
     cfg = dataclasses.replace(PRESETS["td3"], hidden=(8,))
     agent = random_agent(cfg, seed=4)
-    data = export.onnx_model(cfg, agent).SerializeToString()
+    data = export.onnx_model(export.greedy_function(cfg, agent)).SerializeToString()
     obs = observations(100, seed=3)
-    assert export.check_faithful(data, cfg, agent, obs) <= 1e-5
+    assert export.check_faithful(data, export.greedy_function(cfg, agent), obs) <= 1e-5
     monkeypatch.setattr(export, "run_onnx", lambda data, o: np.zeros((len(o), 4), np.float32))
     with pytest.raises(export.ExportError, match="differ from JAX"):
-        export.check_faithful(data, cfg, agent, obs)
+        export.check_faithful(data, export.greedy_function(cfg, agent), obs)

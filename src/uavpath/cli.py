@@ -9,6 +9,8 @@
     uavpath show RUN_DIR --scenario E4 --steps 1000 --out trajectory.png
     uavpath train / evaluate / plot                             # see `uavpath train -h`
     uavpath export RUN_DIR --onnx policy.onnx                   # greedy policy as ONNX (+ .json)
+    uavpath render E6 --policy best --gif best.gif              # the agent shipped in the package
+    uavpath export best --onnx best.onnx
     uavpath benchmark benchmarks/paper.toml --out results/paper [--workers N | --ray-address A]
     uavpath report results/paper                                # report.md, report.html
 
@@ -141,6 +143,13 @@ def _run_dir(path: str, option: str = "RUN_DIR", check_checkpoint: bool = True) 
         resume_checks.check_checkpoint_belongs(p)
 
 
+def _shipped():
+    """The best agent shipped in the package (``uavpath.experiments.shipped``)."""
+    from uavpath.experiments import shipped
+
+    return shipped.load()
+
+
 def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
     """Arguments every picture-making subcommand takes."""
     parser.add_argument("scenario", help="preset name (E0 … E8), path to a scenario .toml, "
@@ -148,9 +157,9 @@ def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
     parser.add_argument("--scenario", dest="run_scenario",
                         help="with a run folder: the scenario to fly in (default: the training one)")
     parser.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
-    parser.add_argument("--policy", choices=render.POLICIES, default="goal",
+    parser.add_argument("--policy", choices=(*render.POLICIES, "best"), default="goal",
                         help="who flies the UAV without a run folder (default goal: turn toward "
-                        "the goal and fly)")
+                        "the goal and fly; best: the trained agent shipped in the package)")
     parser.add_argument("--no-lidar", dest="lidar", action="store_false",
                         help="do not draw the LIDAR rays")
     parser.add_argument("--size", type=_size, default=_size(size),
@@ -176,8 +185,13 @@ def _run_episode(args: argparse.Namespace, max_steps: int):
         if args.run_scenario:
             raise UsageError("--scenario goes with a run folder; give the scenario directly")
         scenario = load_scenario(args.scenario)
-        params = env.make_params(scenario)
-        policy = render.make_policy(args.policy, params)
+        if args.policy == "best":
+            best = _shipped()
+            params = best.make_params(scenario)
+            policy = render.jitted(best.actor)
+        else:
+            params = env.make_params(scenario)
+            policy = render.make_policy(args.policy, params)
     episode = render.rollout(params, jax.random.PRNGKey(args.seed), policy, max_steps)
     return scenario, params, episode
 
@@ -377,9 +391,10 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
 
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("run_dir", nargs="?", help="a run folder written by `uavpath train`")
-    which.add_argument("--policy", choices=NAMES,
+    which.add_argument("--policy", choices=(*NAMES, "best"),
                        help="a baseline instead of a run: goal (fly straight at it), reactive "
-                       "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time)")
+                       "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time); "
+                       "or best, the trained agent shipped in the package")
     parser.add_argument("--scenarios", default="E1,E2,E3,E4,E5,E6,E7,E8",
                         help="comma-separated presets or TOML files (default E1..E8)")
     parser.add_argument("--episodes", type=_positive, default=2000, help="per scenario (2000)")
@@ -389,7 +404,7 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", help="write every figure to this JSON file")
     parser.add_argument("--shield", action="store_true",
                         help="fly the run's policy behind the safety layer: the reactive policy takes "
-                        "over while the LIDAR shows contact ahead within 1.5 s (RUN_DIR only)")
+                        "over while the LIDAR shows contact ahead within 1.5 s (RUN_DIR or --policy best)")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -401,16 +416,21 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise UsageError(f"--scenarios names no scenario: {args.scenarios!r}")
     if args.run_dir is not None:
         _run_dir(args.run_dir)
-    elif args.shield:
-        raise UsageError("--shield protects a run's policy: give RUN_DIR, not --policy")
+    elif args.shield and args.policy != "best":
+        raise UsageError("--shield protects a learned policy: give RUN_DIR or --policy best, not a baseline")
     if args.json:
         check_output_file(args.json, "--json")
     for name in scenarios:
         load_scenario(name)
     try:
-        if args.policy is not None:
-            results = evaluate.evaluate_policy(args.policy, scenarios, args.episodes,
-                                               0 if args.seed is None else args.seed, progress=True)
+        seed = 0 if args.seed is None else args.seed
+        if args.policy == "best":
+            from uavpath.experiments import shipped
+
+            results = shipped.evaluate_shipped(_shipped(), scenarios, args.episodes, seed, progress=True,
+                                               shield=args.shield)
+        elif args.policy is not None:
+            results = evaluate.evaluate_policy(args.policy, scenarios, args.episodes, seed, progress=True)
         else:
             results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True,
                                             shield=args.shield)
@@ -424,7 +444,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _export_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", help="a run folder written by `uavpath train`")
+    parser.add_argument("run_dir", metavar="RUN_DIR|best",
+                        help="a run folder written by `uavpath train`, or best: the agent shipped "
+                        "in the package")
     parser.add_argument("--onnx", required=True, metavar="FILE",
                         help="ONNX file to write; its manifest goes beside it as FILE.json")
 
@@ -433,9 +455,13 @@ def _export(args: argparse.Namespace) -> int:
     """Write the run's greedy policy as an ONNX graph, with a JSON manifest beside it."""
     from uavpath.experiments import export
 
-    _run_dir(args.run_dir)
-    check_output_file(args.onnx, "--onnx")
-    m = export.export_run(args.run_dir, args.onnx)  # errors: UserError / OSError, reported by main
+    if args.run_dir == "best" and not Path("best").is_dir():
+        check_output_file(args.onnx, "--onnx")
+        m = export.export_shipped(_shipped(), args.onnx)
+    else:
+        _run_dir(args.run_dir)
+        check_output_file(args.onnx, "--onnx")
+        m = export.export_run(args.run_dir, args.onnx)  # errors: UserError / OSError, reported by main
     print(f"wrote {args.onnx} ({m['algo']}, {m['env_steps_trained']} env steps: observation "
           f"(N, {m['input']['shape'][1]}) -> action (N, {m['output']['shape'][1]}), opset {m['opset']}) "
           f"and {export.manifest_path(args.onnx)}")

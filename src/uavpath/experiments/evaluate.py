@@ -278,7 +278,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     }
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
-        with _progress(name, episodes, progress) as on_batch:
+        with progress_bar(name, episodes, progress) as on_batch:
             policy = Greedy(agent_cfg, agent)
             if shield:
                 policy = policies.shield(policy, params)
@@ -309,7 +309,7 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
     for name in scenarios:
         params = core.make_params(name, **(env or {}))
         key = scenario_key(base, name)
-        with _progress(name, episodes, progress) as on_batch:
+        with progress_bar(name, episodes, progress) as on_batch:
             if policy == "oracle":
                 acc = oracle_episodes(params, key, episodes, on_batch)
             else:
@@ -320,7 +320,7 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
 
 
 @contextlib.contextmanager
-def _progress(name: str, episodes: int, show: bool):
+def progress_bar(name: str, episodes: int, show: bool):
     """A callback for :func:`rollout_episodes` that advances a tqdm bar (or does nothing)."""
     if not show:
         yield None

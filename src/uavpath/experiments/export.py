@@ -74,11 +74,12 @@ def greedy_function(agent_cfg, agent):
     return greedy
 
 
-def onnx_model(agent_cfg, agent, obs_size: int = core.OBS_SIZE, doc: str = ""):
-    """The ONNX ``ModelProto`` of the greedy policy of ``agent``, checked by ``onnx.checker``."""
+def onnx_model(greedy, obs_size: int = core.OBS_SIZE, doc: str = ""):
+    """The ONNX ``ModelProto`` of ``greedy: obs (N, obs_size) -> action (N, 4)`` (e.g.
+    :func:`greedy_function`), checked by ``onnx.checker``."""
     onnx, _, jax2onnx = _require()
     model = jax2onnx.to_onnx(
-        greedy_function(agent_cfg, agent), [(BATCH_AXIS, obs_size)], opset=OPSET,
+        greedy, [(BATCH_AXIS, obs_size)], opset=OPSET,
         model_name="uavpath_policy", input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
     )
     model.doc_string = doc
@@ -102,10 +103,11 @@ def random_observations(params: core.EnvParams, n: int, seed: int = 0) -> np.nda
     return obs
 
 
-def check_faithful(model_bytes: bytes, agent_cfg, agent, obs: np.ndarray) -> float:
-    """``max |ONNX − JAX|`` over ``obs``; an :class:`ExportError` above :data:`TOLERANCE`."""
+def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray) -> float:
+    """``max |ONNX − JAX|`` over ``obs`` against ``greedy`` (the function the graph was traced
+    from); an :class:`ExportError` above :data:`TOLERANCE`."""
     got = run_onnx(model_bytes, obs)
-    want = np.asarray(jax.jit(greedy_function(agent_cfg, agent))(obs))
+    want = np.asarray(jax.jit(greedy)(obs))
     if got.shape != want.shape or got.dtype != np.float32:
         raise ExportError(f"the ONNX graph gives {got.dtype} {got.shape}, JAX float32 {want.shape}")
     diff = float(np.max(np.abs(got - want)))
@@ -114,11 +116,15 @@ def check_faithful(model_bytes: bytes, agent_cfg, agent, obs: np.ndarray) -> flo
     return diff
 
 
-def observation_layout(obs_frame: str, lidar_rate: bool = False) -> list[dict[str, Any]]:
+def observation_layout(obs_frame: str, lidar_rate: bool = False,
+                       obs_position: bool = False) -> list[dict[str, Any]]:
     """The observation values (:func:`uavpath.world.env.observe`) as index ranges."""
     axes = "(right, forward, up)" if obs_frame == "body" else "(x, y, z)"
     rates = [{"index": [36, 50], "what": "LIDAR change over the last control period, (d_i - d_i before) "
               "/ lidar_range, in [-1, 1]"}] if lidar_rate else []
+    start = 50 if lidar_rate else 36
+    position = [{"index": [start, start + 3], "what": f"position minus the world's centre / half the "
+                 f"world size, along {axes}"}] if obs_position else []
     return [
         {"index": [0, 14], "what": "LIDAR hit flags xi_1..xi_14: 1 if ray i hits within range, else 0"},
         {"index": [14, 28], "what": "LIDAR distances d_1..d_14 / lidar_range, in [0, 1]"},
@@ -127,6 +133,7 @@ def observation_layout(obs_frame: str, lidar_rate: bool = False) -> list[dict[st
         {"index": [34, 35], "what": "beta / pi: horizontal angle between heading and goal, in [0, 1]"},
         {"index": [35, 36], "what": "distance to the goal / world diagonal, in [0, 1]"},
         *rates,
+        *position,
     ]
 
 
@@ -134,6 +141,38 @@ def manifest_path(onnx_path: str | Path) -> Path:
     """``policy.onnx`` → ``policy.onnx.json``."""
     p = Path(onnx_path)
     return p.with_name(p.name + ".json")
+
+
+def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
+            about: dict[str, Any]) -> dict[str, Any]:
+    """Trace ``greedy``, check it on random observations, then write the graph and its
+    manifest (``about`` first, then the layouts, check and versions); returns the manifest."""
+    model = onnx_model(greedy, core.obs_size(params), doc=doc)
+    data = model.SerializeToString()
+    diff = check_faithful(data, greedy, random_observations(params, CHECK_OBSERVATIONS))
+    onnx_path = Path(onnx_path)
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "version": 1,
+        "file": onnx_path.name,
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+        **about,
+        "policy": "greedy: algo.act(agent, obs, key, explore=False)",
+        "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
+                  "obs_frame": params.obs_frame,
+                  "layout": observation_layout(params.obs_frame, params.lidar_rate, params.obs_position)},
+        "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
+                   "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
+        "opset": OPSET,
+        "check": {"observations": CHECK_OBSERVATIONS, "max_abs_difference": diff,
+                  "tolerance": TOLERANCE},
+        "versions": rundir.versions(("uavpath", "jax", "jax2onnx", "onnx", "onnxruntime")),
+    }
+    with files.atomic_writer(onnx_path, binary=True) as f:
+        f.write(data)
+    files.atomic_write_text(manifest_path(onnx_path), json.dumps(manifest, indent=2) + "\n")
+    return manifest
 
 
 def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
@@ -149,38 +188,26 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
     if checkpoint.latest(run_dir) is None:
         raise ExportError(f"{run_dir}: no checkpoint to export (the run stopped before its first one)")
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
-    params = train.first_params(cfg)
     env_steps = meta.get("env_step")
-    model = onnx_model(agent_cfg, agent, core.obs_size(params),
-                       doc=f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)")
-    data = model.SerializeToString()
-    diff = check_faithful(data, agent_cfg, agent, random_observations(params, CHECK_OBSERVATIONS))
+    about = {"algo": cfg.algo, "run_dir": str(Path(run_dir).resolve()), "seed": cfg.seed,
+             "scenario_trained_on": cfg.scenario, "env_steps_trained": env_steps,
+             "hidden": list(agent_cfg.hidden)}
+    return _export(greedy_function(agent_cfg, agent), train.first_params(cfg), onnx_path,
+                   f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)", about)
 
-    onnx_path = Path(onnx_path)
-    manifest = {
-        "format": MANIFEST_FORMAT,
-        "version": 1,
-        "file": onnx_path.name,
-        "sha256": hashlib.sha256(data).hexdigest(),
-        "bytes": len(data),
-        "algo": cfg.algo,
-        "run_dir": str(Path(run_dir).resolve()),
-        "seed": cfg.seed,
-        "scenario_trained_on": cfg.scenario,
-        "env_steps_trained": env_steps,
-        "hidden": list(agent_cfg.hidden),
-        "policy": "greedy: algo.act(agent, obs, key, explore=False)",
-        "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
-                  "obs_frame": params.obs_frame,
-                  "layout": observation_layout(params.obs_frame, params.lidar_rate)},
-        "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
-                   "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
-        "opset": OPSET,
-        "check": {"observations": CHECK_OBSERVATIONS, "max_abs_difference": diff,
-                  "tolerance": TOLERANCE},
-        "versions": rundir.versions(("uavpath", "jax", "jax2onnx", "onnx", "onnxruntime")),
-    }
-    with files.atomic_writer(onnx_path, binary=True) as f:
-        f.write(data)
-    files.atomic_write_text(manifest_path(onnx_path), json.dumps(manifest, indent=2) + "\n")
-    return manifest
+
+def export_shipped(best, onnx_path: str | Path) -> dict[str, Any]:
+    """:func:`export_run` for a loaded shipped policy (:func:`uavpath.experiments.shipped.load`);
+    its manifest also records the shipped weights' SHA-256."""
+    _require()
+    m = best.manifest
+    about = {"algo": m["algo"], "run_dir": None, "shipped": m["name"], "seed": m["seed"],
+             "scenario_trained_on": m["config"]["scenario"], "env_steps_trained": m["env_steps_trained"],
+             "hidden": m["hidden"], "weights_sha256": next(iter(m["files"].values()))["sha256"]}
+    actor = best.actor
+
+    def greedy(obs: jax.Array) -> jax.Array:  # a plain function: jax2onnx hashes what it traces
+        return actor(obs)
+
+    doc = f"uavpath shipped policy {m['name']} ({m['algo']}, {m['env_steps_trained']} env steps)"
+    return _export(greedy, best.make_params("E1"), onnx_path, doc, about)

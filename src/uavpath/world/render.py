@@ -376,6 +376,12 @@ def _act(policy, obs: jax.Array) -> jax.Array:
 POLICIES = ("random", "hover", *policies.JITTABLE)
 
 
+def jitted(policy) -> Policy:
+    """A :func:`rollout` policy ``(obs, rng) -> action`` calling the pytree policy
+    ``obs -> action`` (a baseline, a shipped actor) jitted."""
+    return lambda obs, rng: np.asarray(_act(policy, obs))
+
+
 def make_policy(name: str, params: env.EnvParams) -> Policy:
     """A policy ``(obs, rng) -> action`` by name: ``random``, ``hover``, or one of the jittable
     baselines of :mod:`uavpath.world.policies` (``goal``, ``reactive``), called jitted."""
@@ -384,8 +390,7 @@ def make_policy(name: str, params: env.EnvParams) -> Policy:
     if name == "hover":
         return _hover_policy
     if name in policies.JITTABLE:
-        policy = policies.make(name, params)
-        return lambda obs, rng: np.asarray(_act(policy, obs))
+        return jitted(policies.make(name, params))
     raise ValueError(f"unknown policy {name!r}: use one of {', '.join(POLICIES)}")
 
 

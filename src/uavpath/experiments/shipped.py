@@ -1,0 +1,202 @@
+"""The best agent, shipped in the package: a trained actor and the manifest that says what it is.
+
+``uavpath evaluate|render|show --policy best`` fly it, ``uavpath export best --onnx F`` writes
+it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
+
+* ``actor.npz``: the actor MLP of a TD3-family learner, ``layer{i}.w (in, out)`` and
+  ``layer{i}.b (out,)`` in float32; π(s) = tanh(MLP(s)) (:func:`uavpath.agents.networks.actor_apply`);
+* ``manifest.json``: the preset, the run's config (its ``env`` table: the observation the actor
+  expects), the training command and commit, the seed and env steps, the evaluation table it
+  was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``.
+
+:func:`ship` writes both from a run folder and its ``uavpath evaluate --json`` file
+(``benchmarks/best/ship.py``); :func:`load` reads them back and refuses files that do not match
+their manifest (hash, layer shapes, observation size) with a :class:`ShippedError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from uavpath import files
+from uavpath.agents import networks, td3
+from uavpath.experiments import evaluate, rundir
+from uavpath.validate import UserError
+from uavpath.world import env as core
+from uavpath.world import policies
+
+DIR = Path(__file__).resolve().parent / "policies" / "best"
+WEIGHTS, MANIFEST = "actor.npz", "manifest.json"
+FORMAT = "uavpath-shipped-policy"
+
+
+class ShippedError(UserError):
+    """A shipped policy that cannot be written or read: not a deterministic actor, missing or
+    damaged files, weights that do not match their manifest."""
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class Actor:
+    """π(s) = tanh(MLP(s)) as a rollout policy: ``obs (E, obs_size) -> action (E, 4)``."""
+
+    params: Any  # list of {"w": (in, out), "b": (out,)}
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return networks.actor_apply(self.params, obs)
+
+
+@dataclass(frozen=True)
+class Shipped:
+    """A loaded shipped policy: the actor, the env options it was trained with, its manifest."""
+
+    actor: Actor
+    env: dict[str, Any]  # EnvConfig overrides (e.g. lidar_rate): fly it only with these
+    manifest: dict[str, Any]
+
+    def make_params(self, scenario: Any) -> core.EnvParams:
+        """The params of ``scenario`` with the options the actor's observation needs."""
+        return core.make_params(scenario, **self.env)
+
+
+def _weights_bytes(params: Any) -> bytes:
+    arrays = {}
+    for i, layer in enumerate(params):
+        arrays[f"layer{i}.w"] = np.asarray(layer["w"], np.float32)
+        arrays[f"layer{i}.b"] = np.asarray(layer["b"], np.float32)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _read_weights(data: bytes, obs_size: int, source: Path) -> list[dict[str, np.ndarray]]:
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except Exception as exc:  # a damaged zip or array header
+        raise ShippedError(f"{source}: not a readable weights file ({exc})") from None
+    n = len(arrays) // 2
+    if n < 1 or sorted(arrays) != sorted(f"layer{i}.{p}" for i in range(n) for p in "wb"):
+        raise ShippedError(f"{source}: expected arrays layer0.w, layer0.b, ..., got {sorted(arrays)}")
+    layers, width = [], obs_size
+    for i in range(n):
+        w, b = arrays[f"layer{i}.w"], arrays[f"layer{i}.b"]
+        out = core.ACTION_SIZE if i == n - 1 else w.shape[-1]
+        if w.dtype != np.float32 or b.dtype != np.float32 or w.shape != (width, out) or b.shape != (out,):
+            raise ShippedError(f"{source}: layer {i} is w {w.dtype} {w.shape}, b {b.dtype} {b.shape}; "
+                               f"expected float32 ({width}, {out}) and ({out},)")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+            raise ShippedError(f"{source}: layer {i} holds NaN or infinite weights")
+        layers.append({"w": w, "b": b})
+        width = out
+    return layers
+
+
+def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: str | Path = DIR,
+         note: str = "") -> dict[str, Any]:
+    """Write the actor of ``run_dir``'s latest checkpoint and its manifest into ``out_dir``.
+
+    ``evaluation`` is the ``uavpath evaluate --json`` result of that run's policy (its table
+    goes into the manifest); ``preset`` names the config the run was trained from. Refuses a
+    learner without a deterministic actor (``sac``) and an evaluation of another run.
+    Both files are written atomically, weights first; returns the manifest.
+    """
+    cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
+    if not isinstance(agent_cfg, td3.TD3Config):
+        raise ShippedError(f"{run_dir}: {cfg.algo} has no deterministic actor to ship "
+                           "(use a TD3-family run)")
+    if evaluation.get("env_steps_trained") != meta.get("env_step") or evaluation.get("algo") != cfg.algo:
+        raise ShippedError(f"the evaluation is of {evaluation.get('algo')} at "
+                           f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
+                           f"{meta.get('env_step')}")
+    run = rundir.read_manifest(run_dir)
+    data = _weights_bytes(agent.actor)
+    params = core.make_params(cfg.scenarios[0], **cfg.env)
+    manifest = {
+        "format": FORMAT,
+        "version": 1,
+        "name": "best",
+        "note": note,
+        "preset": preset,
+        "algo": cfg.algo,
+        "config": cfg.to_dict(),
+        "env": dict(cfg.env),
+        "obs_size": core.obs_size(params),
+        "action_size": core.ACTION_SIZE,
+        "hidden": list(agent_cfg.hidden),
+        "seed": cfg.seed,
+        "env_steps_trained": meta.get("env_step"),
+        "command": run.get("command"),
+        "git": run.get("git"),
+        "trained": run.get("started"),
+        "evaluation": {
+            "eval_seed": evaluation.get("eval_seed"),
+            "shield": evaluation.get("shield", False),
+            "scenarios": {name: {k: s[k] for k in ("episodes", "SR", "CR", "LR", "AR")}
+                          for name, s in evaluation["scenarios"].items()},
+        },
+        "files": {WEIGHTS: {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}},
+        "versions": rundir.versions(),
+    }
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with files.atomic_writer(out_dir / WEIGHTS, binary=True) as f:
+        f.write(data)
+    files.atomic_write_text(out_dir / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def load(directory: str | Path = DIR) -> Shipped:
+    """The shipped policy in ``directory`` (default: the package's best agent)."""
+    directory = Path(directory)
+    try:
+        manifest = json.loads((directory / MANIFEST).read_text())
+        data = (directory / WEIGHTS).read_bytes()
+    except FileNotFoundError as exc:
+        missing = Path(exc.filename).name
+        raise ShippedError(f"no shipped policy in {directory}: {missing} is missing") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ShippedError(f"{directory / MANIFEST}: not valid JSON ({exc})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise ShippedError(f"{directory / MANIFEST}: not a {FORMAT} manifest")
+    want = manifest["files"][WEIGHTS]["sha256"]
+    got = hashlib.sha256(data).hexdigest()
+    if got != want:
+        raise ShippedError(f"{directory / WEIGHTS}: SHA-256 {got[:12]}… does not match the manifest's "
+                           f"{want[:12]}…: the weights were changed or damaged")
+    env = dict(manifest["env"])
+    obs_size = core.obs_size(core.make_params("E1", **env))
+    if manifest.get("obs_size") != obs_size:
+        raise ShippedError(f"{directory / MANIFEST}: obs_size {manifest.get('obs_size')}, but its env "
+                           f"options {env} give {obs_size}")
+    layers = _read_weights(data, obs_size, directory / WEIGHTS)
+    return Shipped(Actor(jax.tree.map(jax.numpy.asarray, layers)), env, manifest)
+
+
+def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, seed: int = 0,
+                     progress: bool = False, shield: bool = False) -> dict[str, Any]:
+    """:func:`uavpath.experiments.evaluate.evaluate_policy` for the shipped policy: the same
+    worlds (those of a run of seed ``seed``), metrics and layout, with ``algo`` ``"best"``; with
+    ``shield``, behind :func:`uavpath.world.policies.shield`."""
+    base = seed + evaluate.EVAL_SEED_OFFSET
+    results: dict[str, Any] = {
+        "run": None, "algo": "best", "trained_on": best.manifest["config"]["scenario"],
+        "env_steps_trained": best.manifest["env_steps_trained"], "eval_seed": base, "shield": shield,
+        "scenarios": {},
+    }
+    for name in scenarios:
+        params = best.make_params(name)
+        policy = policies.shield(best.actor, params) if shield else best.actor
+        with evaluate.progress_bar(name, episodes, progress) as on_batch:
+            acc = evaluate.rollout_episodes(policy, params, evaluate.scenario_key(base, name), episodes,
+                                            on_batch=on_batch)
+        results["scenarios"][name] = evaluate.summarize(acc)
+    return results
