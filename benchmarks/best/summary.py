@@ -1,6 +1,7 @@
 """Tables of the best-agent runs: SR per scenario over seeds, and the ablations.
 
-    python benchmarks/best/summary.py [results/best]
+    python benchmarks/best/summary.py [results/best]      # per preset, and the ablations
+    python benchmarks/best/summary.py --readme             # the README's comparison table
 
 Reads ``<preset>-s<seed>/eval.json`` (``uavpath evaluate RUN --episodes 2000``: each run on
 the held-out worlds of its own seed) and prints Markdown:
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as scipy_stats
 
-from uavpath.experiments import stats
+from uavpath.experiments import paper, stats
 
 SCENARIOS = [f"E{i}" for i in range(1, 9)]
 GOALS = {**{s: 95.0 for s in SCENARIOS[:4]}, **{s: 90.0 for s in SCENARIOS[4:]}}
@@ -87,7 +88,47 @@ def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
     return lines
 
 
+def readme_table(root: Path = Path(".")) -> list[str]:
+    """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
+    our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
+    on the baselines' worlds (results/best/shipped-eval.json) and the best preset's seeds."""
+    rows = []
+    for name, what in (("goal", "`goal`"), ("reactive", "`reactive`"), ("oracle", "`oracle` (400 episodes)")):
+        ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
+        rows.append((what, [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
+    rows.append(("I-TD3, the paper (Tables 2–3)",
+                 [(paper.PUBLISHED["itd3"][e]["SR"], paper.PUBLISHED["itd3"][e]["CR"]) for e in SCENARIOS]))
+    trials = sorted((root / "results/paper/trials").glob("itd3-E1-s*/result.json"))
+    evals = [json.loads(t.read_text())["eval"] for t in trials]
+    evals = [ev for ev in evals if ev]
+    if evals:
+        rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seed{'s' * (len(evals) > 1)}, mean)",
+                     [(np.mean([ev[e]["SR"] for ev in evals]), np.mean([ev[e]["CR"] for ev in evals]))
+                      for e in SCENARIOS]))
+    shipped = root / "results/best/shipped-eval.json"
+    if shipped.exists():
+        ev = json.loads(shipped.read_text())["scenarios"]
+        rows.append(("**`best`**, the shipped agent", [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
+    presets = load(root / "results/best")
+    for preset, what in (("e1-only", "the `best` recipe trained on E1 only, the paper's protocol"),
+                         ("best", "the `best` preset")):
+        runs = presets.get(preset, {})
+        if runs:
+            which = sorted(runs)
+            sr, cr = matrix(runs, which), matrix(runs, which, "CR")
+            seeds = f"{len(which)} seed{'s' * (len(which) > 1)}"
+            rows.append((f"{what} ({seeds}, mean; each on its own seed's worlds)",
+                         list(zip(sr.mean(0), cr.mean(0), strict=True))))
+    lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
+    for what, cells in rows:
+        lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
+    return lines
+
+
 def main() -> None:
+    if sys.argv[1:] == ["--readme"]:
+        print("\n".join(readme_table()))
+        return
     folder = Path(sys.argv[1] if len(sys.argv) > 1 else "results/best")
     runs = load(folder)
     lines: list[str] = []

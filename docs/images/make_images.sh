@@ -16,7 +16,11 @@ if [[ -z "${UAVPATH:-}" ]]; then
 fi
 run() { echo "+ uavpath $*" >&2; "$UAVPATH" "$@"; }
 
-# README: the first command (written there to episode.gif)
+# README: the first command (written there to episode.gif): the shipped agent in E6
+run render E6 --policy best --every 2 --fps 8 --gif docs/images/e6-best.gif
+# README: the shipped agent in E8 (every obstacle moving at 20 m/s)
+run render E8 --policy best --every 2 --fps 8 --gif docs/images/e8-best.gif
+# README: the scripted goal-seeking policy for contrast
 run render E6 --policy goal --seed 21 --every 2 --fps 8 --gif docs/images/e6.gif
 # README: "E4, a static scenario" (the reset state; default size 800x600)
 run show E4 --seed 0 --out docs/images/e4.png
