@@ -134,9 +134,9 @@ def test_shield_lets_the_straight_line_policy_go_round_obstacles():
     assert sr["shielded"] >= sr["goal"] + 30.0, sr
 
 
-def test_cli_shield_needs_a_run(capsys):
+def test_cli_shield_needs_a_learned_policy(capsys):
     assert cli.main(["evaluate", "--policy", "goal", "--shield", "--episodes", "2"]) == 2
-    assert "--shield protects a run's policy" in capsys.readouterr().err
+    assert "--shield protects a learned policy: give RUN_DIR or --policy best" in capsys.readouterr().err
 
 
 def flown_points(plan, params, dt=0.05):

@@ -129,7 +129,7 @@ def test_the_shipped_agent_flies_a_fixed_episode_of_e6_to_the_goal():
 FIXED_EPISODE_STEPS = 58  # the shipped agent's E6 seed-0 episode (exact: same weights, same floats)
 
 
-def test_cli_evaluates_the_shipped_agent_on_the_baselines_worlds(tmp_path, capsys):
+def test_cli_evaluates_the_shipped_agent_on_the_baselines_worlds(tmp_path):
     out = tmp_path / "best.json"
     assert cli.main(["evaluate", "--policy", "best", "--scenarios", "E1", "--episodes", "16",
                      "--json", str(out)]) == 0
@@ -137,8 +137,6 @@ def test_cli_evaluates_the_shipped_agent_on_the_baselines_worlds(tmp_path, capsy
     assert results["algo"] == "best" and results["eval_seed"] == 1_000_000
     assert results["trained_on"] == "E1,E2,E3,E4,E5,E6,E7,E8"
     assert results["scenarios"]["E1"]["episodes"] == 16
-    assert cli.main(["evaluate", "--policy", "goal", "--shield"]) == 2
-    assert "--policy best, not a baseline" in capsys.readouterr().err
 
 
 @needs_extra
