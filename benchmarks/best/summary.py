@@ -58,8 +58,9 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
     mean = sr.mean(0)
     lo_hi = [t_interval(sr[:, j]) for j in range(len(SCENARIOS))]
     lines.append("| SR mean | " + " | ".join(f"{m:.1f}" for m in mean) + f" | {mean.mean():.1f} |")
-    lines.append("| SR 95 % CI | " + " | ".join(f"[{lo:.1f}, {hi:.1f}]" for lo, hi in lo_hi)
-                 + " | [{:.1f}, {:.1f}] |".format(*t_interval(sr.mean(1))))
+    if len(which) > 1:
+        lines.append("| SR 95 % CI | " + " | ".join(f"[{lo:.1f}, {hi:.1f}]" for lo, hi in lo_hi)
+                     + " | [{:.1f}, {:.1f}] |".format(*t_interval(sr.mean(1))))
     lines.append("| SR worst seed | " + " | ".join(f"{v:.1f}" for v in sr.min(0))
                  + f" | {sr.mean(1).min():.1f} |")
     lines.append("| CR mean | " + " | ".join(f"{m:.1f}" for m in cr.mean(0)) + f" | {cr.mean():.1f} |")
@@ -70,20 +71,25 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
+    """Each other preset against ``best`` on the seeds both have."""
     if "best" not in runs:
         return []
-    common = sorted(set.intersection(*(set(s) for s in runs.values())))
-    if not common:
-        return []
-    base = matrix(runs["best"], common)
-    lines = [f"Ablations on the seeds every preset has ({', '.join(map(str, common))}): mean SR per "
-             "scenario, and the mean over E1–E8 minus `best`'s (bootstrap 95 % interval over seeds).", "",
-             "| preset | " + " | ".join(SCENARIOS) + " | mean | − best |", "|---|" + "---:|" * 10]
-    for preset in ["best", *sorted(p for p in runs if p != "best")]:
-        sr = matrix(runs[preset], common)
-        diff = stats.difference(sr, base) if preset != "best" else None
-        d = "–" if diff is None else f"{diff.point:+.1f} [{diff.low:+.1f}, {diff.high:+.1f}]"
-        lines.append(f"| {preset} | " + " | ".join(f"{m:.1f}" for m in sr.mean(0))
+    lines = ["Ablations: each preset against `best` on the seeds both have. SR per scenario (mean over "
+             "those seeds), the mean over E1–E8, and that mean minus `best`'s on the same seeds "
+             "(bootstrap 95 % interval over seeds, scenarios as tasks; the point alone with one seed).", "",
+             "| preset | seeds | " + " | ".join(SCENARIOS) + " | mean | − best |", "|---|---|" + "---:|" * 10]
+    for preset in sorted(p for p in runs if p != "best"):
+        common = sorted(set(runs[preset]) & set(runs["best"]))
+        if not common:
+            continue
+        sr, base = matrix(runs[preset], common), matrix(runs["best"], common)
+        if len(common) > 1:
+            diff = stats.difference(sr, base)
+            d = f"{diff.point:+.1f} [{diff.low:+.1f}, {diff.high:+.1f}]"
+        else:
+            d = f"{sr.mean() - base.mean():+.1f}"
+        seeds = ", ".join(map(str, common))
+        lines.append(f"| {preset} | {seeds} | " + " | ".join(f"{m:.1f}" for m in sr.mean(0))
                      + f" | {sr.mean():.1f} | {d} |")
     return lines
 
