@@ -7,7 +7,7 @@ Reads ``<preset>-s<seed>/eval.json`` (``uavpath evaluate RUN --episodes 2000``: 
 the held-out worlds of its own seed) and prints Markdown:
 
 1. per preset, SR per scenario: mean over seeds, Student-t 95 % interval of that mean
-   (clipped to [0, 100]), worst seed; CR mean;
+   (clipped to [0, 100]), median, worst seed; CR mean;
 2. the ablations on the seeds every preset has: mean SR over the eight scenarios per preset,
    and the difference to ``best`` with a bootstrap 95 % interval over seeds
    (:func:`uavpath.experiments.stats.difference`, scenarios as tasks).
@@ -61,6 +61,9 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
     if len(which) > 1:
         lines.append("| SR 95 % CI | " + " | ".join(f"[{lo:.1f}, {hi:.1f}]" for lo, hi in lo_hi)
                      + " | [{:.1f}, {:.1f}] |".format(*t_interval(sr.mean(1))))
+    median = np.median(sr, 0)
+    lines.append("| SR median | " + " | ".join(f"{m:.1f}" for m in median)
+                 + f" | {np.median(sr.mean(1)):.1f} |")
     lines.append("| SR worst seed | " + " | ".join(f"{v:.1f}" for v in sr.min(0))
                  + f" | {sr.mean(1).min():.1f} |")
     lines.append("| CR mean | " + " | ".join(f"{m:.1f}" for m in cr.mean(0)) + f" | {cr.mean():.1f} |")
