@@ -114,20 +114,27 @@ def readme_table(root: Path = Path(".")) -> list[str]:
         rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seed{'s' * (len(evals) > 1)}, mean)",
                      [(np.mean([ev[e]["SR"] for ev in evals]), np.mean([ev[e]["CR"] for ev in evals]))
                       for e in SCENARIOS]))
+    presets = load(root / "results/best")
+
+    def preset_rows(preset: str, what: str) -> None:
+        runs = presets.get(preset, {})
+        if not runs:
+            return
+        which = sorted(runs)
+        sr, cr = matrix(runs, which), matrix(runs, which, "CR")
+        seeds = f"{len(which)} seed{'s' * (len(which) > 1)}"
+        rows.append((f"{what} ({seeds}, mean; each on its own seed's worlds)",
+                     list(zip(sr.mean(0), cr.mean(0), strict=True))))
+        if len(which) > 2:
+            medians = list(zip(np.median(sr, 0), np.median(cr, 0), strict=True))
+            rows.append((f"{what} ({seeds}, median)", medians))
+
+    preset_rows("e1-only", "the `best` recipe trained on E1 only, the paper's protocol")
     shipped = root / "results/best/shipped-eval.json"
     if shipped.exists():
         ev = json.loads(shipped.read_text())["scenarios"]
         rows.append(("**`best`**, the shipped agent", [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
-    presets = load(root / "results/best")
-    for preset, what in (("e1-only", "the `best` recipe trained on E1 only, the paper's protocol"),
-                         ("best", "the `best` preset")):
-        runs = presets.get(preset, {})
-        if runs:
-            which = sorted(runs)
-            sr, cr = matrix(runs, which), matrix(runs, which, "CR")
-            seeds = f"{len(which)} seed{'s' * (len(which) > 1)}"
-            rows.append((f"{what} ({seeds}, mean; each on its own seed's worlds)",
-                         list(zip(sr.mean(0), cr.mean(0), strict=True))))
+    preset_rows("best", "the `best` preset")
     lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
     for what, cells in rows:
         lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
