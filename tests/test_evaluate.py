@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uavpath.agents import PRESETS, networks, td3
-from uavpath.experiments import evaluate
+from uavpath.experiments import evaluate, rollout
 from uavpath.world import env as core
 
 _step = jax.jit(core.step)
@@ -101,7 +101,7 @@ def test_batches_give_the_episodes_of_one_rollout(monkeypatch):
     params = core.make_params("E2", max_steps=60)
     key = jax.random.PRNGKey(11)
     whole = evaluate.rollout_episodes(evaluate.Greedy(cfg, agent), params, key, 7)
-    monkeypatch.setattr(evaluate, "BATCH", 3)  # batches of 3, 3 and 1 (padded to 3)
+    monkeypatch.setattr(rollout, "BATCH", 3)  # batches of 3, 3 and 1 (padded to 3)
     seen = []
     batched = evaluate.rollout_episodes(evaluate.Greedy(cfg, agent), params, key, 7, on_batch=seen.append)
     assert seen == [3, 6, 7]

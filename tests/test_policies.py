@@ -82,7 +82,8 @@ def test_evaluate_policy_has_the_layout_of_evaluate_run_dir(tmp_path, monkeypatc
     # replaced by a fresh agent, to spare the test a training run).
     cfg = train.RunConfig(algo="td3", scenario="E1", seed=2, agent={"hidden": [8]})
     agent = td3.init(jax.random.PRNGKey(0), cfg.agent_config(), core.OBS_SIZE, core.ACTION_SIZE)
-    monkeypatch.setattr(evaluate, "load_run", lambda _: (cfg, cfg.agent_config(), agent, {"env_step": 0}))
+    monkeypatch.setattr(evaluate, "load_run", lambda *_: (cfg, cfg.agent_config(), agent,
+                                                              {"env_step": 0, "checkpoint": "last"}))
     learner = json.loads(json.dumps(evaluate.evaluate_run("run", ["E1"], episodes=3)))
     assert baseline.keys() == learner.keys()
     assert baseline["scenarios"]["E1"].keys() == learner["scenarios"]["E1"].keys()

@@ -405,6 +405,9 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shield", action="store_true",
                         help="fly the run's policy behind the safety layer: the reactive policy takes "
                         "over while the LIDAR shows contact ahead within 1.5 s (RUN_DIR or --policy best)")
+    parser.add_argument("--checkpoint", choices=("auto", "best", "last"), default="auto",
+                        help="which weights of RUN_DIR: best (kept by a run trained with validate_every), "
+                        "last (the latest checkpoint), auto (best where the run has it; default)")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -416,6 +419,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise UsageError(f"--scenarios names no scenario: {args.scenarios!r}")
     if args.run_dir is not None:
         _run_dir(args.run_dir)
+    elif args.checkpoint != "auto":
+        raise UsageError("--checkpoint picks the weights of a run folder: give RUN_DIR")
     elif args.shield and args.policy != "best":
         raise UsageError("--shield protects a learned policy: give RUN_DIR or --policy best, not a baseline")
     if args.json:
@@ -433,7 +438,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             results = evaluate.evaluate_policy(args.policy, scenarios, args.episodes, seed, progress=True)
         else:
             results = evaluate.evaluate_run(args.run_dir, scenarios, args.episodes, args.seed, progress=True,
-                                            shield=args.shield)
+                                            shield=args.shield, which=args.checkpoint)
     except (checkpoint.CheckpointError, FileNotFoundError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
     print(evaluate.table(results))

@@ -176,8 +176,9 @@ def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
 
 
 def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
-    """Write the greedy policy of ``run_dir``'s latest checkpoint to ``onnx_path`` and its
-    manifest to ``onnx_path + ".json"``; returns the manifest.
+    """Write the greedy policy of ``run_dir`` (its best weights where it validated, else its
+    last: :func:`evaluate.load_run`) to ``onnx_path`` and its manifest to
+    ``onnx_path + ".json"``; returns the manifest.
 
     Raises :class:`ExportError` without the ``export`` extra or if the graph's actions differ
     from JAX's; ``checkpoint.CheckpointError`` / ``rundir.RunDirError`` for a run folder that
@@ -191,7 +192,7 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
     env_steps = meta.get("env_step")
     about = {"algo": cfg.algo, "run_dir": str(Path(run_dir).resolve()), "seed": cfg.seed,
              "scenario_trained_on": cfg.scenario, "env_steps_trained": env_steps,
-             "hidden": list(agent_cfg.hidden)}
+             "checkpoint": meta["checkpoint"], "hidden": list(agent_cfg.hidden)}
     return _export(greedy_function(agent_cfg, agent), train.first_params(cfg), onnx_path,
                    f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)", about)
 

@@ -35,7 +35,7 @@ def check_checkpoint(
         raise checkpoint.CheckpointError(
             f"{path}: its metadata holds no run config; it was not written by uavpath train"
         )
-    _refuse_foreign(path, stored, config, "; it cannot continue this run")
+    refuse_foreign(path, stored, config, "; it cannot continue this run")
     counts = [meta.get(k) for k in ("env_step", "episodes_logged", "metrics_logged")]
     recent = meta.get("recent_outcomes")
     if not (all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts)
@@ -47,6 +47,19 @@ def check_checkpoint(
     if counts[0] != t:
         raise checkpoint.CheckpointError(f"{path}: its metadata says env step {counts[0]}, its state {t}")
     return counts[1], counts[2], recent
+
+
+def check_validation(path: Path, meta: dict[str, Any], validate_every: int) -> list[dict[str, Any]]:
+    """The validation rows a checkpoint's metadata holds (``[]`` for a run that does not
+    validate, or one checkpointed before validation existed)."""
+    rows = meta.get("validation", [])
+    ok = isinstance(rows, list) and all(
+        isinstance(r, dict) and isinstance(r.get("env_step"), int) and isinstance(r.get("score"), list)
+        for r in rows
+    )
+    if not ok or (rows and not validate_every):
+        raise checkpoint.CheckpointError(f"{path}: its metadata holds no valid validation rows")
+    return rows
 
 
 def check_checkpoint_belongs(run_dir: str | Path) -> None:
@@ -63,10 +76,10 @@ def check_checkpoint_belongs(run_dir: str | Path) -> None:
         raise checkpoint.CheckpointError(
             f"{path}: its metadata holds no run config; it was not written by uavpath train"
         )
-    _refuse_foreign(path, stored, manifest)
+    refuse_foreign(path, stored, manifest)
 
 
-def _refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], then: str = "") -> None:
+def refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], then: str = "") -> None:
     """Raise ``checkpoint.CheckpointError`` if the checkpoint config ``stored`` differs from the
     run's ``config`` in any key but the :data:`RESUMABLE` ones, naming the first differences."""
     diffs = rundir.differences(stored, config, RESUMABLE)

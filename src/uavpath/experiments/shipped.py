@@ -102,7 +102,8 @@ def _read_weights(data: bytes, obs_size: int, source: Path) -> list[dict[str, np
 
 def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: str | Path = DIR,
          note: str = "") -> dict[str, Any]:
-    """Write the actor of ``run_dir``'s latest checkpoint and its manifest into ``out_dir``.
+    """Write the actor of ``run_dir`` (its best weights where it validated, else its last:
+    :func:`uavpath.experiments.evaluate.load_run`) and its manifest into ``out_dir``.
 
     ``evaluation`` is the ``uavpath evaluate --json`` result of that run's policy (its table
     goes into the manifest); ``preset`` names the config the run was trained from. Refuses a
@@ -134,6 +135,7 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
         "hidden": list(agent_cfg.hidden),
         "seed": cfg.seed,
         "env_steps_trained": meta.get("env_step"),
+        "checkpoint": meta["checkpoint"],
         "command": run.get("command"),
         "git": run.get("git"),
         "trained": run.get("started"),
@@ -189,7 +191,8 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
     base = seed + evaluate.EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": "best", "trained_on": best.manifest["config"]["scenario"],
-        "env_steps_trained": best.manifest["env_steps_trained"], "eval_seed": base, "shield": shield,
+        "env_steps_trained": best.manifest["env_steps_trained"],
+        "checkpoint": best.manifest.get("checkpoint"), "eval_seed": base, "shield": shield,
         "scenarios": {},
     }
     for name in scenarios:

@@ -42,7 +42,7 @@ import numpy as np
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.agents.replay import ReplayConfig
-from uavpath.experiments import checkpoint, resume_checks, rundir
+from uavpath.experiments import checkpoint, resume_checks, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
@@ -74,7 +74,8 @@ class RunConfig:
 
     Ranges: ``seed`` [0, 2^31 - 1]; ``episodes`` and ``steps`` [1, 2^31 - 1] or ``None``;
     ``n_envs`` [1, 2^16]; ``chunk`` [1, 10^7] vectorised steps; ``checkpoint_every`` [1, 10^6]
-    chunks; ``snapshot_every`` [0, 2^31 - 1] episodes. The replay buffer, networks, batches and
+    chunks; ``snapshot_every`` [0, 2^31 - 1] episodes; ``validate_every`` [0, 10^6] chunks;
+    ``validate_episodes`` [1, 10^5] per training scenario. The replay buffer, networks, batches and
     chunk records together must fit in this machine's memory (:func:`memory_estimate`).
     """
 
@@ -87,6 +88,10 @@ class RunConfig:
     chunk: int = 1000  # vectorised environment steps per jitted chunk
     checkpoint_every: int = 10  # chunks
     snapshot_every: int = 0  # episodes; 0: none
+    # Every K chunks (and at the end) fly the greedy policy on held-out validation worlds and
+    # keep the best actor in best.npz (uavpath.experiments.validation); 0: none.
+    validate_every: int = 0
+    validate_episodes: int = 200  # per training scenario
     progress: bool = True
     agent: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
@@ -108,6 +113,8 @@ class RunConfig:
         check_int(self.chunk, "chunk", 1, 10**7)
         check_int(self.checkpoint_every, "checkpoint_every", 1, 10**6)
         check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
+        check_int(self.validate_every, "validate_every", 0, 10**6)
+        check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
@@ -367,6 +374,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         )
         resume_checks.check_logs(run_dir, episodes_logged, metrics_logged)
         recent = deque(recent_outcomes, maxlen=100)
+        history = resume_checks.check_validation(path, meta, cfg.validate_every)
         resume_step = int(carry.t)
     else:
         if resume is None:
@@ -379,12 +387,15 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         else:
             print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
                   "starting it again from scratch", file=sys.stderr)
-            for name in ("episodes.csv", METRICS_FILE):
+            for name in ("episodes.csv", METRICS_FILE, validation.VALIDATION_FILE, validation.BEST_FILE):
                 (run_dir / name).unlink(missing_ok=True)
             resume_step = 0
         carry, episodes_logged, metrics_logged = None, 0, 0
         recent = deque(maxlen=100)
+        history = []
     logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
+    if cfg.validate_every:
+        validation.write_log(run_dir, history)  # rows made after the checkpoint are made again
     info_keys = ("success", "collision", "out_of_bounds")
 
     def save() -> None:
@@ -396,9 +407,25 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
                 "episodes_logged": logs.episodes,
                 "metrics_logged": logs.metrics,
                 "recent_outcomes": list(recent),
+                "validation": history,
                 "config": cfg.to_dict(),
             },
         )
+
+    def validate(final: bool) -> bool:
+        """Validate if due; True if this made a new best (written to best.npz)."""
+        n = int(carry.t) // (cfg.chunk * cfg.n_envs)  # chunks since the start: the same on resume
+        if not cfg.validate_every or (n % cfg.validate_every and not final):
+            return False
+        if history and history[-1]["env_step"] == int(carry.t):
+            return False  # validated at this step already
+        history.append(validation.validate(agent_cfg, carry.agent, cfg.scenarios, cfg.env, cfg.seed,
+                                           cfg.validate_episodes, int(carry.t)))
+        validation.write_log(run_dir, history)
+        if validation.best_index(history) != len(history) - 1:
+            return False
+        validation.save_best(run_dir, carry.agent, history[-1], cfg.to_dict())
+        return True
 
     def done() -> bool:
         by_steps = cfg.steps is not None and int(carry.t) >= cfg.steps
@@ -437,9 +464,11 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
             chunks += 1
             if cfg.snapshot_every:
                 _snapshots(run_dir, cfg, carry, agent_cfg, rows)
-            if chunks % cfg.checkpoint_every == 0:
+            # A new best is checkpointed at once, so best.npz never holds a later step than
+            # the checkpoint (but for a crash between the two writes, which the resume redoes).
+            if validate(final=done()) or chunks % cfg.checkpoint_every == 0:
                 save()
-            _update_progress(bar, cfg, rows, recent, int(carry.t), rate)
+            _update_progress(bar, cfg, rows, recent, int(carry.t), rate, history)
         save()
         if interrupt.requested:
             print(f"\ninterrupted: checkpoint written at env step {int(carry.t)}; "
@@ -481,7 +510,7 @@ def _progress(cfg: RunConfig, episodes: int, steps: int):
     return bar
 
 
-def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float) -> None:
+def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float, history) -> None:
     if bar is None:
         return
     bar.set_description("training", refresh=False)
@@ -489,6 +518,8 @@ def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float) -> 
     postfix = {"SR100": f"{100 * np.mean(recent):.0f}%" if recent else "-", "steps/s": f"{rate:,.0f}"}
     if rows:
         postfix["return"] = f"{np.mean([r[2] for r in rows]):.1f}"
+    if history:
+        postfix["best val SR"] = f"{history[validation.best_index(history)]['score'][0]:.1f}%"
     bar.set_postfix(postfix, refresh=False)
 
 
