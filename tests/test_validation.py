@@ -121,3 +121,10 @@ def test_bad_or_missing_best_is_refused(validated, tmp_path, capsys):
 def test_bad_validation_settings_are_refused(key, value):
     with pytest.raises(ConfigError, match=key):
         tiny(**{key: value})
+
+
+def test_validating_does_not_change_what_is_trained(validated, tmp_path):
+    plain = train.run(tiny(validate_every=0), out=tmp_path / "plain")
+    a, _ = checkpoint.load(plain / checkpoint.CHECKPOINT_FILE)
+    b, _ = checkpoint.load(validated / checkpoint.CHECKPOINT_FILE)
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
