@@ -114,7 +114,10 @@ def test_every_preset_exports_its_greedy_action(algo):
 @needs_extra
 @pytest.mark.parametrize("env, size, last", [({"lidar_rate": True}, 50, [36, 50]),
                                              ({"lidar_rate": True, "obs_position": True}, 53, [50, 53]),
-                                             ({"obs_position": True}, 39, [36, 39])])
+                                             ({"obs_position": True}, 39, [36, 39]),
+                                             ({"lidar_rate": True, "obs_position": True, "lidar_rear": True},
+                                              63, [58, 63]),
+                                             ({"lidar_rear": True}, 41, [36, 41])])
 def test_a_policy_with_extra_observations_exports_all_its_inputs(tmp_path, env, size, last):
     run = make_run(tmp_path / "run", "td3", env=env)
     manifest = export.export_run(run, tmp_path / "rates.onnx")  # refuses unless ONNX equals JAX

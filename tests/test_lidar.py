@@ -126,6 +126,25 @@ def test_lidar_matches_ray_march(world):
     np.testing.assert_array_equal((got < RANGE)[robust], (marched < RANGE)[robust])
 
 
+cast_rear = jax.jit(lidar.cast_rear)
+
+
+@settings(max_examples=60, deadline=None)
+@given(worlds())
+def test_rear_rays_match_ray_march(world):
+    cyl, box, pos, yaw, sees_ground = world
+    state, params = make_world(cyl, box, pos, yaw, sees_ground)
+    got = np.asarray(cast_rear(state, params))
+    k = np.deg2rad([120, 150, 180, 210, 240])  # the spec's angles, counter-clockwise from the heading
+    dirs = np.stack([np.cos(yaw + k), np.sin(yaw + k), 0 * k], 1)
+    marched = march(pos, dirs, cyl, box, sees_ground)
+    grown = march(pos, dirs, cyl, box, sees_ground, grow=0.005)
+    shrunk = march(pos, dirs, cyl, box, sees_ground, grow=-0.005)
+    robust = (np.abs(grown - shrunk) <= 0.05) & ((grown < RANGE) == (shrunk < RANGE))  # as above
+    assume(robust.sum() >= 3)
+    np.testing.assert_allclose(got[robust], marched[robust], atol=0.1)
+
+
 def test_ray_order_on_a_hand_built_scene():
     # Facing +x from (200, 200, 30): pillars (r = 1) 10 m to the right, 20 m to the left and
     # 30 m ahead; a small box 15 m overhead; the ground 30 m below.

@@ -116,8 +116,8 @@ def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray) -> float:
     return diff
 
 
-def observation_layout(obs_frame: str, lidar_rate: bool = False,
-                       obs_position: bool = False) -> list[dict[str, Any]]:
+def observation_layout(obs_frame: str, lidar_rate: bool = False, obs_position: bool = False,
+                       lidar_rear: bool = False) -> list[dict[str, Any]]:
     """The observation values (:func:`uavpath.world.env.observe`) as index ranges."""
     axes = "(right, forward, up)" if obs_frame == "body" else "(x, y, z)"
     rates = [{"index": [36, 50], "what": "LIDAR change over the last control period, (d_i - d_i before) "
@@ -125,6 +125,12 @@ def observation_layout(obs_frame: str, lidar_rate: bool = False,
     start = 50 if lidar_rate else 36
     position = [{"index": [start, start + 3], "what": f"position minus the world's centre / half the "
                  f"world size, along {axes}"}] if obs_position else []
+    start += 3 * obs_position
+    rear = [{"index": [start, start + 5], "what": "rear LIDAR distances at 120, 150, 180, 210, 240 degrees "
+             "from the heading / lidar_range, in [0, 1]"}] if lidar_rear else []
+    if lidar_rear and lidar_rate:
+        rear.append({"index": [start + 5, start + 10], "what": "their change over the last control "
+                     "period / lidar_range, in [-1, 1]"})
     return [
         {"index": [0, 14], "what": "LIDAR hit flags xi_1..xi_14: 1 if ray i hits within range, else 0"},
         {"index": [14, 28], "what": "LIDAR distances d_1..d_14 / lidar_range, in [0, 1]"},
@@ -134,6 +140,7 @@ def observation_layout(obs_frame: str, lidar_rate: bool = False,
         {"index": [35, 36], "what": "distance to the goal / world diagonal, in [0, 1]"},
         *rates,
         *position,
+        *rear,
     ]
 
 
@@ -161,7 +168,8 @@ def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
         "policy": "greedy: algo.act(agent, obs, key, explore=False)",
         "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
                   "obs_frame": params.obs_frame,
-                  "layout": observation_layout(params.obs_frame, params.lidar_rate, params.obs_position)},
+                  "layout": observation_layout(params.obs_frame, params.lidar_rate, params.obs_position,
+                                               params.lidar_rear)},
         "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
                    "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
         "opset": OPSET,

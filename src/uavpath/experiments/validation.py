@@ -34,10 +34,10 @@ VALIDATION_FILE = "validation.jsonl"
 def validate(agent_cfg, agent, scenarios: list[str], env: dict[str, Any], seed: int,
              episodes: int, env_step: int) -> dict[str, Any]:
     """One validation row: the greedy policy of ``agent`` on ``episodes`` validation worlds of
-    each scenario (the same worlds at every call of a run). ``score`` is ``[mean SR, mean AR]``
+    each distinct scenario (the same worlds at every call of a run). ``score`` is ``[mean SR, mean AR]``
     over the scenarios, compared lexicographically."""
     row: dict[str, Any] = {"env_step": env_step, "SR": {}, "AR": {}}
-    for name in scenarios:
+    for name in dict.fromkeys(scenarios):  # a name repeated to weight training counts once here
         params = core.make_params(name, **env)
         key = rollout.scenario_key(seed + VALIDATION_SEED_OFFSET, name)
         figures = rollout.summarize(rollout.rollout_episodes(rollout.Greedy(agent_cfg, agent), params, key,

@@ -99,6 +99,9 @@ class EnvConfig:
     # Append the UAV's offset from the world's centre (3 values, after the rates): where the
     # flight band and the walls are, which the paper's state (eq. 20) does not say.
     obs_position: bool = False
+    # Append five horizontal rays behind the paper's fan (120°-240° from the heading; with
+    # lidar_rate their rates too), closing it into a full circle: not the paper's sensor.
+    lidar_rear: bool = False
     # Reward: "progress" (default, chosen by measurement: docs/results/reward_default.md) or
     # "paper" (eq. 22–26), and their coefficients (each [0, 1000], d_safe in m (0, 1000]).
     reward: str = "progress"
@@ -136,6 +139,7 @@ class EnvConfig:
             check_bool(self.lidar_sees_ground, "lidar_sees_ground")
             check_bool(self.lidar_rate, "lidar_rate")
             check_bool(self.obs_position, "obs_position")
+            check_bool(self.lidar_rear, "lidar_rear")
         except ConfigError as exc:
             value = getattr(self, exc.field)
             fail(exc.field, exc.message if not isinstance(value, tuple) else f"{exc.message} (in {value})")

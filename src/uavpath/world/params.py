@@ -75,6 +75,7 @@ class EnvParams:
     band_exit: str = _static("end")
     lidar_rate: bool = _static(False)
     obs_position: bool = _static(False)
+    lidar_rear: bool = _static(False)
 
     @property
     def n_cylinders(self) -> int:
@@ -161,4 +162,5 @@ def from_scenario(sc: Scenario) -> EnvParams:
         band_exit=cfg.band_exit,
         lidar_rate=cfg.lidar_rate,
         obs_position=cfg.obs_position,
+        lidar_rear=cfg.lidar_rear,
     )

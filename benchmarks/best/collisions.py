@@ -1,0 +1,98 @@
+"""Where the shipped agent's collisions come from: could its LIDAR see what hit it?
+
+    python benchmarks/best/collisions.py [--scenarios E6,E8] [--episodes 500] [--seed 0]
+
+Flies the shipped policy (``--policy best``) on the first ``--episodes`` held-out test worlds
+of each scenario (the worlds of ``uavpath evaluate --policy best``, the same reset and step
+keys) and, for every episode that ends in a collision, finds the obstacle it hit (the one
+nearest the UAV at the end) and looks at the last ``LOOKBACK`` control steps before it:
+
+* the hitter's bearing from the UAV's heading at the step before the collision, in sectors:
+  front (|bearing| ≤ 30°), side (30–90°: still inside the LIDAR's horizontal fan), rear-side
+  (90–150°) and rear (> 150°), the last two outside every ray's field;
+* whether the hitter was ever in view during the lookback: within ``lidar_range`` of the UAV
+  and inside the horizontal fan (|bearing| ≤ 90°). This is geometry, not a ray cast: an
+  obstacle "in view" may still fall between two rays 30° apart.
+
+Prints one Markdown table row per scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import numpy as np
+
+from uavpath.experiments import evaluate, rollout, shipped
+from uavpath.world import env as core
+from uavpath.world import geometry
+
+LOOKBACK = 4  # control steps (2 s at the default 0.5 s): what a reactive avoidance has to work with
+SECTORS = (("front", 0, 30), ("side", 30, 90), ("rear-side", 90, 150), ("rear", 150, 181))
+
+
+def surface_distances(state, params) -> np.ndarray:
+    """Distance from the UAV to each obstacle's surface, (N,)."""
+    nc = params.n_cylinders
+    xy = state.obstacle_xy
+    d_cyl = geometry.point_cylinder_distance(state.pos, xy[:nc], params.cyl_radius, 0.0, params.cyl_height)
+    lo, hi = geometry.box_bounds(xy[nc:], params.box_half, state.box_base)
+    return np.concatenate([np.asarray(d_cyl), np.asarray(geometry.point_box_distance(state.pos, lo, hi))])
+
+
+def bearing(state, i: int) -> float:
+    """Bearing of obstacle ``i``'s centre from the UAV's heading, degrees in [0, 180]."""
+    d = np.asarray(state.obstacle_xy[i]) - np.asarray(state.pos[:2])
+    angle = np.degrees(np.arctan2(d[1], d[0]) - float(state.yaw))
+    return float(abs((angle + 180.0) % 360.0 - 180.0))
+
+
+def analyse(best, name: str, episodes: int, seed: int) -> dict:
+    params = best.make_params(name)
+    reset_keys, k_act = rollout.episode_keys(rollout.scenario_key(seed + evaluate.EVAL_SEED_OFFSET, name),
+                                             episodes)
+    reset, step = jax.jit(core.reset), jax.jit(core.step)
+    act = jax.jit(lambda obs: best.actor(obs[None])[0])
+    lidar_range = float(params.lidar_range)
+    counts = {s: 0 for s, *_ in SECTORS}
+    collisions = seen = 0
+    for i in range(episodes):
+        obs, state = reset(reset_keys[i], params)
+        history = [jax.device_get(state)]
+        while True:
+            obs, state, _, terminated, truncated, info = step(k_act, state, act(obs), params)
+            history.append(jax.device_get(state))
+            if terminated or truncated:
+                break
+        if not bool(info["collision"]):
+            continue
+        collisions += 1
+        hitter = int(np.argmin(surface_distances(history[-1], params)))
+        before = history[-LOOKBACK - 1:-1]
+        b = bearing(before[-1], hitter)
+        counts[next(s for s, lo, hi in SECTORS if lo <= b < hi)] += 1
+        seen += any(surface_distances(s, params)[hitter] <= lidar_range and bearing(s, hitter) <= 90.0
+                    for s in before)
+    return {"episodes": episodes, "collisions": collisions, "seen": seen, "sectors": counts}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenarios", default="E6,E8")
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    best = shipped.load()
+    print(f"| scenario | episodes | collisions | hitter in view in the last {LOOKBACK} steps | "
+          + " | ".join(f"hit from {s} ({lo}–{min(hi, 180)}°)" for s, lo, hi in SECTORS) + " |")
+    print("|---|---:|---:|---:|" + "---:|" * len(SECTORS))
+    for name in args.scenarios.split(","):
+        r = analyse(best, name, args.episodes, args.seed)
+        pct = lambda n: f"{n} ({100 * n / max(r['collisions'], 1):.0f} %)"  # noqa: E731
+        print(f"| {name} | {r['episodes']} | {r['collisions']} | {pct(r['seen'])} | "
+              + " | ".join(pct(r["sectors"][s]) for s, *_ in SECTORS) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
