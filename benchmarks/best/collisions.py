@@ -89,9 +89,9 @@ def main() -> None:
     print("|---|---:|---:|---:|" + "---:|" * len(SECTORS))
     for name in args.scenarios.split(","):
         r = analyse(best, name, args.episodes, args.seed)
-        pct = lambda n: f"{n} ({100 * n / max(r['collisions'], 1):.0f} %)"  # noqa: E731
-        print(f"| {name} | {r['episodes']} | {r['collisions']} | {pct(r['seen'])} | "
-              + " | ".join(pct(r["sectors"][s]) for s, *_ in SECTORS) + " |", flush=True)
+        cells = [r["seen"], *(r["sectors"][s] for s, *_ in SECTORS)]
+        shares = [f"{n} ({100 * n / max(r['collisions'], 1):.0f} %)" for n in cells]
+        print(f"| {name} | {r['episodes']} | {r['collisions']} | " + " | ".join(shares) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -8,9 +8,10 @@ the held-out worlds of its own seed) and prints Markdown:
 
 1. per preset, SR per scenario: mean over seeds, Student-t 95 % interval of that mean
    (clipped to [0, 100]), median, worst seed; CR mean;
-2. the ablations on the seeds every preset has: mean SR over the eight scenarios per preset,
-   and the difference to ``best`` with a bootstrap 95 % interval over seeds
-   (:func:`uavpath.experiments.stats.difference`, scenarios as tasks).
+2. the ablations, each preset against the one it changes (:data:`REFERENCE`, else ``best``)
+   on the seeds both have: mean SR over the eight scenarios per preset, and the difference
+   with a bootstrap 95 % interval over seeds (:func:`uavpath.experiments.stats.difference`,
+   scenarios as tasks).
 """
 
 from __future__ import annotations
@@ -73,26 +74,31 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
     return lines
 
 
+# What each preset is measured against: the preset it changes in one ingredient.
+REFERENCE = {"selected": "best", "rear": "selected"}
+
+
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
-    """Each other preset against ``best`` on the seeds both have."""
-    if "best" not in runs:
-        return []
-    lines = ["Ablations: each preset against `best` on the seeds both have. SR per scenario (mean over "
-             "those seeds), the mean over E1–E8, and that mean minus `best`'s on the same seeds "
-             "(bootstrap 95 % interval over seeds, scenarios as tasks; the point alone with one seed).", "",
-             "| preset | seeds | " + " | ".join(SCENARIOS) + " | mean | − best |", "|---|---|" + "---:|" * 10]
+    """Each preset against its reference (:data:`REFERENCE`, else ``best``) on the seeds both have."""
+    lines = ["Ablations: each preset against the preset it changes in one ingredient, on the seeds both "
+             "have. SR per scenario (mean over those seeds), the mean over E1–E8, and that mean minus the "
+             "reference's on the same seeds (bootstrap 95 % interval over seeds, scenarios as tasks; the "
+             "point alone with one seed).", "",
+             "| preset | against | seeds | " + " | ".join(SCENARIOS) + " | mean | difference |",
+             "|---|---|---|" + "---:|" * 10]
     for preset in sorted(p for p in runs if p != "best"):
-        common = sorted(set(runs[preset]) & set(runs["best"]))
+        reference = REFERENCE.get(preset, "best")
+        common = sorted(set(runs[preset]) & set(runs.get(reference, {})))
         if not common:
             continue
-        sr, base = matrix(runs[preset], common), matrix(runs["best"], common)
+        sr, base = matrix(runs[preset], common), matrix(runs[reference], common)
         if len(common) > 1:
             diff = stats.difference(sr, base)
             d = f"{diff.point:+.1f} [{diff.low:+.1f}, {diff.high:+.1f}]"
         else:
             d = f"{sr.mean() - base.mean():+.1f}"
         seeds = ", ".join(map(str, common))
-        lines.append(f"| {preset} | {seeds} | " + " | ".join(f"{m:.1f}" for m in sr.mean(0))
+        lines.append(f"| {preset} | {reference} | {seeds} | " + " | ".join(f"{m:.1f}" for m in sr.mean(0))
                      + f" | {sr.mean():.1f} | {d} |")
     return lines
 
