@@ -1,11 +1,13 @@
-"""Where the shipped agent's collisions come from: could its LIDAR see what hit it?
+"""Where a policy's collisions come from: could its LIDAR see what hit it?
 
-    python benchmarks/best/collisions.py [--scenarios E6,E8] [--episodes 500] [--seed 0]
+    python benchmarks/best/collisions.py [RUN_DIR] [--scenarios E6,E8] [--episodes 500] [--seed S]
 
-Flies the shipped policy (``--policy best``) on the first ``--episodes`` held-out test worlds
-of each scenario (the worlds of ``uavpath evaluate --policy best``, the same reset and step
-keys) and, for every episode that ends in a collision, finds the obstacle it hit (the one
-nearest the UAV at the end) and looks at the last ``LOOKBACK`` control steps before it:
+Flies the shipped policy (``--policy best``), or the policy of a run folder (its weights as
+``uavpath evaluate RUN_DIR`` picks them), on the first ``--episodes`` held-out test worlds of
+each scenario (the worlds of ``uavpath evaluate``, the same reset and step keys; ``--seed``
+defaults to the run's seed, 0 for the shipped policy) and, for every episode that ends in a
+collision, finds the obstacle it hit (the one nearest the UAV at the end) and looks at the
+last ``LOOKBACK`` control steps before it:
 
 * the hitter's bearing from the UAV's heading at the step before the collision, in sectors:
   front (|bearing| ≤ 30°), side (30–90°: still inside the LIDAR's horizontal fan), rear-side
@@ -48,12 +50,14 @@ def bearing(state, i: int) -> float:
     return float(abs((angle + 180.0) % 360.0 - 180.0))
 
 
-def analyse(best, name: str, episodes: int, seed: int) -> dict:
-    params = best.make_params(name)
+def analyse(policy, env: dict, name: str, episodes: int, seed: int) -> dict:
+    """Collisions of ``policy`` (``obs (E, n) -> action (E, 4)``) on scenario ``name`` with the
+    env options ``env``."""
+    params = core.make_params(name, **env)
     reset_keys, k_act = rollout.episode_keys(rollout.scenario_key(seed + evaluate.EVAL_SEED_OFFSET, name),
                                              episodes)
     reset, step = jax.jit(core.reset), jax.jit(core.step)
-    act = jax.jit(lambda obs: best.actor(obs[None])[0])
+    act = jax.jit(lambda obs: policy(obs[None])[0])
     lidar_range = float(params.lidar_range)
     counts = {s: 0 for s, *_ in SECTORS}
     collisions = seen = 0
@@ -79,16 +83,23 @@ def analyse(best, name: str, episodes: int, seed: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", nargs="?", help="a run folder (default: the shipped policy)")
     parser.add_argument("--scenarios", default="E6,E8")
     parser.add_argument("--episodes", type=int, default=500)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int)
     args = parser.parse_args()
-    best = shipped.load()
+    if args.run_dir:
+        cfg, agent_cfg, agent, _ = evaluate.load_run(args.run_dir)
+        policy, env, seed = rollout.Greedy(agent_cfg, agent), cfg.env, cfg.seed
+    else:
+        best = shipped.load()
+        policy, env, seed = best.actor, best.env, 0
+    seed = seed if args.seed is None else args.seed
     print(f"| scenario | episodes | collisions | hitter in view in the last {LOOKBACK} steps | "
           + " | ".join(f"hit from {s} ({lo}–{min(hi, 180)}°)" for s, lo, hi in SECTORS) + " |")
     print("|---|---:|---:|---:|" + "---:|" * len(SECTORS))
     for name in args.scenarios.split(","):
-        r = analyse(best, name, args.episodes, args.seed)
+        r = analyse(policy, env, name, args.episodes, seed)
         cells = [r["seen"], *(r["sectors"][s] for s, *_ in SECTORS)]
         shares = [f"{n} ({100 * n / max(r['collisions'], 1):.0f} %)" for n in cells]
         print(f"| {name} | {r['episodes']} | {r['collisions']} | " + " | ".join(shares) + " |", flush=True)
