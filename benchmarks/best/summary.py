@@ -106,7 +106,8 @@ def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
 def readme_table(root: Path = Path(".")) -> list[str]:
     """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
     our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
-    on the baselines' worlds (results/best/shipped-eval.json) and the best preset's seeds."""
+    on the baselines' worlds (results/best/shipped-eval.json) and the seeds of ``selected``, the
+    preset we recommend."""
     rows = []
     for name, what in (("goal", "`goal`"), ("reactive", "`reactive`"), ("oracle", "`oracle` (400 episodes)")):
         ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
@@ -140,7 +141,7 @@ def readme_table(root: Path = Path(".")) -> list[str]:
     if shipped.exists():
         ev = json.loads(shipped.read_text())["scenarios"]
         rows.append(("**`best`**, the shipped agent", [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
-    preset_rows("best", "the `best` preset")
+    preset_rows("selected", "the `selected` preset (`best` + model selection)")
     lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
     for what, cells in rows:
         lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
@@ -154,7 +155,8 @@ def main() -> None:
     folder = Path(sys.argv[1] if len(sys.argv) > 1 else "results/best")
     runs = load(folder)
     lines: list[str] = []
-    for preset in ["best", *sorted(p for p in runs if p != "best")]:
+    first = ["selected", "best", "rear"]
+    for preset in [*first, *sorted(p for p in runs if p not in first)]:
         if preset in runs:
             lines += per_preset(preset, runs[preset])
     lines += ablations(runs)
