@@ -11,7 +11,8 @@ the held-out worlds of its own seed) and prints Markdown:
 2. the ablations, each preset against the one it changes (:data:`REFERENCE`, else ``best``)
    on the seeds both have: mean SR over the eight scenarios per preset, and the difference
    with a bootstrap 95 % interval over seeds (:func:`uavpath.experiments.stats.difference`,
-   scenarios as tasks).
+   scenarios as tasks);
+3. seed by seed, what model selection chose (``selected`` against ``best``).
 """
 
 from __future__ import annotations
@@ -103,6 +104,29 @@ def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
     return lines
 
 
+def selection(folder: Path) -> list[str]:
+    """Seed by seed, ``best`` (the last weights) against ``selected`` (the same training, the
+    weights with the best validation score): the env step chosen and SR."""
+    lines = ["Seed by seed: `best` (the last weights) and `selected` (the same training; the weights "
+             "whose validation was best). SR in %.", "",
+             "| seed | chosen at env step | validation mean SR there / at the end | E1 best → selected | "
+             "E8 best → selected | mean best → selected |", "|---:|---:|---:|---:|---:|---:|"]
+    for path in sorted(folder.glob("selected-s*/eval.json")):
+        seed = path.parent.name.removeprefix("selected-s")
+        last_path = folder / f"best-s{seed}" / "eval.json"
+        if not last_path.exists():
+            continue
+        chosen, last = json.loads(path.read_text()), json.loads(last_path.read_text())
+        rows = [json.loads(x) for x in (path.parent / "validation.jsonl").read_text().splitlines()]
+        at = {r["env_step"]: r["score"][0] for r in rows}
+        a, b = last["scenarios"], chosen["scenarios"]
+        mean = lambda ev: np.mean([ev[e]["SR"] for e in SCENARIOS])  # noqa: E731
+        lines.append(f"| {seed} | {chosen['env_steps_trained']:,} | {at[chosen['env_steps_trained']]:.1f} / "
+                     f"{at[max(at)]:.1f} | {a['E1']['SR']:.1f} → {b['E1']['SR']:.1f} | "
+                     f"{a['E8']['SR']:.1f} → {b['E8']['SR']:.1f} | {mean(a):.1f} → {mean(b):.1f} |")
+    return lines
+
+
 def readme_table(root: Path = Path(".")) -> list[str]:
     """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
     our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
@@ -160,6 +184,7 @@ def main() -> None:
         if preset in runs:
             lines += per_preset(preset, runs[preset])
     lines += ablations(runs)
+    lines += ["", *selection(folder)]
     print("\n".join(lines))
 
 
