@@ -109,19 +109,24 @@ def test_lidar_matches_ray_march(world):
     state, params = make_world(cyl, box, pos, yaw, sees_ground)
     got = np.asarray(cast(state, params))
     assert got[3] == got[10]  # d_4 and d_11 are one ray
+    assert_matches_march(got, pos, ray_directions(yaw), cyl, box, sees_ground)
 
-    dirs = ray_directions(yaw)
+
+def assert_matches_march(got, pos, dirs, cyl, box, sees_ground):
+    """``got`` (one distance per ray of ``dirs``) agrees with the march on every robust ray.
+
+    A ray that grazes an edge or tangent surface, or ends near the range, has an answer that
+    moves by far more than the geometry does: there a 1 cm march and the exact cast may
+    legitimately disagree. Such rays are recognised by marching against solids grown and
+    shrunk by 5 mm and are not compared; every other ray must agree. A world with more than
+    half its rays ill-conditioned (a UAV exactly on a face) is rejected; should that happen
+    often, hypothesis fails the test through its filter health check.
+    """
     marched = march(pos, dirs, cyl, box, sees_ground)
-    # A ray that grazes an edge or tangent surface, or ends near the range, has an answer that
-    # moves by far more than the geometry does: there a 1 cm march and the exact cast may
-    # legitimately disagree. Such rays are recognised by marching against solids grown and
-    # shrunk by 5 mm and are not compared; every other ray must agree. A world with more than
-    # half its rays ill-conditioned (a UAV exactly on a face) is rejected; should that happen
-    # often, hypothesis fails the test through its filter health check.
     grown = march(pos, dirs, cyl, box, sees_ground, grow=0.005)
     shrunk = march(pos, dirs, cyl, box, sees_ground, grow=-0.005)
     robust = (np.abs(grown - shrunk) <= 0.05) & ((grown < RANGE) == (shrunk < RANGE))
-    assume(robust.sum() >= 7)
+    assume(robust.sum() >= (len(dirs) + 1) // 2)
     np.testing.assert_allclose(got[robust], marched[robust], atol=0.1)
     np.testing.assert_array_equal((got < RANGE)[robust], (marched < RANGE)[robust])
 
@@ -137,12 +142,7 @@ def test_rear_rays_match_ray_march(world):
     got = np.asarray(cast_rear(state, params))
     k = np.deg2rad([120, 150, 180, 210, 240])  # the spec's angles, counter-clockwise from the heading
     dirs = np.stack([np.cos(yaw + k), np.sin(yaw + k), 0 * k], 1)
-    marched = march(pos, dirs, cyl, box, sees_ground)
-    grown = march(pos, dirs, cyl, box, sees_ground, grow=0.005)
-    shrunk = march(pos, dirs, cyl, box, sees_ground, grow=-0.005)
-    robust = (np.abs(grown - shrunk) <= 0.05) & ((grown < RANGE) == (shrunk < RANGE))  # as above
-    assume(robust.sum() >= 3)
-    np.testing.assert_allclose(got[robust], marched[robust], atol=0.1)
+    assert_matches_march(got, pos, dirs, cyl, box, sees_ground)
 
 
 def test_ray_order_on_a_hand_built_scene():
