@@ -417,8 +417,6 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         n = int(carry.t) // (cfg.chunk * cfg.n_envs)  # chunks since the start: the same on resume
         if not cfg.validate_every or (n % cfg.validate_every and not final):
             return False
-        if history and history[-1]["env_step"] == int(carry.t):
-            return False  # validated at this step already
         history.append(validation.validate(agent_cfg, carry.agent, cfg.scenarios, cfg.env, cfg.seed,
                                            cfg.validate_episodes, int(carry.t)))
         validation.write_log(run_dir, history)
