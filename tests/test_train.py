@@ -260,6 +260,20 @@ def test_show_and_render_a_trained_policy(straight, tmp_path, capsys):
     assert cli.main(["show", "E1", "--scenario", "E2"]) == 2  # --scenario needs a run folder
 
 
+def test_a_repeated_scenario_weights_the_mixture():
+    """``E0,E5,E5`` with 6 environments: one group of 2 E0 and one of 4 E5, in list order, so a
+    name's share of the environments (and of the replay buffer) is its share of the list."""
+    env = train.make_env(tiny(scenario="E0,E5,E5", n_envs=6))
+    obs, states = env.batched_reset()(jax.random.split(jax.random.key(0), 6), env.params)
+    assert obs.shape[0] == 6 and len(states) == 2
+    obstacles = [np.shape(x) for group in states for x in jax.tree.leaves(group)
+                 if np.ndim(x) == 3 and np.shape(x)[-1] == 2]
+    assert (2, 0, 2) in obstacles and (4, 10, 2) in obstacles  # 2 empty E0 worlds, 4 of E5
+    assert {shape[0] for shape in obstacles} == {2, 4}
+    with pytest.raises(ConfigError, match="n_envs must be a multiple of 3"):
+        tiny(scenario="E0,E5,E5", n_envs=4)
+
+
 def test_a_mixture_of_scenarios_trains_resumes_and_evaluates(tmp_path):
     from uavpath.experiments import evaluate
 

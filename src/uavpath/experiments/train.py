@@ -320,11 +320,14 @@ def _finite(tree: Any) -> bool:
 
 def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
     """The training environment: the scenario, or a :func:`functional.mixture` of several with
-    ``n_envs / len(scenarios)`` environments each."""
-    envs = [functional.uavpath_env(name, **cfg.env) for name in cfg.scenarios]
+    ``n_envs / len(scenarios)`` environments per entry of the list. A name listed k times weights
+    the mixture: its k shares become one group of k times as many environments."""
+    names = cfg.scenarios
+    counts = {name: names.count(name) * (cfg.n_envs // len(names)) for name in dict.fromkeys(names)}
+    envs = [functional.uavpath_env(name, **cfg.env) for name in counts]
     if len(envs) == 1:
         return envs[0]
-    return functional.mixture(envs, [cfg.n_envs // len(envs)] * len(envs))
+    return functional.mixture(envs, list(counts.values()))
 
 
 def first_params(cfg: RunConfig):
