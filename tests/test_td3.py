@@ -159,6 +159,9 @@ def test_presets_and_validation():
         ("hidden", (0,)),
         ("hidden", 64),
         ("noise_clip", -0.1),
+        ("gradient_steps", 0),
+        ("gradient_steps", 65),
+        ("layer_norm", "yes"),
     ]:
         with pytest.raises(ConfigError, match=f"field '{field}'"):
             td3.TD3Config(**{field: value})
@@ -213,3 +216,60 @@ def test_vmapped_seeds_follow_their_single_runs_and_keep_real_branches():
     # warm-up and policy delay must stay `cond`s (a batched predicate would turn them into selects)
     jaxpr = str(jax.make_jaxpr(lambda c: loop.train_chunk_seeds(env, cfg, c, 2))(carry))
     assert jaxpr.count("cond[") >= 2
+
+
+def test_layer_norm_critics_match_torch():
+    """``layer_norm=True`` critics against PyTorch's Linear → LayerNorm(no affine) → ReLU stack."""
+    torch = pytest.importorskip("torch")
+    config = td3.TD3Config(hidden=(16, 8), layer_norm=True, n_critics=2)
+    state = _init(jax.random.PRNGKey(1), config, OBS, ACT)
+    b = batch(seed=2)
+    ours = np.asarray(td3.q_value(state, b.obs, b.action))
+    x = torch.tensor(np.concatenate([b.obs, b.action], axis=1), dtype=torch.float64)
+    qs = []
+    for i in range(2):
+        h = x
+        layers = [{k: torch.tensor(np.asarray(v[i]), dtype=torch.float64) for k, v in layer.items()}
+                  for layer in state.critic]
+        for layer in layers[:-1]:
+            pre = h @ layer["w"] + layer["b"]
+            h = torch.relu(torch.nn.functional.layer_norm(pre, (pre.shape[1],), eps=1e-5))
+        qs.append((h @ layers[-1]["w"] + layers[-1]["b"])[:, 0].numpy())
+    np.testing.assert_allclose(ours, np.minimum(*qs), rtol=1e-5, atol=1e-5)
+    plain = td3.q_value(dataclasses.replace(state, config=dataclasses.replace(config, layer_norm=False)),
+                        b.obs, b.action)
+    assert not np.allclose(ours, plain)  # the option reaches the critics
+    _, metrics, td_abs = jax.jit(td3.update)(state, b, jnp.ones(B))
+    assert np.isfinite(float(metrics["critic_loss"])) and np.all(np.isfinite(td_abs))
+
+
+def test_gradient_steps_make_that_many_updates_per_vector_step():
+    """With ``gradient_steps = 2`` a vector step adds its transitions, then samples, updates and
+    writes priorities back twice in turn; restated here by hand from the replay and learner."""
+    from uavpath.agents import replay as replay_lib
+
+    cfg = dataclasses.replace(PRESETS["itd3"], learning_starts=32, hidden=(16,), gradient_steps=2,
+                              batch_size=8, replay=ReplayConfig("prioritized", 256))
+    env = functional.uavpath_env("E0")
+    warm, _ = loop.train_chunk(env, cfg, loop.init_carry(env, cfg, seed=0, n_envs=2), 16)
+    assert int(warm.t) == 32 and int(warm.agent.step) == 0
+
+    after, records = loop.train_chunk(env, cfg, warm, 1)
+    key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
+    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
+    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, 2), warm.env_state,
+                                                           action, env.params)
+    rb = replay_lib.make(cfg.replay)
+    buffer = rb.add(warm.replay, Transition(warm.obs, action, reward, info["final_obs"], terminated))
+    agent = warm.agent
+    for k in jax.random.split(k_learn, 2):
+        sample, idx, weights = rb.sample(buffer, k, batch_size=8)
+        agent, _, td_abs = td3.update(agent, sample, weights)
+        buffer = rb.update(buffer, idx, td_abs, True)
+    assert int(after.agent.step) == 2
+    for ours, ref in zip(jax.tree.leaves((after.agent.critic, after.replay)),
+                         jax.tree.leaves((agent.critic, buffer)), strict=True):
+        np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=1e-6)
+    assert np.isfinite(records["critic_loss"]).all()
+    more, _ = loop.train_chunk(env, cfg, after, 5)
+    assert int(more.agent.step) == 12

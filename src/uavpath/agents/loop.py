@@ -7,9 +7,10 @@ Per step (all ``n_envs`` environments advance together under ``vmap``):
 2. auto-resetting env step;
 3. store ``(obs, action, reward, obs, terminated)``: truncation bootstraps from
    the true last observation, termination does not;
-4. from the step the policy takes over: one sample → update → priority write-back (one
-   gradient update per vectorised step). Sample and write-back run at every step, the
-   write-back masked before learning starts, so that only the update needs a ``lax.cond``.
+4. from the step the policy takes over: sample → update → priority write-back,
+   ``config.gradient_steps`` times (default one gradient update per vectorised step). Sample
+   and write-back run at every step, the write-back masked before learning starts, so that
+   only the update needs a ``lax.cond``.
 
 The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
 replay data with priorities, env states, keys, counters), ready to checkpoint.
@@ -129,9 +130,17 @@ def train_chunk(
             replay_lib.Transition(c.obs, action, reward, info["final_obs"], terminated),
         )
         learning = c.t >= config.learning_starts
-        batch, idx, weights = sample(buffer, k_learn)
-        agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, c.agent, batch, weights)
-        buffer = rb.update(buffer, idx, td_abs, learning)
+        agent, learned = c.agent, []
+        # Unrolled rather than scanned: a buffer carried through a loop body is copied by
+        # XLA:CPU, and gradient_steps is small.
+        n = config.gradient_steps
+        for k in [k_learn] if n == 1 else jax.random.split(k_learn, n):
+            batch, idx, weights = sample(buffer, k)
+            agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, agent, batch, weights)
+            buffer = rb.update(buffer, idx, td_abs, learning)
+            learned.append(metrics)
+        if len(learned) > 1:  # the step's record: the mean over its updates (NaN-skipping the actor's)
+            metrics = jax.tree.map(lambda *m: jnp.nanmean(jnp.stack(m)), *learned)
         done = terminated | truncated
         ep_return = c.episode_return + reward
         ep_length = c.episode_length + 1

@@ -6,7 +6,11 @@ which is what CleanRL's and Stable-Baselines3's TD3/SAC use: weights and biases
 ``~ U(−1/√fan_in, 1/√fan_in)`` (``kaiming_uniform(a=√5)`` for the weights).
 
 Critics are an ensemble of ``n`` independent Q(s, a) MLPs whose parameters are stacked on a
-leading axis and evaluated with ``vmap``: ``critic_apply`` returns ``(n, batch)``.
+leading axis and evaluated with ``vmap``: ``critic_apply`` returns ``(n, batch)``. With
+``layer_norm`` every hidden pre-activation of a critic is layer-normalised (Ba et al., 2016;
+without a learned scale and offset, which the next linear layer subsumes), as in the critics
+of DroQ (Hiraoka et al., 2022) and RLPD (Ball et al., 2023), where it keeps Q estimates from
+diverging when data is scarce or off-policy.
 """
 
 from __future__ import annotations
@@ -38,10 +42,23 @@ def mlp_init(key: Array, sizes: Sequence[int]) -> Params:
     return params
 
 
-def mlp_apply(params: Params, x: Array, activation: Callable[[Array], Array] = jax.nn.relu) -> Array:
-    """``(..., sizes[0]) → (..., sizes[-1])``; ``activation`` between layers, linear output."""
+LAYER_NORM_EPS = 1e-5  # PyTorch's nn.LayerNorm default
+
+
+def layer_norm(x: Array) -> Array:
+    """``(x − mean) / √(var + ε)`` over the last axis (no learned affine): ``(..., d) → (..., d)``."""
+    mean = jnp.mean(x, axis=-1, keepdims=True)
+    var = jnp.mean(jnp.square(x - mean), axis=-1, keepdims=True)
+    return (x - mean) * jax.lax.rsqrt(var + LAYER_NORM_EPS)
+
+
+def mlp_apply(params: Params, x: Array, activation: Callable[[Array], Array] = jax.nn.relu,
+              normalize: bool = False) -> Array:
+    """``(..., sizes[0]) → (..., sizes[-1])``; ``activation`` between layers (after
+    :func:`layer_norm` when ``normalize``), linear output."""
     for layer in params[:-1]:
-        x = activation(x @ layer["w"] + layer["b"])
+        h = x @ layer["w"] + layer["b"]
+        x = activation(layer_norm(h) if normalize else h)
     return x @ params[-1]["w"] + params[-1]["b"]
 
 
@@ -64,25 +81,27 @@ def critic_init(key: Array, n: int, obs_size: int, action_size: int, hidden: Seq
     return jax.vmap(lambda k: mlp_init(k, sizes))(jax.random.split(key, n))
 
 
-def critic_apply(params: Params, obs: Array, action: Array) -> Array:
-    """Q_i(s, a) of every critic: ``(B, obs_size), (B, action_size) → (n, B)``."""
+def critic_apply(params: Params, obs: Array, action: Array, layer_norm: bool = False) -> Array:
+    """Q_i(s, a) of every critic: ``(B, obs_size), (B, action_size) → (n, B)``; ``layer_norm``
+    normalises the hidden pre-activations (a static Python bool)."""
     x = jnp.concatenate([obs, action], axis=-1)
-    return jax.vmap(lambda p: mlp_apply(p, x)[..., 0])(params)
+    return jax.vmap(lambda p: mlp_apply(p, x, normalize=layer_norm)[..., 0])(params)
 
 
 # ---------------------------------------------------------------------------------------
 # Shared learner steps
 # ---------------------------------------------------------------------------------------
 def critic_loss(
-    params: Params, obs: Array, action: Array, target: Array, weights: Array
+    params: Params, obs: Array, action: Array, target: Array, weights: Array, layer_norm: bool = False
 ) -> tuple[Array, tuple[Array, Array]]:
     """Importance-weighted squared TD error summed over critics (eq. 6 with PER weights).
 
     ``loss = mean_j w_j Σ_i (y_j − Q_i(s_j, a_j))²``; with ``w = 1`` this is CleanRL's
     ``qf1_loss + qf2_loss``. Returns ``(loss, (td_abs (B,), mean Q ()))`` where ``td_abs`` is
-    the priority signal ``max_i |δ_ij|`` (eq. 9) for twin critics.
+    the priority signal ``max_i |δ_ij|`` (eq. 9) for twin critics; ``layer_norm`` as in
+    :func:`critic_apply`.
     """
-    q = critic_apply(params, obs, action)  # (n, B)
+    q = critic_apply(params, obs, action, layer_norm)  # (n, B)
     delta = target[None] - q
     loss = jnp.mean(weights * jnp.sum(delta**2, axis=0))
     return loss, (jnp.max(jnp.abs(delta), axis=0), jnp.mean(q))

@@ -45,12 +45,13 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from uavpath.validate import ConfigError, check_int, check_number, short_repr
+from uavpath.validate import ConfigError, check_bool, check_int, check_number, short_repr
 
 Array = jax.Array
 KINDS = ("uniform", "prioritized", "rank")
 MAX_INT32 = 2**31 - 1  # buffer positions, sizes and counters are int32
 MAX_BATCH = 2**20
+MAX_GRADIENT_STEPS = 64
 MAX_LAYERS = 16
 MAX_WIDTH = 2**16
 
@@ -113,11 +114,13 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     """Coerce and check the fields TD3Config and SACConfig share (call from __post_init__).
 
     Turns ``replay="prioritized"`` into a :class:`ReplayConfig` and a ``hidden`` list into a
-    tuple, then validates ``batch_size``, ``learning_starts``, ``tau``, ``gamma``, ``hidden``,
-    ``replay`` and every field in ``positive`` (learning rates and the like).
+    tuple, then validates ``batch_size``, ``learning_starts``, ``gradient_steps``, ``tau``,
+    ``gamma``, ``layer_norm``, ``hidden``, ``replay`` and every field in ``positive`` (learning
+    rates and the like).
     """
-    # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; tau (0, 1];
-    # gamma [0, 1]; the ``positive`` fields finite and > 0; hidden 1 to 16 layers of 1 to 2^16
+    # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; gradient_steps
+    # [1, 64] per vector step; tau (0, 1]; gamma [0, 1]; layer_norm a bool; the ``positive``
+    # fields finite and > 0; hidden 1 to 16 layers of 1 to 2^16
     # units. Whether networks, batches and buffer fit in memory is checked where the
     # observation size is known (uavpath.experiments.train.RunConfig).
     if isinstance(config.replay, str):
@@ -126,6 +129,8 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
         object.__setattr__(config, "hidden", tuple(config.hidden))
     check_int(config.batch_size, "batch_size", 1, MAX_BATCH)
     check_int(config.learning_starts, "learning_starts", 0, MAX_INT32)
+    check_int(config.gradient_steps, "gradient_steps", 1, MAX_GRADIENT_STEPS)
+    check_bool(config.layer_norm, "layer_norm")
     check_number(config.tau, "tau", 0.0, 1.0, open_low=True)
     check_number(config.gamma, "gamma", 0.0, 1.0)
     for name in positive:

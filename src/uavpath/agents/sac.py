@@ -20,6 +20,7 @@ for stability. ``log σ`` is squashed into ``[−5, 2]`` as in CleanRL.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -48,6 +49,8 @@ class SACConfig:
     target_entropy: float | None = None  # None: −action_size
     batch_size: int = 128
     learning_starts: int = 10_000
+    gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
+    layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
@@ -153,13 +156,14 @@ def act(state: TrainState, obs: Array, key: Array, explore: bool) -> Array:
 
 def q_value(state: TrainState, obs: Array, action: Array) -> Array:
     """``min_i Q_i(s, a)``, the twin critics' (soft) estimate: ``(B,)``."""
-    return jnp.min(networks.critic_apply(state.critic, obs, action), axis=0)
+    return jnp.min(networks.critic_apply(state.critic, obs, action, state.config.layer_norm), axis=0)
 
 
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
     """Soft target ``r + γ (1 − terminated)(min_i Q'_i(s', a') − α log π(a'|s'))``: ``(B,)``."""
     next_action, next_log_prob = sample_action(state.actor, batch.next_obs, key)
-    q_next = jnp.min(networks.critic_apply(state.critic_target, batch.next_obs, next_action), axis=0)
+    q_next = networks.critic_apply(state.critic_target, batch.next_obs, next_action, state.config.layer_norm)
+    q_next = jnp.min(q_next, axis=0)
     soft_q = q_next - jnp.exp(state.log_alpha) * next_log_prob
     return batch.reward + state.config.gamma * (1.0 - batch.terminated.astype(jnp.float32)) * soft_q
 
@@ -183,14 +187,15 @@ def update(
     alpha = jnp.exp(state.log_alpha)
 
     y = jax.lax.stop_gradient(td_target(state, batch, k_target))
-    (critic_loss, (td_abs, q_mean)), grads = jax.value_and_grad(networks.critic_loss, has_aux=True)(
+    loss_fn = functools.partial(networks.critic_loss, layer_norm=cfg.layer_norm)
+    (critic_loss, (td_abs, q_mean)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
         state.critic, batch.obs, batch.action, y, weights
     )
     critic, critic_opt = networks.optimizer_step(tx.critic, grads, state.critic_opt, state.critic)
 
     def actor_loss(actor):
         action, log_prob = sample_action(actor, batch.obs, k_actor)
-        q = jnp.min(networks.critic_apply(critic, batch.obs, action), axis=0)
+        q = jnp.min(networks.critic_apply(critic, batch.obs, action, cfg.layer_norm), axis=0)
         return jnp.mean(alpha * log_prob - q), log_prob
 
     (a_loss, log_prob), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.actor)

@@ -28,6 +28,7 @@ clipped at 0.5, delay 2.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -59,6 +60,8 @@ class TD3Config:
     batch_size: int = 128
     exploration_noise: float = 0.1  # std of the Gaussian added to π(s) when exploring
     learning_starts: int = 10_000  # uniform random actions, and no updates, before this step
+    gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
+    layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
@@ -162,14 +165,16 @@ def reduce_critics(q: Array, config: TD3Config) -> Array:
 
 def q_value(state: TrainState, obs: Array, action: Array) -> Array:
     """The critics' estimate of Q(s, a), reduced as in the target (min, mean; DDPG's one): ``(B,)``."""
-    return reduce_critics(networks.critic_apply(state.critic, obs, action), state.config)
+    q = networks.critic_apply(state.critic, obs, action, state.config.layer_norm)
+    return reduce_critics(q, state.config)
 
 
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
     """``y = r + γ (1 − terminated) reduce_i Q'_i(s', ã)`` (eq. 5 / eq. 16): ``(B,)``."""
     cfg = state.config
     next_action = target_action(state, batch.next_obs, key)
-    q_next = reduce_critics(networks.critic_apply(state.critic_target, batch.next_obs, next_action), cfg)
+    q_next = networks.critic_apply(state.critic_target, batch.next_obs, next_action, cfg.layer_norm)
+    q_next = reduce_critics(q_next, cfg)
     return batch.reward + cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32)) * q_next
 
 
@@ -179,7 +184,7 @@ def _actor_and_targets(state: TrainState, obs: Array) -> tuple[TrainState, Array
     q1 = jax.tree.map(lambda x: x[:1], state.critic)
 
     def actor_loss(actor):
-        return -jnp.mean(networks.critic_apply(q1, obs, networks.actor_apply(actor, obs)))
+        return -jnp.mean(networks.critic_apply(q1, obs, networks.actor_apply(actor, obs), cfg.layer_norm))
 
     loss, grads = jax.value_and_grad(actor_loss)(state.actor)
     actor, actor_opt = networks.optimizer_step(optimizers(cfg).actor, grads, state.actor_opt, state.actor)
@@ -205,7 +210,8 @@ def update(
     cfg = state.config
     key, k_target = jax.random.split(state.key)
     y = jax.lax.stop_gradient(td_target(state, batch, k_target))
-    (critic_loss, (td_abs, q_mean)), grads = jax.value_and_grad(networks.critic_loss, has_aux=True)(
+    loss_fn = functools.partial(networks.critic_loss, layer_norm=cfg.layer_norm)
+    (critic_loss, (td_abs, q_mean)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
         state.critic, batch.obs, batch.action, y, weights
     )
     critic, critic_opt = networks.optimizer_step(
