@@ -291,3 +291,13 @@ def test_a_mixture_of_scenarios_trains_resumes_and_evaluates(tmp_path):
     assert len(read_episodes(first)) > 0
     results = evaluate.evaluate_run(first, ["E5"], episodes=4)  # loads through the mixture's template
     assert results["trained_on"] == "E0,E5" and results["scenarios"]["E5"]["episodes"] == 4
+
+
+def test_the_best_agent_presets_are_valid_run_configs():
+    from pathlib import Path
+
+    presets = sorted((Path(__file__).parents[1] / "benchmarks" / "best").glob("*.toml"))
+    assert len(presets) >= 10
+    for path in presets:
+        cfg = train.RunConfig.from_toml(path)
+        assert cfg.steps and cfg.n_envs % len(cfg.scenarios) == 0, path.name
