@@ -225,3 +225,84 @@ def test_make_and_config_validation():
         replay.ReplayConfig(alpha=1.5)
     with pytest.raises(ConfigError, match="replay.capacity"):
         replay.ReplayConfig(capacity=0)
+
+
+# --- n-step returns ---------------------------------------------------------------------
+def interleaved_episodes(n_envs, vector_steps, seed):
+    """What a training loop writes: one row per environment per vector step, each env running
+    episodes of random lengths that end terminated or truncated. Returns the rows in write order
+    and, per row, (env, episode id, step within the env's stream): the reference's bookkeeping."""
+    rng = np.random.default_rng(seed)
+    rows, where = [], []
+    streams = [[] for _ in range(n_envs)]
+    state = [dict(obs=rng.normal(size=OBS), left=int(rng.integers(1, 7)), ep=0) for _ in range(n_envs)]
+    for _ in range(vector_steps):
+        for e, s in enumerate(state):
+            s["left"] -= 1
+            ended = s["left"] == 0
+            terminated = ended and bool(rng.integers(2))
+            next_obs = rng.normal(size=OBS)  # the true next (or final) observation
+            rows.append((s["obs"], rng.normal(size=ACT), rng.normal(), next_obs, terminated))
+            where.append((e, s["ep"], len(streams[e])))
+            streams[e].append((len(rows) - 1, s["ep"], terminated))
+            if ended:  # autoreset: the next row starts from a fresh observation
+                s.update(obs=rng.normal(size=OBS), left=int(rng.integers(1, 7)), ep=s["ep"] + 1)
+            else:
+                s["obs"] = next_obs
+    return rows, where, streams
+
+
+@pytest.mark.parametrize("n_envs, capacity, n", [(3, 40, 4), (2, 64, 1), (2, 64, 3), (1, 17, 3), (4, 50, 6)])
+def test_n_step_returns_match_a_walk_over_each_environments_episodes(n_envs, capacity, n):
+    """``replay.n_step`` against the definition, computed from episode bookkeeping the buffer
+    never sees: Σ γ^k r_k over the next steps of the same episode (at most n, only rows already
+    written), bootstrapped from the last one's next_obs with γ^m unless it terminated. The buffer
+    has wrapped (capacity not a multiple of the env count in three cases) or is part filled."""
+    gamma, vector_steps = 0.9, 23
+    rows, where, streams = interleaved_episodes(n_envs, vector_steps, seed=n_envs + n)
+    rb = replay.uniform(capacity)
+    state = rb.init(EXAMPLE)
+    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
+    for v in range(vector_steps):
+        block = rows[v * n_envs:(v + 1) * n_envs]
+        state = rb.add(state, replay.Transition(*(f32([r[i] for r in block]) for i in range(4)),
+                                                jnp.asarray([r[4] for r in block])))
+    slots = np.arange(min(capacity, len(rows)))  # the filled slots
+    written = slots if len(rows) <= capacity else len(rows) - capacity + (slots - len(rows)) % capacity
+    batch = jax.tree.map(lambda buf: buf[slots], state.data)
+    got = jax.jit(replay.n_step, static_argnums=(3, 5))(state, batch, jnp.asarray(slots), n, gamma, n_envs)
+    for slot, r in zip(slots, written, strict=True):
+        e, ep, k0 = where[r]
+        ret, m, last = 0.0, 0, r
+        for row, row_ep, _ in streams[e][k0:k0 + n]:
+            if row_ep != ep:
+                break
+            ret, m, last = ret + gamma**m * rows[row][2], m + 1, row
+            if rows[row][4]:
+                break
+        np.testing.assert_allclose(got.reward[slot], ret, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(got.next_obs[slot], rows[last][3], rtol=1e-6)
+        assert bool(got.terminated[slot]) == rows[last][4]
+        np.testing.assert_allclose(got.discount[slot], gamma**m, rtol=1e-6)
+        np.testing.assert_allclose(got.obs[slot], rows[r][0], rtol=1e-6)  # the start is kept
+    assert got.discount.min() < gamma ** (n - 1) + 1e-6 if n > 1 else True
+
+
+def test_bootstrap_discount_defaults_to_the_configs_gamma():
+    one = jax.tree.map(lambda x: x[:2], transitions([1.0, 2.0]))
+    assert replay.bootstrap_discount(one, 0.99) == 0.99
+    d = jnp.asarray([0.5, 0.25])
+    assert replay.bootstrap_discount(one._replace(discount=d), 0.99) is d
+
+
+def test_n_step_stops_at_the_write_cursor_even_where_stale_rows_look_continuous():
+    """A UAV hovering in place sees the same observation at every step, so the rows of the
+    buffer's previous lap, just past the cursor, look like its continuation: only rows written
+    after the sampled one may extend it."""
+    rb = replay.uniform(10)
+    state = rb.add(rb.init(EXAMPLE), replay.Transition(
+        jnp.zeros((14, OBS)), jnp.zeros((14, ACT)), jnp.arange(14.0), jnp.zeros((14, OBS)), jnp.zeros(14, bool)))
+    idx = jnp.asarray([3, 2, 4])  # the newest row (the cursor is at 4), the one before, the oldest
+    got = replay.n_step(state, jax.tree.map(lambda b: b[idx], state.data), idx, 3, 0.5, 1)
+    np.testing.assert_allclose(got.reward, [13.0, 12 + 0.5 * 13, 4 + 0.5 * 5 + 0.25 * 6])
+    np.testing.assert_allclose(got.discount, [0.5, 0.25, 0.125])

@@ -83,6 +83,9 @@ def test_td_target_is_soft_min():
     np.testing.assert_allclose(y, 1.0 + 0.99 * (-1.0 - 0.5 * next_log_prob), rtol=1e-5)
     y_term = sac.td_target(state, b._replace(terminated=jnp.ones(B, bool)), key)
     np.testing.assert_allclose(y_term, 1.0)
+    discount = jnp.linspace(0.5, 0.9, B)  # an n-step batch bootstraps with its own γ^m
+    y_n = sac.td_target(state, b._replace(discount=discount), key)
+    np.testing.assert_allclose(y_n, 1.0 + discount * (-1.0 - 0.5 * next_log_prob), rtol=1e-5)
 
 
 def test_act_and_update_shapes():

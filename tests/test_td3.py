@@ -161,6 +161,8 @@ def test_presets_and_validation():
         ("noise_clip", -0.1),
         ("gradient_steps", 0),
         ("gradient_steps", 65),
+        ("n_step", 0),
+        ("n_step", 2.5),
         ("layer_norm", "yes"),
     ]:
         with pytest.raises(ConfigError, match=f"field '{field}'"):
@@ -273,3 +275,41 @@ def test_gradient_steps_make_that_many_updates_per_vector_step():
     assert np.isfinite(records["critic_loss"]).all()
     more, _ = loop.train_chunk(env, cfg, after, 5)
     assert int(more.agent.step) == 12
+
+
+def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():
+    """With ``n_step = 3`` a vector step samples, extends each sample to its 3-step return from
+    the rows of the same environment ``n_envs`` slots apart, and updates on that; restated here
+    by hand. The (step, env) row layout n_step relies on is checked on the buffer itself: where
+    an episode goes on, row i + n_envs starts where row i ended."""
+    from uavpath.agents import replay as replay_lib
+
+    cfg = dataclasses.replace(PRESETS["td3"], learning_starts=60, hidden=(16,), n_step=3, batch_size=8,
+                              replay=ReplayConfig("uniform", 50))
+    env = functional.uavpath_env("E0", max_steps=7)
+    n_envs = 3
+    warm, records = loop.train_chunk(env, cfg, loop.init_carry(env, cfg, seed=0, n_envs=n_envs), 20)
+    data = jax.tree.map(np.asarray, warm.replay.data)
+    go_on = ~(records["terminated"] | records["truncated"]).ravel()  # row order = (step, env)
+    rows = np.arange(60)[-50:]  # the rows the buffer holds, oldest first, at slots row % 50
+    cont = [r for r in rows[:-n_envs] if go_on[r]]
+    assert len(cont) > 20 and len(cont) < len(rows) - n_envs  # episodes both go on and end
+    np.testing.assert_array_equal(data.obs[[(r + n_envs) % 50 for r in cont]], data.next_obs[[r % 50 for r in cont]])
+
+    after, _ = loop.train_chunk(env, cfg, warm, 1)
+    key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
+    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
+    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, n_envs), warm.env_state,
+                                                           action, env.params)
+    rb = replay_lib.make(cfg.replay)
+    buffer = rb.add(warm.replay, Transition(warm.obs, action, reward, info["final_obs"], terminated))
+    sample, idx, weights = rb.sample(buffer, k_learn, batch_size=8)
+    sample = replay_lib.n_step(buffer, sample, idx, 3, cfg.gamma, n_envs)
+    assert np.any(np.asarray(sample.discount) < cfg.gamma**2 + 1e-6)  # some 3-step returns
+    agent, _, _ = td3.update(warm.agent, sample, weights)
+    for ours, ref in zip(jax.tree.leaves(after.agent.critic), jax.tree.leaves(agent.critic), strict=True):
+        np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=1e-6)
+    k = jax.random.PRNGKey(1)  # the target uses γ^m, not γ, where the return is longer
+    longer = (np.asarray(sample.discount) < cfg.gamma - 1e-6) & ~np.asarray(sample.terminated)
+    gap = np.asarray(td3.td_target(warm.agent, sample, k) - td3.td_target(warm.agent, sample._replace(discount=None), k))
+    assert np.all(gap[~longer] == 0) and np.all(np.abs(gap[longer]) > 0)

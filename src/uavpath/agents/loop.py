@@ -10,7 +10,8 @@ Per step (all ``n_envs`` environments advance together under ``vmap``):
 4. from the step the policy takes over: sample → update → priority write-back,
    ``config.gradient_steps`` times (default one gradient update per vectorised step). Sample
    and write-back run at every step, the write-back masked before learning starts, so that
-   only the update needs a ``lax.cond``.
+   only the update needs a ``lax.cond``. With ``config.n_step > 1`` each sampled transition
+   is extended to an n-step return from the rows after it (:func:`replay.n_step`).
 
 The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
 replay data with priorities, env states, keys, counters), ready to checkpoint.
@@ -136,6 +137,8 @@ def train_chunk(
         n = config.gradient_steps
         for k in [k_learn] if n == 1 else jax.random.split(k_learn, n):
             batch, idx, weights = sample(buffer, k)
+            if config.n_step > 1:
+                batch = replay_lib.n_step(buffer, batch, idx, config.n_step, config.gamma, n_envs)
             agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, agent, batch, weights)
             buffer = rb.update(buffer, idx, td_abs, learning)
             learned.append(metrics)

@@ -52,6 +52,7 @@ KINDS = ("uniform", "prioritized", "rank")
 MAX_INT32 = 2**31 - 1  # buffer positions, sizes and counters are int32
 MAX_BATCH = 2**20
 MAX_GRADIENT_STEPS = 64
+MAX_N_STEP = 64
 MAX_LAYERS = 16
 MAX_WIDTH = 2**16
 
@@ -64,6 +65,15 @@ class Transition(NamedTuple):
     reward: Array  # (...,)
     next_obs: Array  # (..., obs_size): the true next observation, also at episode ends
     terminated: Array  # (...,) bool: no bootstrapping from next_obs
+    # (...,) the factor of the bootstrapped value: γ^m for an m-step return (n_step), None
+    # (never stored) for a one-step transition, whose learner uses its config's γ.
+    discount: Array | None = None
+
+
+def bootstrap_discount(batch: Transition, gamma: float) -> Array | float:
+    """The factor of a target's bootstrapped value: ``batch.discount`` (γ^m of an m-step
+    return, :func:`n_step`) where the batch has one, else the one-step ``gamma``."""
+    return gamma if batch.discount is None else batch.discount
 
 
 class ReplayState(NamedTuple):
@@ -119,7 +129,7 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     rates and the like).
     """
     # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; gradient_steps
-    # [1, 64] per vector step; tau (0, 1]; gamma [0, 1]; layer_norm a bool; the ``positive``
+    # [1, 64] per vector step; n_step [1, 64]; tau (0, 1]; gamma [0, 1]; layer_norm a bool; the ``positive``
     # fields finite and > 0; hidden 1 to 16 layers of 1 to 2^16
     # units. Whether networks, batches and buffer fit in memory is checked where the
     # observation size is known (uavpath.experiments.train.RunConfig).
@@ -130,6 +140,7 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     check_int(config.batch_size, "batch_size", 1, MAX_BATCH)
     check_int(config.learning_starts, "learning_starts", 0, MAX_INT32)
     check_int(config.gradient_steps, "gradient_steps", 1, MAX_GRADIENT_STEPS)
+    check_int(config.n_step, "n_step", 1, MAX_N_STEP)
     check_bool(config.layer_norm, "layer_norm")
     check_number(config.tau, "tau", 0.0, 1.0, open_low=True)
     check_number(config.gamma, "gamma", 0.0, 1.0)
@@ -209,6 +220,46 @@ def _importance_weights(prob: Array, size: Array, beta: Array) -> Array:
 
 def _new_priority(td_abs: Array, eps: float) -> Array:
     return jnp.abs(td_abs).astype(jnp.float32) + eps
+
+
+def n_step(state: ReplayState, batch: Transition, idx: Array, n: int, gamma: float, stride: int) -> Transition:
+    """The uncorrected n-step transitions that start at the sampled slots ``idx`` (B,).
+
+    ``batch`` is what ``sample`` returned for ``idx``. A training loop that adds one row per
+    environment at every vector step writes the same environment's next step ``stride`` (its
+    number of environments) slots later, ring wrap included; so the m-th next step of slot i is
+    slot ``(i + m·stride) mod capacity``. Each transition is extended while that row exists
+    (it was written after slot i), the episode goes on (the row's observation is exactly the
+    previous row's ``next_obs``, which an episode's end, terminated or truncated, breaks by
+    resetting) and no step so far terminated, up to ``n`` steps:
+
+        reward = Σ_{k<m} γ^k r_k,   next_obs = s'_{m-1},   terminated = terminated_{m-1},
+        discount = γ^m
+
+    so a learner's target is ``reward + discount · (1 − terminated) · Q'(next_obs, ·)``.
+    Near the write cursor and at episode ends m < n: a shorter return, still a valid target.
+    "Uncorrected": the later rewards come from the behaviour policy that collected them, the
+    usual n-step TD3/DDPG (D4PG, Rainbow) bias, small for short n and a slowly moving policy.
+
+    Args:
+      state: the buffer; batch: its sampled transitions (leaves (B, ...)); idx: their slots;
+      n: the longest return (static); gamma: the discount; stride: the number of environments.
+    """
+    capacity = _capacity(state)
+    newer = (state.pos - 1 - idx) % capacity  # rows written after slot i
+    reward, last = batch.reward, batch
+    alive = ~batch.terminated
+    m = jnp.ones(idx.shape, jnp.int32)
+    for k in range(1, n):
+        row = _gather(state, (idx + k * stride) % capacity)
+        go = alive & (k * stride <= newer) & jnp.all(row.obs == last.next_obs, axis=-1)
+        reward = reward + jnp.where(go, gamma**k * row.reward, 0.0)
+        last = jax.tree.map(lambda new, old: jnp.where(go.reshape(go.shape + (1,) * (new.ndim - 1)), new, old),
+                            row, last)
+        m = m + go
+        alive = go & ~row.terminated
+    return batch._replace(reward=reward, next_obs=last.next_obs, terminated=last.terminated,
+                          discount=jnp.asarray(gamma, jnp.float32) ** m)
 
 
 # ---------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import optax
 
 from uavpath.agents import networks
-from uavpath.agents.replay import ReplayConfig, Transition, normalize_learner_config
+from uavpath.agents.replay import ReplayConfig, Transition, bootstrap_discount, normalize_learner_config
 from uavpath.validate import check_number
 
 Array = jax.Array
@@ -50,6 +50,7 @@ class SACConfig:
     batch_size: int = 128
     learning_starts: int = 10_000
     gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
+    n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
@@ -160,12 +161,14 @@ def q_value(state: TrainState, obs: Array, action: Array) -> Array:
 
 
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
-    """Soft target ``r + γ (1 − terminated)(min_i Q'_i(s', a') − α log π(a'|s'))``: ``(B,)``."""
+    """Soft target ``r + γ (1 − terminated)(min_i Q'_i(s', a') − α log π(a'|s'))``: ``(B,)``;
+    an n-step batch has its own ``γ^m`` (:func:`replay.n_step`)."""
     next_action, next_log_prob = sample_action(state.actor, batch.next_obs, key)
     q_next = networks.critic_apply(state.critic_target, batch.next_obs, next_action, state.config.layer_norm)
     q_next = jnp.min(q_next, axis=0)
     soft_q = q_next - jnp.exp(state.log_alpha) * next_log_prob
-    return batch.reward + state.config.gamma * (1.0 - batch.terminated.astype(jnp.float32)) * soft_q
+    gamma = bootstrap_discount(batch, state.config.gamma)
+    return batch.reward + gamma * (1.0 - batch.terminated.astype(jnp.float32)) * soft_q
 
 
 def alpha_loss(log_alpha: Array, log_prob: Array, target_entropy: Array) -> Array:

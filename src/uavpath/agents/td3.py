@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import optax
 
 from uavpath.agents import networks
-from uavpath.agents.replay import ReplayConfig, Transition, normalize_learner_config
+from uavpath.agents.replay import ReplayConfig, Transition, bootstrap_discount, normalize_learner_config
 from uavpath.validate import ConfigError, check_int, check_number, short_repr
 
 Array = jax.Array
@@ -61,6 +61,7 @@ class TD3Config:
     exploration_noise: float = 0.1  # std of the Gaussian added to π(s) when exploring
     learning_starts: int = 10_000  # uniform random actions, and no updates, before this step
     gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
+    n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
@@ -170,12 +171,14 @@ def q_value(state: TrainState, obs: Array, action: Array) -> Array:
 
 
 def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
-    """``y = r + γ (1 − terminated) reduce_i Q'_i(s', ã)`` (eq. 5 / eq. 16): ``(B,)``."""
+    """``y = r + γ (1 − terminated) reduce_i Q'_i(s', ã)`` (eq. 5 / eq. 16): ``(B,)``; an
+    n-step batch has its own ``γ^m`` (:func:`replay.n_step`)."""
     cfg = state.config
     next_action = target_action(state, batch.next_obs, key)
     q_next = networks.critic_apply(state.critic_target, batch.next_obs, next_action, cfg.layer_norm)
     q_next = reduce_critics(q_next, cfg)
-    return batch.reward + cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32)) * q_next
+    gamma = bootstrap_discount(batch, cfg.gamma)
+    return batch.reward + gamma * (1.0 - batch.terminated.astype(jnp.float32)) * q_next
 
 
 def _actor_and_targets(state: TrainState, obs: Array) -> tuple[TrainState, Array]:
