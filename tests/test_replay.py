@@ -300,8 +300,9 @@ def test_n_step_stops_at_the_write_cursor_even_where_stale_rows_look_continuous(
     buffer's previous lap, just past the cursor, look like its continuation: only rows written
     after the sampled one may extend it."""
     rb = replay.uniform(10)
-    state = rb.add(rb.init(EXAMPLE), replay.Transition(
-        jnp.zeros((14, OBS)), jnp.zeros((14, ACT)), jnp.arange(14.0), jnp.zeros((14, OBS)), jnp.zeros(14, bool)))
+    still = jnp.zeros((14, OBS))
+    state = rb.add(rb.init(EXAMPLE), replay.Transition(still, jnp.zeros((14, ACT)), jnp.arange(14.0), still,
+                                                       jnp.zeros(14, bool)))
     idx = jnp.asarray([3, 2, 4])  # the newest row (the cursor is at 4), the one before, the oldest
     got = replay.n_step(state, jax.tree.map(lambda b: b[idx], state.data), idx, 3, 0.5, 1)
     np.testing.assert_allclose(got.reward, [13.0, 12 + 0.5 * 13, 4 + 0.5 * 5 + 0.25 * 6])

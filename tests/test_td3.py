@@ -294,7 +294,8 @@ def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():
     rows = np.arange(60)[-50:]  # the rows the buffer holds, oldest first, at slots row % 50
     cont = [r for r in rows[:-n_envs] if go_on[r]]
     assert len(cont) > 20 and len(cont) < len(rows) - n_envs  # episodes both go on and end
-    np.testing.assert_array_equal(data.obs[[(r + n_envs) % 50 for r in cont]], data.next_obs[[r % 50 for r in cont]])
+    np.testing.assert_array_equal(data.obs[[(r + n_envs) % 50 for r in cont]],
+                                  data.next_obs[[r % 50 for r in cont]])
 
     after, _ = loop.train_chunk(env, cfg, warm, 1)
     key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
@@ -311,5 +312,6 @@ def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():
         np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=1e-6)
     k = jax.random.PRNGKey(1)  # the target uses γ^m, not γ, where the return is longer
     longer = (np.asarray(sample.discount) < cfg.gamma - 1e-6) & ~np.asarray(sample.terminated)
-    gap = np.asarray(td3.td_target(warm.agent, sample, k) - td3.td_target(warm.agent, sample._replace(discount=None), k))
+    one_step = sample._replace(discount=None)
+    gap = np.asarray(td3.td_target(warm.agent, sample, k) - td3.td_target(warm.agent, one_step, k))
     assert np.all(gap[~longer] == 0) and np.all(np.abs(gap[longer]) > 0)

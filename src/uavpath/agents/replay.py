@@ -222,7 +222,9 @@ def _new_priority(td_abs: Array, eps: float) -> Array:
     return jnp.abs(td_abs).astype(jnp.float32) + eps
 
 
-def n_step(state: ReplayState, batch: Transition, idx: Array, n: int, gamma: float, stride: int) -> Transition:
+def n_step(
+    state: ReplayState, batch: Transition, idx: Array, n: int, gamma: float, stride: int
+) -> Transition:
     """The uncorrected n-step transitions that start at the sampled slots ``idx`` (B,).
 
     ``batch`` is what ``sample`` returned for ``idx``. A training loop that adds one row per
@@ -247,18 +249,18 @@ def n_step(state: ReplayState, batch: Transition, idx: Array, n: int, gamma: flo
     """
     capacity = _capacity(state)
     newer = (state.pos - 1 - idx) % capacity  # rows written after slot i
-    reward, last = batch.reward, batch
-    alive = ~batch.terminated
+    reward, next_obs, terminated = batch.reward, batch.next_obs, batch.terminated
+    alive = ~terminated
     m = jnp.ones(idx.shape, jnp.int32)
     for k in range(1, n):
-        row = _gather(state, (idx + k * stride) % capacity)
-        go = alive & (k * stride <= newer) & jnp.all(row.obs == last.next_obs, axis=-1)
-        reward = reward + jnp.where(go, gamma**k * row.reward, 0.0)
-        last = jax.tree.map(lambda new, old: jnp.where(go.reshape(go.shape + (1,) * (new.ndim - 1)), new, old),
-                            row, last)
+        j = (idx + k * stride) % capacity
+        go = alive & (k * stride <= newer) & jnp.all(state.data.obs[j] == next_obs, axis=-1)
+        reward = reward + jnp.where(go, gamma**k * state.data.reward[j], 0.0)
+        next_obs = jnp.where(go[:, None], state.data.next_obs[j], next_obs)
+        terminated = jnp.where(go, state.data.terminated[j], terminated)
         m = m + go
-        alive = go & ~row.terminated
-    return batch._replace(reward=reward, next_obs=last.next_obs, terminated=last.terminated,
+        alive = go & ~terminated
+    return batch._replace(reward=reward, next_obs=next_obs, terminated=terminated,
                           discount=jnp.asarray(gamma, jnp.float32) ** m)
 
 
