@@ -54,16 +54,18 @@ def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
 
 
 # --- observations ------------------------------------------------------------------------
-@pytest.mark.parametrize("name, frame, rate, position, rear", [
-    ("E0", "body", False, False, False), ("E4", "world", False, True, False),
-    ("E6", "body", True, True, False), ("E8", "world", False, False, True), ("E7", "body", True, True, True)])
-def test_observations_stay_in_declared_space(name, frame, rate, position, rear):
+@pytest.mark.parametrize("name, frame, rate, position, rear, near", [
+    ("E0", "body", False, False, False, 0), ("E4", "world", False, True, False, 3),
+    ("E6", "body", True, True, False, 0), ("E8", "world", False, False, True, 0),
+    ("E7", "body", True, True, True, 4),
+    ("E1", "body", False, False, False, 7)])
+def test_observations_stay_in_declared_space(name, frame, rate, position, rear, near):
     params = env.make_params(name, obs_frame=frame, max_steps=40, lidar_rate=rate, obs_position=position,
-                             lidar_rear=rear)
+                             lidar_rear=rear, obs_obstacles=near)
     low, high = env.observation_bounds(params)
     obs0, (obs, final_obs, reward, *_rest) = random_rollout(params, n_envs=32, n_steps=120)
     for o in (np.asarray(obs0), np.asarray(obs), np.asarray(final_obs)):
-        size = 36 + 14 * rate + 3 * position + 5 * (1 + rate) * rear
+        size = 36 + 14 * rate + 3 * position + 5 * (1 + rate) * rear + 6 * near
         assert o.dtype == np.float32 and o.shape[-1] == env.obs_size(params) == size
         assert np.all(o >= low - 1e-6) and np.all(o <= high + 1e-6)
         flags = o[..., :14]
@@ -134,6 +136,48 @@ def test_obs_position_is_the_offset_from_the_worlds_centre_in_the_observation_fr
         assert obs.shape == (53,)
         np.testing.assert_array_equal(obs[:50], np.asarray(env.observe(state, plain)[0]))
         np.testing.assert_allclose(obs[50:], want, atol=1e-6)
+
+
+@pytest.mark.parametrize("name, frame, k", [("E6", "body", 4), ("E4", "world", 5), ("E1", "body", 7)])
+def test_obs_obstacles_are_the_nearest_obstacles_recomputed_in_float64(name, frame, k):
+    """The privileged rows against numpy: each obstacle's nearest surface point (whose distance
+    must be the point-to-solid distance), sorted, the K nearest kept (E1 has 5, so rows 6-7 are
+    absent), offsets and velocities rotated into the frame by hand."""
+    params = env.make_params(name, obs_frame=frame, obs_obstacles=k)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(5), 6), params)
+    states = dataclasses.replace(states, pos=states.pos + jnp.asarray([120.0, 90.0, 0.0]))  # among them
+    rows = np.asarray(jax.vmap(env.nearest_obstacles, in_axes=(0, None))(states, params), np.float64)
+    world, nc = np.asarray(params.world, np.float64), params.n_cylinders
+    radius, height = np.asarray(params.cyl_radius, np.float64), np.asarray(params.cyl_height, np.float64)
+    half = np.asarray(params.box_half, np.float64)
+    for i in range(6):
+        p, yaw = np.asarray(states.pos[i], np.float64), float(states.yaw[i])
+        xy = np.asarray(states.obstacle_xy[i], np.float64)
+        vel = np.asarray(states.obstacle_vel[i], np.float64)
+        base = np.asarray(states.box_base[i], np.float64)
+        near, dist = [], []
+        for j in range(nc):
+            d = p[:2] - xy[j]
+            rim = xy[j] + d * min(1.0, radius[j] / np.linalg.norm(d))
+            near.append(np.r_[rim, np.clip(p[2], 0, height[j])])
+            radial, vertical = max(np.linalg.norm(d) - radius[j], 0), max(-p[2], p[2] - height[j], 0)
+            dist.append(np.hypot(radial, vertical))
+        for j in range(params.n_boxes):
+            lo = np.r_[xy[nc + j] - half[j, :2], base[j]]
+            hi = np.r_[xy[nc + j] + half[j, :2], base[j] + 2 * half[j, 2]]
+            near.append(np.clip(p, lo, hi))
+            dist.append(np.linalg.norm(np.maximum(np.maximum(lo - p, p - hi), 0)))
+        offset = np.asarray(near) - p
+        np.testing.assert_allclose(np.linalg.norm(offset, axis=1), dist, rtol=1e-9, atol=1e-9)
+        order = np.argsort(dist)[:k]
+        n = len(order)
+        assert np.all(rows[i, :n, 0] == 1) and np.all(rows[i, n:] == 0)
+        fwd, right = np.array([np.cos(yaw), np.sin(yaw)]), np.array([np.sin(yaw), -np.cos(yaw)])
+        o, v = offset[order], vel[order]
+        if frame == "body":  # (right, forward, up)
+            o, v = np.stack([o[:, :2] @ right, o[:, :2] @ fwd, o[:, 2]], 1), np.stack([v @ right, v @ fwd], 1)
+        np.testing.assert_allclose(rows[i, :n, 1:4] * world, o, atol=2e-3)
+        np.testing.assert_allclose(rows[i, :n, 4:6], v / 20.0, atol=1e-6)
 
 
 def test_observation_components_by_hand():

@@ -117,7 +117,7 @@ def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray) -> float:
 
 
 def observation_layout(obs_frame: str, lidar_rate: bool = False, obs_position: bool = False,
-                       lidar_rear: bool = False) -> list[dict[str, Any]]:
+                       lidar_rear: bool = False, obs_obstacles: int = 0) -> list[dict[str, Any]]:
     """The observation values (:func:`uavpath.world.env.observe`) as index ranges."""
     axes = "(right, forward, up)" if obs_frame == "body" else "(x, y, z)"
     rates = [{"index": [36, 50], "what": "LIDAR change over the last control period, (d_i - d_i before) "
@@ -131,6 +131,11 @@ def observation_layout(obs_frame: str, lidar_rate: bool = False, obs_position: b
     if lidar_rear and lidar_rate:
         rear.append({"index": [start + 5, start + 10], "what": "their change over the last control "
                      "period / lidar_range, in [-1, 1]"})
+    start += 5 * (1 + lidar_rate) * lidar_rear
+    obstacles = [{"index": [start, start + 6 * obs_obstacles], "what": f"the {obs_obstacles} nearest "
+                  "obstacles (privileged, not sensed), 6 each: present (0/1), offset to the nearest surface "
+                  f"point / world size and horizontal velocity / max_speed, along {axes}"}]
+    obstacles = obstacles if obs_obstacles else []
     return [
         {"index": [0, 14], "what": "LIDAR hit flags xi_1..xi_14: 1 if ray i hits within range, else 0"},
         {"index": [14, 28], "what": "LIDAR distances d_1..d_14 / lidar_range, in [0, 1]"},
@@ -141,6 +146,7 @@ def observation_layout(obs_frame: str, lidar_rate: bool = False, obs_position: b
         *rates,
         *position,
         *rear,
+        *obstacles,
     ]
 
 
@@ -169,7 +175,7 @@ def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
         "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
                   "obs_frame": params.obs_frame,
                   "layout": observation_layout(params.obs_frame, params.lidar_rate, params.obs_position,
-                                               params.lidar_rear)},
+                                               params.lidar_rear, params.obs_obstacles)},
         "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
                    "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
         "opset": OPSET,

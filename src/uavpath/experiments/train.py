@@ -211,7 +211,8 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     """
     f32 = 4
     replay = agent.replay
-    obs = obs_length(*(bool(cfg.env.get(k, False)) for k in ("lidar_rate", "obs_position", "lidar_rear")))
+    obs = obs_length(*(bool(cfg.env.get(k, False)) for k in ("lidar_rate", "obs_position", "lidar_rear")),
+                     obs_obstacles=int(cfg.env.get("obs_obstacles", 0)))
     transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
     buffer = replay.capacity * transition
     if replay.kind != "uniform":

@@ -28,6 +28,7 @@ MAX_SUBSTEPS = 50
 MAX_EPISODE_STEPS = 100_000
 # The physical range of every float field (and of each number in a tuple field):
 # name -> (low, high, open_low). Units beside the fields of EnvConfig.
+MAX_OBS_OBSTACLES = 32
 RANGES: dict[str, tuple[float, float, bool]] = {
     "world_size": (10.0, 10_000.0, False),
     "flight_band": (0.0, 10_000.0, False),
@@ -102,6 +103,9 @@ class EnvConfig:
     # Append five horizontal rays behind the paper's fan (120°-240° from the heading; with
     # lidar_rate their rates too), closing it into a full circle: not the paper's sensor.
     lidar_rear: bool = False
+    # Append the K nearest obstacles as the world knows them (6 values each, last): not a
+    # sensor but privileged state, to measure what perfect perception would give. [0, 32]
+    obs_obstacles: int = 0
     # Reward: "progress" (default, chosen by measurement: docs/results/reward_default.md) or
     # "paper" (eq. 22–26), and their coefficients (each [0, 1000], d_safe in m (0, 1000]).
     reward: str = "progress"
@@ -140,6 +144,7 @@ class EnvConfig:
             check_bool(self.lidar_rate, "lidar_rate")
             check_bool(self.obs_position, "obs_position")
             check_bool(self.lidar_rear, "lidar_rear")
+            check_int(self.obs_obstacles, "obs_obstacles", 0, MAX_OBS_OBSTACLES)
         except ConfigError as exc:
             value = getattr(self, exc.field)
             fail(exc.field, exc.message if not isinstance(value, tuple) else f"{exc.message} (in {value})")

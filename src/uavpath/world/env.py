@@ -30,7 +30,8 @@ from uavpath.world.scenario import Scenario
 
 __all__ = [
     "ACTION_SIZE", "N_RAYS", "OBS_SIZE", "EnvParams", "EnvState", "autoreset_step", "check_placeable",
-    "clearance", "goal_angle", "heading", "make_params", "obs_size", "obstacle_extent", "obstacle_track",
+    "clearance", "goal_angle", "heading", "make_params", "nearest_obstacles", "obs_size", "obstacle_extent",
+    "obstacle_track",
     "observation_bounds", "observe", "reset", "reward_terms", "sample_layout", "step",
     "vector_autoreset_step",
 ]
@@ -38,6 +39,7 @@ __all__ = [
 OBS_SIZE = 36  # the paper's state (eq. 20); obs_size(params) adds the optional LIDAR rates
 ACTION_SIZE = 4
 N_RAYS = 14
+OBSTACLE_FEATURES = 6  # per obstacle of obs_obstacles: present, nearest-point offset (3), velocity (2)
 # Finished episodes reset with the first 16 tries of every obstacle's sequence, which is the
 # same layout whenever all obstacles place within them; the rest are redone with all 32.
 # Halves a reset's placement work.
@@ -121,17 +123,19 @@ def _to_frame(v: Array, yaw: Array, frame: str) -> Array:
     return jnp.stack([v[:2] @ right, v[:2] @ fwd, v[2]])  # (right, forward, up) = body (x, y, z)
 
 
-def obs_length(lidar_rate: bool = False, obs_position: bool = False, lidar_rear: bool = False) -> int:
+def obs_length(lidar_rate: bool = False, obs_position: bool = False, lidar_rear: bool = False,
+               obs_obstacles: int = 0) -> int:
     """Length of the observation: 36 (eq. 20), plus 14 LIDAR rates with ``lidar_rate``, plus
     3 with ``obs_position``, plus 5 rear rays with ``lidar_rear`` (and their 5 rates with
-    ``lidar_rate``)."""
+    ``lidar_rate``), plus 6 per obstacle of ``obs_obstacles``."""
     rear = len(lidar.REAR_ANGLES) * (1 + bool(lidar_rate)) * bool(lidar_rear)
-    return OBS_SIZE + N_RAYS * bool(lidar_rate) + 3 * bool(obs_position) + rear
+    obstacles = OBSTACLE_FEATURES * obs_obstacles
+    return OBS_SIZE + N_RAYS * bool(lidar_rate) + 3 * bool(obs_position) + rear + obstacles
 
 
 def obs_size(params: EnvParams) -> int:
     """:func:`obs_length` of ``params``' options."""
-    return obs_length(params.lidar_rate, params.obs_position, params.lidar_rear)
+    return obs_length(params.lidar_rate, params.obs_position, params.lidar_rear, params.obs_obstacles)
 
 
 def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
@@ -159,6 +163,10 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
     frames gives, exactly while nothing accelerates or bounces, without keeping a frame in the
     state (so reset and autoreset stay as they are); at reset it is the frame the same motion
     would have seen.
+
+    ``obs_obstacles = K`` then appends the K obstacles nearest to the UAV (:func:`nearest_obstacles`),
+    6 values each: privileged state that no sensor of the UAV gives, for measuring what
+    perfect perception would be worth.
     """
     dist = lidar.cast(state, params)
     rate = []
@@ -192,9 +200,42 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
             *rate,
             *position,
             *rear,
+            *([nearest_obstacles(state, params).ravel()] if params.obs_obstacles else []),
         ]
     )
     return obs.astype(jnp.float32), dist
+
+
+def nearest_obstacles(state: EnvState, params: EnvParams) -> Array:
+    """The ``params.obs_obstacles`` obstacles nearest to the UAV, nearest first: ``(K, 6)``.
+
+    Each row is ``[present, o_1, o_2, o_3, u_1, u_2]``: ``o`` the offset from the UAV to the
+    obstacle's nearest surface point over the world size and ``u`` the obstacle's horizontal
+    velocity over ``max_speed`` (clipped to [−1, 1]), both in the observation frame; nearest
+    by the length of ``o`` in metres. Rows past the scenario's obstacles, and obstacles that
+    could not be placed (parked outside the world), are all zeros.
+    """
+    k, nc = params.obs_obstacles, params.n_cylinders
+    p, xy = state.pos, state.obstacle_xy
+    away = p[:2] - xy[:nc]
+    r = jnp.linalg.norm(away, axis=-1, keepdims=True)
+    rim = xy[:nc] + away * jnp.minimum(1.0, params.cyl_radius[:, None] / jnp.maximum(r, 1e-9))
+    cyl = jnp.concatenate([rim, jnp.clip(p[2], 0.0, params.cyl_height)[:, None]], axis=-1)
+    lo, hi = geometry.box_bounds(xy[nc:], params.box_half, state.box_base)
+    offset = jnp.concatenate([cyl, jnp.clip(p, lo, hi)]) - p  # (N, 3) to the nearest surface points
+    present = xy[:, 0] > PARK / 2
+    vel = jnp.concatenate([state.obstacle_vel, jnp.zeros((params.n_obstacles, 1))], axis=-1)
+    if params.n_obstacles < k:  # pad to K rows that are never present
+        pad = k - params.n_obstacles
+        offset, vel = jnp.pad(offset, ((0, pad), (0, 0))), jnp.pad(vel, ((0, pad), (0, 0)))
+        present = jnp.pad(present, (0, pad))
+    order = jnp.argsort(jnp.where(present, jnp.linalg.norm(offset, axis=-1), jnp.inf))[:k]
+    frame = jax.vmap(lambda v: _to_frame(v, state.yaw, params.obs_frame))
+    bound = np.sqrt(2.0) if params.obs_frame == "body" else 1.0
+    o = jnp.clip(frame(offset[order]) / params.world, -bound, bound)
+    u = jnp.clip(frame(vel[order])[:, :2] / params.max_speed, -1.0, 1.0)
+    on = present[order]
+    return jnp.where(on[:, None], jnp.concatenate([on[:, None].astype(o.dtype), o, u], axis=-1), 0.0)
 
 
 def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
@@ -206,8 +247,11 @@ def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
     rear_low = np.concatenate([np.zeros(n_rear), -np.ones(n_rear * bool(params.lidar_rate))])
     paper_low = [-rel_xy, -rel_xy, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0]
     paper_high = [rel_xy, rel_xy, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
-    low = np.concatenate([np.zeros(28), paper_low, -rates, -position, rear_low])
-    high = np.concatenate([np.ones(28), paper_high, rates, position, np.ones(len(rear_low))])
+    k = params.obs_obstacles
+    obstacle_high = np.tile([1.0, rel_xy, rel_xy, 1.0, 1.0, 1.0], k)
+    obstacle_low = -obstacle_high * np.tile([0.0, 1, 1, 1, 1, 1], k)
+    low = np.concatenate([np.zeros(28), paper_low, -rates, -position, rear_low, obstacle_low])
+    high = np.concatenate([np.ones(28), paper_high, rates, position, np.ones(len(rear_low)), obstacle_high])
     return low.astype(np.float32), high.astype(np.float32)
 
 
