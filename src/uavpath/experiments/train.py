@@ -56,7 +56,7 @@ from uavpath.validate import (
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, make_params, obs_length
+from uavpath.world.env import ACTION_SIZE, EnvParams, make_params, obs_length
 
 # May differ between the first run and a resume: how long to train, how often to write.
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
@@ -75,7 +75,8 @@ class RunConfig:
     Ranges: ``seed`` [0, 2^31 - 1]; ``episodes`` and ``steps`` [1, 2^31 - 1] or ``None``;
     ``n_envs`` [1, 2^16]; ``chunk`` [1, 10^7] vectorised steps; ``checkpoint_every`` [1, 10^6]
     chunks; ``snapshot_every`` [0, 2^31 - 1] episodes; ``validate_every`` [0, 10^6] chunks;
-    ``validate_episodes`` [1, 10^5] per training scenario. The replay buffer, networks, batches and
+    ``validate_episodes`` [1, 10^5] per training scenario; ``speed_ramp`` [0, 2^31 - 1] env
+    steps (:func:`ramped`). The replay buffer, networks, batches and
     chunk records together must fit in this machine's memory (:func:`memory_estimate`).
     """
 
@@ -92,6 +93,9 @@ class RunConfig:
     # keep the best actor in best.npz (uavpath.experiments.validation); 0: none.
     validate_every: int = 0
     validate_episodes: int = 200  # per training scenario
+    # A curriculum: episodes that start at env step t meet moving obstacles at min(1, t /
+    # speed_ramp) of their scenario's speed (validation and evaluation at full speed); 0: none.
+    speed_ramp: int = 0
     progress: bool = True
     agent: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
@@ -115,6 +119,7 @@ class RunConfig:
         check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
         check_int(self.validate_every, "validate_every", 0, 10**6)
         check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
+        check_int(self.speed_ramp, "speed_ramp", 0, MAX_COUNT)
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
@@ -331,6 +336,27 @@ def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
     return functional.mixture(envs, list(counts.values()))
 
 
+def ramped(env: functional.FunctionalEnv, t: int, speed_ramp: int) -> functional.FunctionalEnv:
+    """``env`` (one uavpath environment or a mixture of them) with every obstacle speed scaled by
+    ``min(1, t / speed_ramp)``: the curriculum of ``RunConfig.speed_ramp`` at env step ``t``.
+
+    A speed is drawn into an obstacle's velocity when its episode resets, so an episode keeps
+    the speed it started with. ``obstacle_speed`` is a traced leaf of the params: a new factor
+    does not recompile the training chunk.
+    """
+    if not speed_ramp or t >= speed_ramp:
+        return env
+    factor = t / speed_ramp
+
+    def scale(p):
+        if not isinstance(p, EnvParams):
+            return p
+        return dataclasses.replace(p, obstacle_speed=p.obstacle_speed * factor)
+
+    params = jax.tree.map(scale, env.params, is_leaf=lambda p: isinstance(p, EnvParams))
+    return dataclasses.replace(env, params=params)
+
+
 def first_params(cfg: RunConfig):
     """The env params of the (first) training scenario: for pictures, export and observation bounds."""
     return make_params(cfg.scenarios[0], **cfg.env)
@@ -440,7 +466,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
     try:
         while not done() and not interrupt.requested:
             t0, wall = int(carry.t), time.perf_counter()
-            new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
+            chunk_env = ramped(env, t0, cfg.speed_ramp)
+            new_carry, records = loop.train_chunk(chunk_env, agent_cfg, carry, cfg.chunk, info_keys)
             records = jax.device_get(records)
             metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
             # NaN marks "no update this step" in the records; a diverged update shows
