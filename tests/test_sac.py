@@ -107,3 +107,23 @@ def test_config_validation():
         with pytest.raises(ConfigError, match=f"field '{field}'"):
             sac.SACConfig(**{field: value})
     assert sac.SACConfig(replay="rank").replay.kind == "rank"
+
+
+def test_reset_restores_the_initial_learner_and_keeps_the_update_count():
+    """``loop.reset`` gives SAC's ``init`` afresh (networks, targets, optimisers and the
+    temperature) with ``step`` kept, so ``reset_every`` works for SAC as for TD3."""
+    from uavpath.agents import loop
+
+    config = sac.SACConfig(hidden=(16,), init_alpha=0.5, reset_every=1)
+    state = sac.init(jax.random.PRNGKey(0), config, OBS, ACT)
+    trained = state
+    for _ in range(3):
+        trained, _, _ = jax.jit(sac.update)(trained, batch(), jnp.ones(B))
+    assert not np.isclose(float(trained.log_alpha), np.log(0.5))
+    key = jax.random.PRNGKey(7)
+    fresh = loop.reset(trained, config, key, OBS, ACT)
+    assert int(fresh.step) == 3
+    ref = sac.init(key, config, OBS, ACT)
+    for ours, want in zip(jax.tree.leaves(dataclasses.replace(fresh, step=ref.step)), jax.tree.leaves(ref),
+                          strict=True):
+        np.testing.assert_array_equal(ours, want)

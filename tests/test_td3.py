@@ -163,6 +163,8 @@ def test_presets_and_validation():
         ("gradient_steps", 65),
         ("n_step", 0),
         ("n_step", 2.5),
+        ("reset_every", -1),
+        ("reset_every", 1.5),
         ("layer_norm", "yes"),
     ]:
         with pytest.raises(ConfigError, match=f"field '{field}'"):
@@ -275,6 +277,51 @@ def test_gradient_steps_make_that_many_updates_per_vector_step():
     assert np.isfinite(records["critic_loss"]).all()
     more, _ = loop.train_chunk(env, cfg, after, 5)
     assert int(more.agent.step) == 12
+
+
+def test_reset_every_restarts_the_learner_after_every_rth_update_and_keeps_the_buffer():
+    """With ``reset_every = 4`` the update that makes ``step`` 4 is followed by a fresh
+    ``td3.init`` (restated here by hand, key ``fold_in(k_learn, 4)``) that keeps ``step``; the
+    buffer and its priorities are those of the run without resets, and the next reset
+    comes 4 updates later."""
+    from uavpath.agents import replay as replay_lib
+
+    base = dataclasses.replace(PRESETS["itd3"], learning_starts=6, hidden=(16,), batch_size=8,
+                               replay=ReplayConfig("prioritized", 64))
+    cfg = dataclasses.replace(base, reset_every=4)
+    env = functional.uavpath_env("E0")
+    warm, _ = loop.train_chunk(env, cfg, loop.init_carry(env, cfg, seed=0, n_envs=2), 6)
+    assert int(warm.agent.step) == 3  # learning from t = 6: steps 4, 5 and 6 of the chunk
+
+    after, _ = loop.train_chunk(env, cfg, warm, 1)
+    key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
+    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
+    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, 2), warm.env_state,
+                                                           action, env.params)
+    rb = replay_lib.make(cfg.replay)
+    buffer = rb.add(warm.replay, Transition(warm.obs, action, reward, info["final_obs"], terminated))
+    sample, idx, weights = rb.sample(buffer, k_learn, batch_size=8)
+    updated, _, td_abs = td3.update(warm.agent, sample, weights)
+    buffer = rb.update(buffer, idx, td_abs, True)
+    fresh = td3.init(jax.random.fold_in(k_learn, 4), cfg, env.obs_size, env.action_size)
+    assert int(after.agent.step) == 4
+    for ours, ref in zip(jax.tree.leaves((after.agent.actor, after.agent.critic, after.agent.critic_target,
+                                          after.agent.actor_opt, after.agent.critic_opt, after.replay)),
+                         jax.tree.leaves((fresh.actor, fresh.critic, fresh.critic_target,
+                                          fresh.actor_opt, fresh.critic_opt, buffer)), strict=True):
+        np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=1e-6)
+    # the reset replaced the trained critic
+    assert not np.allclose(jax.tree.leaves(after.agent.critic)[0], jax.tree.leaves(updated.critic)[0])
+
+    plain, _ = loop.train_chunk(env, base, loop.train_chunk(env, base, loop.init_carry(env, base, 0, 2), 6)[0], 1)
+    for ours, ref in zip(jax.tree.leaves(after.replay), jax.tree.leaves(plain.replay), strict=True):
+        np.testing.assert_array_equal(ours, ref)  # same buffer as without resets
+    more, _ = loop.train_chunk(env, cfg, after, 3)  # steps 5-7: trained, not reset
+    last, _ = loop.train_chunk(env, cfg, more, 1)  # step 8: reset again
+    again = td3.init(jax.random.fold_in(jax.random.split(more.key, 5)[4], 8), cfg, env.obs_size, env.action_size)
+    assert not np.allclose(jax.tree.leaves(more.agent.actor)[0], jax.tree.leaves(fresh.actor)[0])
+    for ours, ref in zip(jax.tree.leaves(last.agent.actor), jax.tree.leaves(again.actor), strict=True):
+        np.testing.assert_allclose(ours, ref, rtol=1e-6)
 
 
 def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():

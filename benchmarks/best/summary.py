@@ -78,7 +78,8 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
 # What each preset is measured against: the preset it changes in one ingredient.
 REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "layernorm": "selected",
              "utd2": "selected", "range100": "selected", "crash25": "selected", "nstep3": "selected",
-             "utd2-layernorm": "utd2", "privileged": "selected", "ramp": "selected"}
+             "utd2-layernorm": "utd2", "privileged": "selected", "ramp": "selected",
+             "reset": "utd2-layernorm"}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:

@@ -11,7 +11,9 @@ Per step (all ``n_envs`` environments advance together under ``vmap``):
    ``config.gradient_steps`` times (default one gradient update per vectorised step). Sample
    and write-back run at every step, the write-back masked before learning starts, so that
    only the update needs a ``lax.cond``. With ``config.n_step > 1`` each sampled transition
-   is extended to an n-step return from the rows after it (:func:`replay.n_step`).
+   is extended to an n-step return from the rows after it (:func:`replay.n_step`). With
+   ``config.reset_every = R > 0`` the learner's networks start afresh after every R-th
+   update (:func:`reset`); the buffer is kept.
 
 The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
 replay data with priorities, env states, keys, counters), ready to checkpoint.
@@ -56,6 +58,20 @@ def algorithm(config: Config):
     if isinstance(config, sac.SACConfig):
         return sac
     raise TypeError(f"not a learner config: {type(config).__name__}")
+
+
+def reset(agent: Any, config: Config, key: Array, obs_size: int, action_size: int) -> Any:
+    """The learner re-initialised (networks, targets, optimiser states, temperature) as
+    ``init`` makes it, keeping its update count ``step``.
+
+    The periodic reset of Nikishin et al. (2022, "The primacy bias in deep RL") and D'Oro et
+    al. (2023, "Sample-efficient RL by breaking the replay ratio barrier"): networks trained
+    hard on early data lose the ability to fit later data, and fresh ones re-learned from the
+    same replay buffer recover it. Keeping ``step`` keeps the policy delay's phase and the
+    schedule of the next reset.
+    """
+    fresh = algorithm(config).init(key, config, obs_size, action_size)
+    return dataclasses.replace(fresh, step=agent.step)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
@@ -141,6 +157,14 @@ def train_chunk(
                 batch = replay_lib.n_step(buffer, batch, idx, config.n_step, config.gamma, n_envs)
             agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, agent, batch, weights)
             buffer = rb.update(buffer, idx, td_abs, learning)
+            if config.reset_every:  # after the update that made step a multiple of reset_every
+                agent = jax.lax.cond(
+                    learning & (agent.step % config.reset_every == 0),
+                    lambda a, k: reset(a, config, jax.random.fold_in(k, a.step), env.obs_size, env.action_size),
+                    lambda a, k: a,
+                    agent,
+                    k,
+                )
             learned.append(metrics)
         if len(learned) > 1:  # the step's record: the mean over its updates (NaN-skipping the actor's)
             metrics = jax.tree.map(lambda *m: jnp.nanmean(jnp.stack(m)), *learned)

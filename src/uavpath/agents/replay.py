@@ -124,14 +124,14 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     """Coerce and check the fields TD3Config and SACConfig share (call from __post_init__).
 
     Turns ``replay="prioritized"`` into a :class:`ReplayConfig` and a ``hidden`` list into a
-    tuple, then validates ``batch_size``, ``learning_starts``, ``gradient_steps``, ``tau``,
-    ``gamma``, ``layer_norm``, ``hidden``, ``replay`` and every field in ``positive`` (learning
-    rates and the like).
+    tuple, then validates ``batch_size``, ``learning_starts``, ``gradient_steps``, ``n_step``,
+    ``reset_every``, ``tau``, ``gamma``, ``layer_norm``, ``hidden``, ``replay`` and every field
+    in ``positive`` (learning rates and the like).
     """
     # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; gradient_steps
-    # [1, 64] per vector step; n_step [1, 64]; tau (0, 1]; gamma [0, 1]; layer_norm a bool; the ``positive``
-    # fields finite and > 0; hidden 1 to 16 layers of 1 to 2^16
-    # units. Whether networks, batches and buffer fit in memory is checked where the
+    # [1, 64] per vector step; n_step [1, 64]; reset_every [0, 2^31 - 1] updates; tau (0, 1];
+    # gamma [0, 1]; layer_norm a bool; the ``positive`` fields finite and > 0; hidden 1 to 16
+    # layers of 1 to 2^16 units. Whether networks, batches and buffer fit in memory is checked where the
     # observation size is known (uavpath.experiments.train.RunConfig).
     if isinstance(config.replay, str):
         object.__setattr__(config, "replay", ReplayConfig(kind=config.replay))
@@ -141,6 +141,7 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     check_int(config.learning_starts, "learning_starts", 0, MAX_INT32)
     check_int(config.gradient_steps, "gradient_steps", 1, MAX_GRADIENT_STEPS)
     check_int(config.n_step, "n_step", 1, MAX_N_STEP)
+    check_int(config.reset_every, "reset_every", 0, MAX_INT32)
     check_bool(config.layer_norm, "layer_norm")
     check_number(config.tau, "tau", 0.0, 1.0, open_low=True)
     check_number(config.gamma, "gamma", 0.0, 1.0)

@@ -63,6 +63,7 @@ class TD3Config:
     gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
     n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
+    reset_every: int = 0  # re-initialise the networks every this many updates (loop.reset); 0: never
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
