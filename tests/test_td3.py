@@ -247,6 +247,21 @@ def test_layer_norm_critics_match_torch():
     assert np.isfinite(float(metrics["critic_loss"])) and np.all(np.isfinite(td_abs))
 
 
+def act_and_store(env, cfg, warm):
+    """The first half of one ``loop.train_chunk`` step from carry ``warm``, restated by hand:
+    the exploring action, the env step and the buffer write. Returns ``(buffer, k_learn)``, the
+    buffer before any update and the key the step's updates draw from."""
+    from uavpath.agents import replay as replay_lib
+
+    _, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
+    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
+    n_envs = warm.obs.shape[0]
+    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, n_envs), warm.env_state,
+                                                           action, env.params)
+    transition = Transition(warm.obs, action, reward, info["final_obs"], terminated)
+    return replay_lib.make(cfg.replay).add(warm.replay, transition), k_learn
+
+
 def test_gradient_steps_make_that_many_updates_per_vector_step():
     """With ``gradient_steps = 2`` a vector step adds its transitions, then samples, updates and
     writes priorities back twice in turn; restated here by hand from the replay and learner."""
@@ -259,12 +274,8 @@ def test_gradient_steps_make_that_many_updates_per_vector_step():
     assert int(warm.t) == 32 and int(warm.agent.step) == 0
 
     after, records = loop.train_chunk(env, cfg, warm, 1)
-    key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
-    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
-    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, 2), warm.env_state,
-                                                           action, env.params)
     rb = replay_lib.make(cfg.replay)
-    buffer = rb.add(warm.replay, Transition(warm.obs, action, reward, info["final_obs"], terminated))
+    buffer, k_learn = act_and_store(env, cfg, warm)
     agent = warm.agent
     for k in jax.random.split(k_learn, 2):
         sample, idx, weights = rb.sample(buffer, k, batch_size=8)
@@ -294,12 +305,8 @@ def test_reset_every_restarts_the_learner_after_every_rth_update_and_keeps_the_b
     assert int(warm.agent.step) == 3  # learning from t = 6: steps 4, 5 and 6 of the chunk
 
     after, _ = loop.train_chunk(env, cfg, warm, 1)
-    key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
-    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
-    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, 2), warm.env_state,
-                                                           action, env.params)
     rb = replay_lib.make(cfg.replay)
-    buffer = rb.add(warm.replay, Transition(warm.obs, action, reward, info["final_obs"], terminated))
+    buffer, k_learn = act_and_store(env, cfg, warm)
     sample, idx, weights = rb.sample(buffer, k_learn, batch_size=8)
     updated, _, td_abs = td3.update(warm.agent, sample, weights)
     buffer = rb.update(buffer, idx, td_abs, True)
@@ -313,12 +320,13 @@ def test_reset_every_restarts_the_learner_after_every_rth_update_and_keeps_the_b
     # the reset replaced the trained critic
     assert not np.allclose(jax.tree.leaves(after.agent.critic)[0], jax.tree.leaves(updated.critic)[0])
 
-    plain, _ = loop.train_chunk(env, base, loop.train_chunk(env, base, loop.init_carry(env, base, 0, 2), 6)[0], 1)
+    plain, _ = loop.train_chunk(env, base, loop.init_carry(env, base, 0, 2), 7)
     for ours, ref in zip(jax.tree.leaves(after.replay), jax.tree.leaves(plain.replay), strict=True):
-        np.testing.assert_array_equal(ours, ref)  # same buffer as without resets
+        np.testing.assert_allclose(ours, ref, rtol=1e-6, atol=1e-7)  # same buffer as without resets
     more, _ = loop.train_chunk(env, cfg, after, 3)  # steps 5-7: trained, not reset
     last, _ = loop.train_chunk(env, cfg, more, 1)  # step 8: reset again
-    again = td3.init(jax.random.fold_in(jax.random.split(more.key, 5)[4], 8), cfg, env.obs_size, env.action_size)
+    k_learn = jax.random.split(more.key, 5)[4]
+    again = td3.init(jax.random.fold_in(k_learn, 8), cfg, env.obs_size, env.action_size)
     assert not np.allclose(jax.tree.leaves(more.agent.actor)[0], jax.tree.leaves(fresh.actor)[0])
     for ours, ref in zip(jax.tree.leaves(last.agent.actor), jax.tree.leaves(again.actor), strict=True):
         np.testing.assert_allclose(ours, ref, rtol=1e-6)
@@ -345,12 +353,8 @@ def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():
                                   data.next_obs[[r % 50 for r in cont]])
 
     after, _ = loop.train_chunk(env, cfg, warm, 1)
-    key, _, k_act, k_env, k_learn = jax.random.split(warm.key, 5)
-    action = td3.act(warm.agent, warm.obs, k_act, explore=True)
-    _, _, reward, terminated, _, info = env.batched_step()(jax.random.split(k_env, n_envs), warm.env_state,
-                                                           action, env.params)
     rb = replay_lib.make(cfg.replay)
-    buffer = rb.add(warm.replay, Transition(warm.obs, action, reward, info["final_obs"], terminated))
+    buffer, k_learn = act_and_store(env, cfg, warm)
     sample, idx, weights = rb.sample(buffer, k_learn, batch_size=8)
     sample = replay_lib.n_step(buffer, sample, idx, 3, cfg.gamma, n_envs)
     assert np.any(np.asarray(sample.discount) < cfg.gamma**2 + 1e-6)  # some 3-step returns

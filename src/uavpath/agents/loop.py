@@ -118,6 +118,7 @@ def train_chunk(
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]
     env_step = env.batched_step()
+    env_sizes = (env.obs_size, env.action_size)
 
     # Sampling and the priority write-back run at every step (``where=learning`` makes the
     # write-back a no-op while waiting): only the update sits in the ``lax.cond``, because a
@@ -160,7 +161,7 @@ def train_chunk(
             if config.reset_every:  # after the update that made step a multiple of reset_every
                 agent = jax.lax.cond(
                     learning & (agent.step % config.reset_every == 0),
-                    lambda a, k: reset(a, config, jax.random.fold_in(k, a.step), env.obs_size, env.action_size),
+                    lambda a, k: reset(a, config, jax.random.fold_in(k, a.step), *env_sizes),
                     lambda a, k: a,
                     agent,
                     k,
