@@ -75,23 +75,27 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
     return lines
 
 
-# What each preset is measured against: the preset it changes in one ingredient.
+# What each preset is measured against: the preset it changes in one ingredient (or several).
 REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "layernorm": "selected",
              "utd2": "selected", "range100": "selected", "crash25": "selected", "nstep3": "selected",
-             "utd2-layernorm": "utd2", "privileged": "selected", "ramp": "selected",
+             "utd2-layernorm": ("utd2", "selected"), "privileged": "selected", "ramp": "selected",
              "reset": "utd2-layernorm"}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
     """Each preset against its reference (:data:`REFERENCE`, else ``best``) on the seeds both have."""
-    lines = ["Ablations: each preset against the preset it changes in one ingredient, on the seeds both "
+    lines = ["Ablations: each preset against the preset it changes (in one ingredient, or in two for "
+             "`utd2-layernorm` against `selected`), on the seeds both "
              "have. SR per scenario (mean over those seeds), the mean over E1–E8, and that mean minus the "
              "reference's on the same seeds (bootstrap 95 % interval over seeds, scenarios as tasks; the "
              "point alone with one seed).", "",
              "| preset | against | seeds | " + " | ".join(SCENARIOS) + " | mean | difference |",
              "|---|---|---|" + "---:|" * 10]
+    pairs = []
     for preset in sorted(p for p in runs if p != "best"):
-        reference = REFERENCE.get(preset, "best")
+        references = REFERENCE.get(preset, "best")
+        pairs += [(preset, r) for r in ((references,) if isinstance(references, str) else references)]
+    for preset, reference in pairs:
         common = sorted(set(runs[preset]) & set(runs.get(reference, {})))
         if not common:
             continue
