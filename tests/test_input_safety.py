@@ -119,6 +119,31 @@ def test_a_checkpoint_of_another_run_with_the_same_shapes_is_refused(copy, chang
     assert snapshot(copy) == before
 
 
+def test_a_run_from_before_a_setting_existed_still_evaluates_and_resumes(copy, capsys):
+    """A run folder written before ``speed_ramp`` and ``validate_*`` existed (neither its
+    run.json nor its checkpoint has them) evaluates and resumes; the keys count as the values
+    those versions ran with (resume_checks.ADDED_LATER), so asking for another value on resume
+    is still refused."""
+    from uavpath.agents import loop
+    from uavpath.experiments import resume_checks
+
+    cfg = tiny()
+    template = loop.init_carry(train.make_env(cfg), cfg.agent_config(), cfg.seed, cfg.n_envs)
+    path = copy / checkpoint.CHECKPOINT_FILE
+    tree, meta = checkpoint.load(path, like=template)
+    old = {k: v for k, v in meta["config"].items() if k not in resume_checks.ADDED_LATER}
+    assert len(old) == len(meta["config"]) - 3
+    checkpoint.save(path, tree, {**meta, "config": old})
+    manifest = json.loads((copy / "run.json").read_text())
+    manifest["config"] = {k: v for k, v in manifest["config"].items() if k not in resume_checks.ADDED_LATER}
+    (copy / "run.json").write_text(json.dumps(manifest))
+    assert cli.main(["evaluate", str(copy), "--scenarios", "E0", "--episodes", "2"]) == 0
+    with pytest.raises(checkpoint.CheckpointError, match="speed_ramp: checkpoint 0, run 100"):
+        resume_checks.refuse_foreign(path, old, {**cfg.to_dict(), "speed_ramp": 100})
+    assert train.run(tiny(steps=450), resume=copy) == copy
+    capsys.readouterr()
+
+
 def test_evaluate_and_render_refuse_a_checkpoint_of_another_run(copy, capsys):
     from uavpath.agents import loop
 

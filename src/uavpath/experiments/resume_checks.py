@@ -20,6 +20,10 @@ from uavpath.validate import short_repr
 
 # Run settings a resume may change: the budget, the checkpoint and snapshot cadence, the bar.
 RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
+# Run settings added after checkpoints existed, each with the value that gives the behaviour
+# of the versions before it: a checkpoint whose config lacks one was written with that value.
+# Append a key here whenever RunConfig gains a field.
+ADDED_LATER = {"validate_every": 0, "validate_episodes": 200, "speed_ramp": 0}
 METRICS_FILE = "metrics.jsonl"
 
 
@@ -81,9 +85,11 @@ def check_checkpoint_belongs(run_dir: str | Path) -> None:
 
 def refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], then: str = "") -> None:
     """Raise ``checkpoint.CheckpointError`` if the checkpoint config ``stored`` differs from the
-    run's ``config`` in any key but the :data:`RESUMABLE` ones, naming the first differences."""
-    diffs = rundir.differences(stored, config, RESUMABLE)
+    run's ``config`` in any key but the :data:`RESUMABLE` ones, naming the first differences.
+    A key of :data:`ADDED_LATER` that either config lacks counts as its older value."""
+    diffs = rundir.differences(stored, config, RESUMABLE, ADDED_LATER)
     if diffs:
+        stored, config = ({**ADDED_LATER, **c} for c in (stored, config))  # as compared
         shown = "; ".join(
             f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(config, d)}" for d in diffs[:4]
         )

@@ -23,7 +23,7 @@ import re
 import socket
 import subprocess
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -307,19 +307,27 @@ def lookup(config: Any, dotted: str) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def differences(stored: Any, requested: Any, may_change: Iterable[str] = ()) -> list[str]:
+def differences(
+    stored: Any, requested: Any, may_change: Iterable[str] = (), added_later: Mapping[str, Any] | None = None
+) -> list[str]:
     """Dotted keys where ``requested`` (canonicalised as JSON) differs from the ``stored`` JSON
-    config, leaving out ``may_change`` keys and everything below them."""
+    config, leaving out ``may_change`` keys and everything below them. A top-level key of
+    ``added_later`` that either side lacks counts as the value given there (a setting that a
+    later version added, with the value that reproduces the versions before it)."""
     allowed = tuple(may_change)
+    requested = _canonical(requested)
+    if added_later and isinstance(stored, dict) and isinstance(requested, dict):
+        stored, requested = ({**added_later, **c} for c in (stored, requested))
     return [
         d
-        for d in _differences(stored, _canonical(requested))
+        for d in _differences(stored, requested)
         if not any(d == a or d.startswith(a + ".") for a in allowed)
     ]
 
 
 def check_resume(
-    run_dir: str | Path, config: dict[str, Any], may_change: Iterable[str] = ()
+    run_dir: str | Path, config: dict[str, Any], may_change: Iterable[str] = (),
+    added_later: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Check that resuming ``run_dir`` with ``config`` continues the same run.
 
@@ -328,6 +336,8 @@ def check_resume(
       config: the resolved config of the resumed invocation.
       may_change: dotted keys (``"total_steps"``, ``"agent.eval_every"``) allowed to differ,
         and everything below them.
+      added_later: top-level keys a run folder of an older version may lack, each with the
+        value that version ran with (:func:`differences`).
 
     Returns:
       The stored manifest.
@@ -336,7 +346,7 @@ def check_resume(
       RunDirError: naming every other key whose value differs, with both values (one line).
     """
     manifest = read_manifest(run_dir)
-    diffs = differences(manifest["config"], config, may_change)
+    diffs = differences(manifest["config"], config, may_change, added_later)
     if diffs:
         requested = _canonical(config)
         keys = "; ".join(

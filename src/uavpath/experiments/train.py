@@ -390,7 +390,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
     if resume is not None:
         run_dir = rundir.create(resume, "", resume=True)
         held.enter_context(rundir.lock(run_dir))
-        manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE)
+        manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE,
+                                       added_later=resume_checks.ADDED_LATER)
         path = checkpoint.latest(run_dir)
         if path is None:
             resume_checks.check_never_checkpointed(run_dir, manifest)
