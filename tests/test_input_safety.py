@@ -144,6 +144,22 @@ def test_a_run_from_before_a_setting_existed_still_evaluates_and_resumes(copy, c
     capsys.readouterr()
 
 
+def test_every_run_setting_added_since_checkpoints_existed_has_its_older_value():
+    """A RunConfig field added since 89cbbc8 (the code of the committed paper-budget runs, the
+    first fields below) must be in resume_checks.ADDED_LATER with its default, or run folders
+    of older versions stop loading."""
+    import dataclasses
+
+    from uavpath.experiments import resume_checks
+
+    first = {"algo", "scenario", "seed", "episodes", "steps", "n_envs", "chunk", "checkpoint_every",
+             "snapshot_every", "progress", "agent", "env"}
+    added = {f.name for f in dataclasses.fields(train.RunConfig)} - first
+    assert added == set(resume_checks.ADDED_LATER)
+    defaults = train.RunConfig(**TINY).to_dict()
+    assert all(defaults[k] == v for k, v in resume_checks.ADDED_LATER.items())
+
+
 def test_evaluate_and_render_refuse_a_checkpoint_of_another_run(copy, capsys):
     from uavpath.agents import loop
 
