@@ -48,13 +48,30 @@ def test_ship_then_load_gives_the_runs_greedy_action(shipped_dir):
     assert core.obs_size(best.make_params("E3")) == 50
 
 
-def test_ship_refuses_a_stochastic_actor_and_a_foreign_evaluation(tmp_path):
-    with pytest.raises(shipped.ShippedError, match="no deterministic actor"):
-        shipped.ship(make_run(tmp_path / "sac", "sac"), fake_evaluation("sac"), "p", out_dir=tmp_path / "a")
+def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
+    run = make_run(tmp_path / "sac", "sac", env={"lidar_rate": True})
+    shipped.ship(run, fake_evaluation("sac"), "p", out_dir=tmp_path / "best")
+    best = shipped.load(tmp_path / "best")
+    assert best.manifest["algo"] == "sac"
+    _, agent_cfg, agent, _ = evaluate.load_run(run)
+    obs = np.random.default_rng(1).uniform(-1, 1, (64, 50)).astype(np.float32)
+    want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
+    np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
+    # A TD3-shaped last layer under a sac manifest is refused, not flown.
+    manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
+    manifest["algo"] = "td3"
+    (tmp_path / "best" / shipped.MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(shipped.ShippedError, match=r"expected float32 \(16, 4\)"):
+        shipped.load(tmp_path / "best")
+
+
+def test_ship_refuses_a_foreign_evaluation(tmp_path):
     run = make_run(tmp_path / "td3", "td3")
     with pytest.raises(shipped.ShippedError, match="env steps"):
         shipped.ship(run, fake_evaluation(env_steps=99), "p", out_dir=tmp_path / "b")
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(shipped.ShippedError, match="the evaluation is of sac"):
+        shipped.ship(run, fake_evaluation("sac"), "p", out_dir=tmp_path / "b")
+    assert not (tmp_path / "b").exists()
 
 
 def _copy(folder, tmp_path):

@@ -3,8 +3,10 @@
 ``uavpath evaluate|render|show --policy best`` fly it, ``uavpath export best --onnx F`` writes
 it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
 
-* ``actor.npz``: the actor MLP of a TD3-family learner, ``layer{i}.w (in, out)`` and
-  ``layer{i}.b (out,)`` in float32; π(s) = tanh(MLP(s)) (:func:`uavpath.agents.networks.actor_apply`);
+* ``actor.npz``: the actor MLP, ``layer{i}.w (in, out)`` and ``layer{i}.b (out,)`` in float32.
+  Of a TD3-family learner π(s) = tanh(MLP(s)) (:func:`uavpath.agents.networks.actor_apply`); of
+  ``sac`` the last layer gives (μ, raw log σ) and π(s) = tanh(μ(s)), SAC's greedy action
+  (:func:`uavpath.agents.sac.act`), so both are π(s) = tanh(MLP(s)[:4]);
 * ``manifest.json``: the preset, the run's config (its ``env`` table: the observation the actor
   expects), the training command and commit, the seed and env steps, the evaluation table it
   was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``.
@@ -27,7 +29,7 @@ import jax
 import numpy as np
 
 from uavpath import files
-from uavpath.agents import networks, td3
+from uavpath.agents import networks
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
@@ -39,19 +41,26 @@ FORMAT = "uavpath-shipped-policy"
 
 
 class ShippedError(UserError):
-    """A shipped policy that cannot be written or read: not a deterministic actor, missing or
-    damaged files, weights that do not match their manifest."""
+    """A shipped policy that cannot be written or read: an evaluation of another run, missing
+    or damaged files, weights that do not match their manifest."""
 
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class Actor:
-    """π(s) = tanh(MLP(s)) as a rollout policy: ``obs (E, obs_size) -> action (E, 4)``."""
+    """π(s) = tanh(MLP(s)[:4]) as a rollout policy: ``obs (E, obs_size) -> action (E, 4)``."""
 
     params: Any  # list of {"w": (in, out), "b": (out,)}
 
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return networks.actor_apply(self.params, obs)
+        # The whole last layer, then its first 4 outputs: SAC's act computes μ the same way, so
+        # the shipped actor flies exactly as its run did (a 4-column matmul may round differently).
+        return jax.numpy.tanh(networks.mlp_apply(self.params, obs)[..., : core.ACTION_SIZE])
+
+
+def _outputs(algo: str) -> int:
+    """Width of the actor's last layer: SAC's gives μ and log σ, the TD3 family's the action."""
+    return 2 * core.ACTION_SIZE if algo == "sac" else core.ACTION_SIZE
 
 
 @dataclass(frozen=True)
@@ -77,7 +86,7 @@ def _weights_bytes(params: Any) -> bytes:
     return buffer.getvalue()
 
 
-def _read_weights(data: bytes, obs_size: int, source: Path) -> list[dict[str, np.ndarray]]:
+def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path) -> list[dict[str, np.ndarray]]:
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
@@ -89,7 +98,7 @@ def _read_weights(data: bytes, obs_size: int, source: Path) -> list[dict[str, np
     layers, width = [], obs_size
     for i in range(n):
         w, b = arrays[f"layer{i}.w"], arrays[f"layer{i}.b"]
-        out = core.ACTION_SIZE if i == n - 1 else w.shape[-1]
+        out = outputs if i == n - 1 else w.shape[-1]
         if w.dtype != np.float32 or b.dtype != np.float32 or w.shape != (width, out) or b.shape != (out,):
             raise ShippedError(f"{source}: layer {i} is w {w.dtype} {w.shape}, b {b.dtype} {b.shape}; "
                                f"expected float32 ({width}, {out}) and ({out},)")
@@ -106,14 +115,11 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
     :func:`uavpath.experiments.evaluate.load_run`) and its manifest into ``out_dir``.
 
     ``evaluation`` is the ``uavpath evaluate --json`` result of that run's policy (its table
-    goes into the manifest); ``preset`` names the config the run was trained from. Refuses a
-    learner without a deterministic actor (``sac``) and an evaluation of another run.
-    Both files are written atomically, weights first; returns the manifest.
+    goes into the manifest); ``preset`` names the config the run was trained from. Refuses an
+    evaluation of another run. Both files are written atomically, weights first; returns the
+    manifest.
     """
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
-    if not isinstance(agent_cfg, td3.TD3Config):
-        raise ShippedError(f"{run_dir}: {cfg.algo} has no deterministic actor to ship "
-                           "(use a TD3-family run)")
     if evaluation.get("env_steps_trained") != meta.get("env_step") or evaluation.get("algo") != cfg.algo:
         raise ShippedError(f"the evaluation is of {evaluation.get('algo')} at "
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
@@ -179,7 +185,7 @@ def load(directory: str | Path = DIR) -> Shipped:
     if manifest.get("obs_size") != obs_size:
         raise ShippedError(f"{directory / MANIFEST}: obs_size {manifest.get('obs_size')}, but its env "
                            f"options {env} give {obs_size}")
-    layers = _read_weights(data, obs_size, directory / WEIGHTS)
+    layers = _read_weights(data, obs_size, _outputs(manifest.get("algo", "")), directory / WEIGHTS)
     return Shipped(Actor(jax.tree.map(jax.numpy.asarray, layers)), env, manifest)
 
 
