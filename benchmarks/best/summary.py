@@ -137,8 +137,8 @@ def selection(folder: Path) -> list[str]:
 def readme_table(root: Path = Path(".")) -> list[str]:
     """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
     our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
-    on the baselines' worlds (results/best/shipped-eval.json), the seeds of ``selected`` and
-    those of ``utd2-layernorm``, the preset we recommend."""
+    on the baselines' worlds (results/best/shipped-eval.json), the seeds of ``selected``, of
+    ``utd2-layernorm`` and of ``sac``, the preset we recommend."""
     rows = []
     for name, what in (("goal", "`goal`"), ("reactive", "`reactive`"), ("oracle", "`oracle` (400 episodes)")):
         ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
@@ -173,8 +173,9 @@ def readme_table(root: Path = Path(".")) -> list[str]:
         ev = json.loads(shipped.read_text())["scenarios"]
         rows.append(("**`best`**, the shipped agent", [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
     preset_rows("selected", "the `selected` preset (`best.toml` + model selection)")
-    preset_rows("utd2-layernorm", "**the `utd2-layernorm` preset** (`selected` + 2 updates per step + "
-                "layer-normalised critics), recommended")
+    preset_rows("utd2-layernorm", "the `utd2-layernorm` preset (`selected` + 2 updates per step + "
+                "layer-normalised critics)")
+    preset_rows("sac", "**the `sac` preset** (the `utd2-layernorm` recipe learnt by SAC), recommended")
     lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
     for what, cells in rows:
         lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
@@ -188,7 +189,7 @@ def main() -> None:
     folder = Path(sys.argv[1] if len(sys.argv) > 1 else "results/best")
     runs = load(folder)
     lines: list[str] = []
-    first = ["utd2-layernorm", "selected", "best", "rear"]
+    first = ["sac", "utd2-layernorm", "selected", "best", "rear"]
     for preset in [*first, *sorted(p for p in runs if p not in first)]:
         if preset in runs:
             lines += per_preset(preset, runs[preset])
