@@ -87,9 +87,9 @@ def refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], t
     """Raise ``checkpoint.CheckpointError`` if the checkpoint config ``stored`` differs from the
     run's ``config`` in any key but the :data:`RESUMABLE` ones, naming the first differences.
     A key of :data:`ADDED_LATER` that either config lacks counts as its older value."""
-    diffs = rundir.differences(stored, config, RESUMABLE, ADDED_LATER)
+    stored, config = ({**ADDED_LATER, **c} for c in (stored, config))  # compared and shown so
+    diffs = rundir.differences(stored, config, RESUMABLE)
     if diffs:
-        stored, config = ({**ADDED_LATER, **c} for c in (stored, config))  # as compared
         shown = "; ".join(
             f"{d}: checkpoint {rundir.lookup(stored, d)}, run {rundir.lookup(config, d)}" for d in diffs[:4]
         )
