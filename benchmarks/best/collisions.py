@@ -16,7 +16,12 @@ last ``LOOKBACK`` control steps before it:
   and inside the horizontal fan (|bearing| ≤ 90°). This is geometry, not a ray cast: an
   obstacle "in view" may still fall between two rays 30° apart.
 
-Prints one Markdown table row per scenario.
+and, in a second table, what kind of obstacle hit (cylinder or mid-air box), how early in the
+episode (within ``EARLY`` control steps of the reset, where the UAV starts at rest with a
+random heading), at what height, and for how many control steps before the contact the
+hitter had first come within ``lidar_range`` (median).
+
+Prints one Markdown row per scenario in each table.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from uavpath.world import geometry
 
 LOOKBACK = 4  # control steps (2 s at the default 0.5 s): what a reactive avoidance has to work with
 SECTORS = (("front", 0, 30), ("side", 30, 90), ("rear-side", 90, 150), ("rear", 150, 181))
+EARLY = 15  # control steps (7.5 s): the UAV is still leaving the start region
 
 
 def surface_distances(state, params) -> np.ndarray:
@@ -60,7 +66,8 @@ def analyse(policy, env: dict, name: str, episodes: int, seed: int) -> dict:
     act = jax.jit(lambda obs: policy(obs[None])[0])
     lidar_range = float(params.lidar_range)
     counts = {s: 0 for s, *_ in SECTORS}
-    collisions = seen = 0
+    collisions = seen = boxes = early = 0
+    heights, warned = [], []
     for i in range(episodes):
         obs, state = reset(reset_keys[i], params)
         history = [jax.device_get(state)]
@@ -78,7 +85,14 @@ def analyse(policy, env: dict, name: str, episodes: int, seed: int) -> dict:
         counts[next(s for s, lo, hi in SECTORS if lo <= b < hi)] += 1
         seen += any(surface_distances(s, params)[hitter] <= lidar_range and bearing(s, hitter) <= 90.0
                     for s in before)
-    return {"episodes": episodes, "collisions": collisions, "seen": seen, "sectors": counts}
+        boxes += hitter >= params.n_cylinders
+        early += len(history) - 1 <= EARLY
+        heights.append(float(history[-1].pos[2]))
+        in_range = [surface_distances(s, params)[hitter] <= lidar_range for s in history[:-1]]
+        warned.append(len(in_range) - next(k for k, x in enumerate(in_range + [True]) if x))
+    return {"episodes": episodes, "collisions": collisions, "seen": seen, "sectors": counts,
+            "boxes": boxes, "early": early, "height": float(np.median(heights)) if heights else float("nan"),
+            "warned": float(np.median(warned)) if warned else float("nan")}
 
 
 def main() -> None:
@@ -98,11 +112,23 @@ def main() -> None:
     print(f"| scenario | episodes | collisions | hitter in view in the last {LOOKBACK} steps | "
           + " | ".join(f"hit from {s} ({lo}–{min(hi, 180)}°)" for s, lo, hi in SECTORS) + " |")
     print("|---|---:|---:|---:|" + "---:|" * len(SECTORS))
+    results = []
     for name in args.scenarios.split(","):
         r = analyse(policy, env, name, args.episodes, seed)
+        results.append((name, r))
         cells = [r["seen"], *(r["sectors"][s] for s, *_ in SECTORS)]
-        shares = [f"{n} ({100 * n / max(r['collisions'], 1):.0f} %)" for n in cells]
-        print(f"| {name} | {r['episodes']} | {r['collisions']} | " + " | ".join(shares) + " |", flush=True)
+        print(f"| {name} | {r['episodes']} | {r['collisions']} | " + " | ".join(_shares(cells, r)) + " |",
+              flush=True)
+    print(f"\n| scenario | collisions | hit by a box | within {EARLY} steps of the reset "
+          "| median height at contact (m) | median control steps since the hitter first came within range |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, r in results:
+        print(f"| {name} | {r['collisions']} | " + " | ".join(_shares([r["boxes"], r["early"]], r))
+              + f" | {r['height']:.1f} | {r['warned']:.0f} |")
+
+
+def _shares(counts: list[int], r: dict) -> list[str]:
+    return [f"{n} ({100 * n / max(r['collisions'], 1):.0f} %)" for n in counts]
 
 
 if __name__ == "__main__":
