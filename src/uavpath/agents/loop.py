@@ -15,6 +15,11 @@ Per step (all ``n_envs`` environments advance together under ``vmap``):
    ``config.reset_every = R > 0`` the learner's networks start afresh after every R-th
    update (:func:`reset`); the buffer is kept.
 
+With ``config.noise_color = β > 0`` the exploring policy's noise is colored
+(:mod:`~uavpath.agents.noise`): every environment draws, at each episode start, a sequence of
+:data:`NOISE_STEPS` N(0, 1) values per action value with spectrum 1/f^β and reads it step by
+step (``Carry.noise``); β = 0 (the default) draws white noise from the step's key, as before.
+
 The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
 replay data with priorities, env states, keys, counters), ready to checkpoint.
 """
@@ -31,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavpath.agents import noise as noise_lib
 from uavpath.agents import replay as replay_lib
 from uavpath.agents import sac, td3
 from uavpath.agents.functional import FunctionalEnv
@@ -38,6 +44,8 @@ from uavpath.agents.functional import FunctionalEnv
 Array = jax.Array
 Config = td3.TD3Config | sac.SACConfig
 STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
+# Length of a colored-noise sequence: an episode longer than this reads it again from the start.
+NOISE_STEPS = 1024
 
 
 class Carry(NamedTuple):
@@ -49,6 +57,14 @@ class Carry(NamedTuple):
     t: Array  # () int32: environment steps taken, summed over environments
     episode_return: Array  # (n_envs,) running return of the current episodes
     episode_length: Array  # (n_envs,) int32
+    # (n_envs, NOISE_STEPS, action_size): each episode's colored exploration noise; None
+    # with white noise (noise_color = 0), which adds no leaf to the carry or its checkpoints.
+    noise: Array | None = None
+
+
+def colored_noise(key: Array, config: Config, n_envs: int, action_size: int) -> Array:
+    """Fresh colored-noise sequences for ``n_envs`` episodes: ``(n_envs, NOISE_STEPS, action_size)``."""
+    return jnp.swapaxes(noise_lib.powerlaw(key, config.noise_color, (n_envs, action_size, NOISE_STEPS)), 1, 2)
 
 
 def algorithm(config: Config):
@@ -97,6 +113,8 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
         t=jnp.zeros((), jnp.int32),
         episode_return=jnp.zeros(n_envs, jnp.float32),
         episode_length=jnp.zeros(n_envs, jnp.int32),
+        noise=colored_noise(jax.random.fold_in(k_loop, 1), config, n_envs, env.action_size)
+        if config.noise_color else None,
     )
 
 
@@ -135,10 +153,11 @@ def train_chunk(
     def one_step(c: Carry, _):
         key, k_rand, k_act, k_env, k_learn = jax.random.split(c.key, 5)
         random_action = jax.random.uniform(k_rand, (n_envs, env.action_size), minval=-1.0, maxval=1.0)
+        eps = None if c.noise is None else c.noise[jnp.arange(n_envs), c.episode_length % NOISE_STEPS]
         action = jnp.where(
             c.t < config.learning_starts,
             random_action,
-            algo.act(c.agent, c.obs, k_act, explore=True),
+            algo.act(c.agent, c.obs, k_act, explore=True, noise=eps),
         )
         obs, env_state, reward, terminated, truncated, info = env_step(
             jax.random.split(k_env, n_envs), c.env_state, action, env.params
@@ -172,6 +191,14 @@ def train_chunk(
         done = terminated | truncated
         ep_return = c.episode_return + reward
         ep_length = c.episode_length + 1
+        noise = c.noise
+        if noise is not None:  # a new sequence for every episode that starts
+            fresh = jax.lax.cond(
+                jnp.any(done),
+                lambda: colored_noise(jax.random.fold_in(k_act, 1), config, n_envs, env.action_size),
+                lambda: noise,
+            )
+            noise = jnp.where(done[:, None, None], fresh, noise)
         record = {
             "reward": reward,
             "terminated": terminated,
@@ -190,6 +217,7 @@ def train_chunk(
             t=c.t + n_envs,
             episode_return=jnp.where(done, 0.0, ep_return),
             episode_length=jnp.where(done, 0, ep_length),
+            noise=noise,
         )
         return c, record
 

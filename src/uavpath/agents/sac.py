@@ -53,6 +53,7 @@ class SACConfig:
     n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
     reset_every: int = 0  # re-initialise the networks every this many updates (loop.reset); 0: never
+    noise_color: float = 0.0  # β of the exploration noise's 1/f^β spectrum (noise): 0 white, 1 pink
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
@@ -142,17 +143,22 @@ def squashed_log_prob(mean: Array, log_std: Array, u: Array) -> Array:
     return jnp.sum(gauss - log_det, axis=-1)
 
 
-def sample_action(actor: networks.Params, obs: Array, key: Array) -> tuple[Array, Array]:
-    """Reparameterised ``a = tanh(μ + σ ε)`` and its log-probability: ``(..., A), (...)``."""
+def sample_action(
+    actor: networks.Params, obs: Array, key: Array, noise: Array | None = None
+) -> tuple[Array, Array]:
+    """Reparameterised ``a = tanh(μ + σ ε)`` and its log-probability: ``(..., A), (...)``;
+    ``ε ~ N(0, I)`` from ``key``, or ``noise`` where given (colored exploration noise)."""
     mean, log_std = gaussian_params(actor, obs)
-    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    eps = jax.random.normal(key, mean.shape) if noise is None else noise
+    u = mean + jnp.exp(log_std) * eps
     return jnp.tanh(u), squashed_log_prob(mean, log_std, u)
 
 
-def act(state: TrainState, obs: Array, key: Array, explore: bool) -> Array:
-    """A sample of π(·|s) with ``explore`` (a static Python bool), else ``tanh(μ(s))``."""
+def act(state: TrainState, obs: Array, key: Array, explore: bool, noise: Array | None = None) -> Array:
+    """A sample of π(·|s) with ``explore`` (a static Python bool), else ``tanh(μ(s))``;
+    ``noise`` replaces the standard normal ε the sample draws from ``key`` (:mod:`~uavpath.agents.noise`)."""
     if explore:
-        return sample_action(state.actor, obs, key)[0]
+        return sample_action(state.actor, obs, key, noise)[0]
     return jnp.tanh(gaussian_params(state.actor, obs)[0])
 
 

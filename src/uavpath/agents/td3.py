@@ -64,6 +64,7 @@ class TD3Config:
     n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
     reset_every: int = 0  # re-initialise the networks every this many updates (loop.reset); 0: never
+    noise_color: float = 0.0  # β of the exploration noise's 1/f^β spectrum (noise): 0 white, 1 pink
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
@@ -139,15 +140,17 @@ def init(key: Array, config: TD3Config, obs_size: int, action_size: int) -> Trai
     )
 
 
-def act(state: TrainState, obs: Array, key: Array, explore: bool) -> Array:
-    """π(s) for ``obs (..., obs_size)``; ``explore`` adds N(0, σ²) noise, clipped to [−1, 1].
+def act(state: TrainState, obs: Array, key: Array, explore: bool, noise: Array | None = None) -> Array:
+    """π(s) for ``obs (..., obs_size)``; ``explore`` adds σ·ε, clipped to [−1, 1], with
+    ``ε ~ N(0, I)`` from ``key`` or ``noise`` where given (colored exploration noise,
+    :mod:`~uavpath.agents.noise`).
 
     ``explore`` is a Python bool (static under ``jit``).
     """
     action = networks.actor_apply(state.actor, obs)
     if explore:
-        noise = state.config.exploration_noise * jax.random.normal(key, action.shape)
-        action = jnp.clip(action + noise, -1.0, 1.0)
+        eps = jax.random.normal(key, action.shape) if noise is None else noise
+        action = jnp.clip(action + state.config.exploration_noise * eps, -1.0, 1.0)
     return action
 
 
