@@ -19,7 +19,8 @@ last ``LOOKBACK`` control steps before it:
 and, in a second table, what kind of obstacle hit (cylinder or mid-air box), how early in the
 episode (within ``EARLY`` control steps of the reset, where the UAV starts at rest with a
 random heading), at what height, and for how many control steps before the contact the
-hitter had first come within ``lidar_range`` (median).
+hitter had first come within ``lidar_range`` (median); and the heights the UAV flies at over all
+episodes (every control step from the fifth on; 10th, 50th and 90th percentile).
 
 Prints one Markdown row per scenario in each table.
 """
@@ -67,7 +68,7 @@ def analyse(policy, env: dict, name: str, episodes: int, seed: int) -> dict:
     lidar_range = float(params.lidar_range)
     counts = {s: 0 for s, *_ in SECTORS}
     collisions = seen = boxes = early = 0
-    heights, warned = [], []
+    heights, warned, flown = [], [], []
     for i in range(episodes):
         obs, state = reset(reset_keys[i], params)
         history = [jax.device_get(state)]
@@ -76,6 +77,7 @@ def analyse(policy, env: dict, name: str, episodes: int, seed: int) -> dict:
             history.append(jax.device_get(state))
             if terminated or truncated:
                 break
+        flown += [float(h.pos[2]) for h in history[5:]]
         if not bool(info["collision"]):
             continue
         collisions += 1
@@ -92,7 +94,8 @@ def analyse(policy, env: dict, name: str, episodes: int, seed: int) -> dict:
         warned.append(len(in_range) - next(k for k, x in enumerate(in_range + [True]) if x))
     return {"episodes": episodes, "collisions": collisions, "seen": seen, "sectors": counts,
             "boxes": boxes, "early": early, "height": float(np.median(heights)) if heights else float("nan"),
-            "warned": float(np.median(warned)) if warned else float("nan")}
+            "warned": float(np.median(warned)) if warned else float("nan"),
+            "flown": np.percentile(flown, [10, 50, 90])}
 
 
 def main() -> None:
@@ -120,11 +123,13 @@ def main() -> None:
         print(f"| {name} | {r['episodes']} | {r['collisions']} | " + " | ".join(_shares(cells, r)) + " |",
               flush=True)
     print(f"\n| scenario | collisions | hit by a box | within {EARLY} steps of the reset "
-          "| median height at contact (m) | median control steps since the hitter first came within range |")
-    print("|---|---:|---:|---:|---:|---:|")
+          "| median height at contact (m) | median control steps since the hitter first came within range "
+          "| height flown, 10/50/90 % (m) |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for name, r in results:
+        flown = " / ".join(f"{z:.0f}" for z in r["flown"])
         print(f"| {name} | {r['collisions']} | " + " | ".join(_shares([r["boxes"], r["early"]], r))
-              + f" | {r['height']:.1f} | {r['warned']:.0f} |")
+              + f" | {r['height']:.1f} | {r['warned']:.0f} | {flown} |")
 
 
 def _shares(counts: list[int], r: dict) -> list[str]:

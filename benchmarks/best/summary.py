@@ -79,7 +79,8 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
 REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "layernorm": "selected",
              "utd2": "selected", "range100": "selected", "crash25": "selected", "nstep3": "selected",
              "utd2-layernorm": ("utd2", "selected"), "privileged": "selected", "ramp": "selected",
-             "reset": "utd2-layernorm", "buffer1m": "utd2-layernorm", "sac": "utd2-layernorm"}
+             "reset": "utd2-layernorm", "buffer1m": "utd2-layernorm", "sac": "utd2-layernorm",
+             "sac-weighted": "sac", "sac-pink": "sac"}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
