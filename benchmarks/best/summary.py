@@ -176,7 +176,9 @@ def readme_table(root: Path = Path(".")) -> list[str]:
     preset_rows("selected", "the `selected` preset (`best.toml` + model selection)")
     preset_rows("utd2-layernorm", "the `utd2-layernorm` preset (`selected` + 2 updates per step + "
                 "layer-normalised critics)")
-    preset_rows("sac", "**the `sac` preset** (the `utd2-layernorm` recipe learnt by SAC), recommended")
+    preset_rows("sac", "the `sac` preset (the `utd2-layernorm` recipe learnt by SAC)")
+    preset_rows("sac-weighted", "**the `sac-weighted` preset** (`sac` with E6 twice and E8 three times "
+                "in the mixture), recommended")
     lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
     for what, cells in rows:
         lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
@@ -190,7 +192,7 @@ def main() -> None:
     folder = Path(sys.argv[1] if len(sys.argv) > 1 else "results/best")
     runs = load(folder)
     lines: list[str] = []
-    first = ["sac", "utd2-layernorm", "selected", "best", "rear"]
+    first = ["sac-weighted", "sac", "utd2-layernorm", "selected", "best", "rear"]
     for preset in [*first, *sorted(p for p in runs if p not in first)]:
         if preset in runs:
             lines += per_preset(preset, runs[preset])
