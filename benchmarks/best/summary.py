@@ -80,7 +80,9 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "utd2": "selected", "range100": "selected", "crash25": "selected", "nstep3": "selected",
              "utd2-layernorm": ("utd2", "selected"), "privileged": "selected", "ramp": "selected",
              "reset": "utd2-layernorm", "buffer1m": "utd2-layernorm", "sac": "utd2-layernorm",
-             "sac-weighted": "sac", "sac-pink": "sac"}
+             "sac-weighted": "sac", "sac-pink": "sac", "sac-e8": "sac-weighted",
+             "sac-utd3": "sac-weighted", "sac-batch256": "sac-weighted",
+             "sac-e8-privileged": "sac-e8"}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
