@@ -118,13 +118,21 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
     )
 
 
-@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
+@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys", "demo_batch"))
 def train_chunk(
-    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
+    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = (),
+    demos: replay_lib.Transition | None = None, demo_batch: int = 0,
 ) -> tuple[Carry, dict[str, Array]]:
     """``steps`` vectorised environment steps with learning, as one jitted ``lax.scan``.
 
-    ``config``, ``steps`` and ``info_keys`` are static; ``env.params`` is traced.
+    ``config``, ``steps``, ``info_keys`` and ``demo_batch`` are static; ``env.params`` and
+    ``demos`` are traced.
+
+    With ``demos`` (a fixed :class:`~uavpath.agents.replay.Transition` of ``D`` one-step
+    transitions, leaves ``(D, ...)``: :mod:`uavpath.experiments.demos`) and ``demo_batch = m
+    > 0``, every minibatch is ``batch_size − m`` transitions from the replay buffer followed
+    by ``m`` drawn uniformly from ``demos``, with importance weight 1; only the buffer's
+    share writes priorities back. ``demos`` is never written, so it is not part of the carry.
 
     Returns the new carry and per-step records, leading axis ``steps``:
     ``reward, terminated, truncated (steps, n_envs)``; ``episode_return`` (NaN unless an
@@ -141,7 +149,23 @@ def train_chunk(
     # Sampling and the priority write-back run at every step (``where=learning`` makes the
     # write-back a no-op while waiting): only the update sits in the ``lax.cond``, because a
     # buffer inside it made XLA:CPU copy the sum tree twice per step.
-    sample = functools.partial(rb.sample, batch_size=config.batch_size)
+    if (demos is None) != (demo_batch == 0) or not 0 <= demo_batch < config.batch_size:
+        raise ValueError(f"demos need a demo_batch in [1, batch_size - 1] and a demo_batch needs demos: "
+                         f"got demo_batch {demo_batch}, batch_size {config.batch_size}, "
+                         f"demos {'given' if demos is not None else 'None'}")
+    if demos is not None and config.n_step > 1:
+        raise ValueError("demonstrations are one-step transitions: they need n_step = 1")
+
+    def sample(buffer, key):
+        """``(batch, idx, weights)``: the buffer's share and, with demos, the demonstrations'."""
+        if demos is None:
+            return rb.sample(buffer, key, config.batch_size)
+        k_buf, k_demo = jax.random.split(key)
+        batch, idx, weights = rb.sample(buffer, k_buf, config.batch_size - demo_batch)
+        j = jax.random.randint(k_demo, (demo_batch,), 0, demos.reward.shape[0])
+        batch = jax.tree.map(lambda a, d: jnp.concatenate([a, d[j]]), batch, demos._replace(discount=None))
+        return batch, idx, jnp.concatenate([weights, jnp.ones(demo_batch, weights.dtype)])
+
     batch_shapes, _, weight_shapes = jax.eval_shape(sample, carry.replay, carry.key)
     metric_shapes = jax.eval_shape(algo.update, carry.agent, batch_shapes, weight_shapes)[1]
 
@@ -176,7 +200,7 @@ def train_chunk(
             if config.n_step > 1:
                 batch = replay_lib.n_step(buffer, batch, idx, config.n_step, config.gamma, n_envs)
             agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, agent, batch, weights)
-            buffer = rb.update(buffer, idx, td_abs, learning)
+            buffer = rb.update(buffer, idx, td_abs[: idx.shape[0]], learning)
             if config.reset_every:  # after the update that made step a multiple of reset_every
                 agent = jax.lax.cond(
                     learning & (agent.step % config.reset_every == 0),

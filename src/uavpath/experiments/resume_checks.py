@@ -23,7 +23,8 @@ RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progres
 # Run settings added after checkpoints existed, each with the value that gives the behaviour
 # of the versions before it: a checkpoint whose config lacks one was written with that value.
 # Append a key here whenever RunConfig gains a field.
-ADDED_LATER = {"validate_every": 0, "validate_episodes": 200, "speed_ramp": 0}
+ADDED_LATER = {"validate_every": 0, "validate_episodes": 200, "speed_ramp": 0, "demo_episodes": 0,
+               "demo_scenarios": "", "demo_ratio": 0.0}
 METRICS_FILE = "metrics.jsonl"
 
 

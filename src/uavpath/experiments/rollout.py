@@ -4,7 +4,8 @@
 (:func:`rollout_episodes`), in one jitted loop (finished episodes are frozen, not reset) that
 stops as soon as every episode has ended. Episode ``i`` of a key has the same reset key however
 many episodes run and however they are batched. :func:`oracle_episodes` flies the same episodes
-with the planning oracle, one at a time. :func:`summarize` turns per-episode totals into the
+with the planning oracle, one at a time (:func:`oracle_flight`, which also gives each step's
+transition: the demonstrations of :mod:`uavpath.experiments.demos`). :func:`summarize` turns per-episode totals into the
 paper's AR (mean episode return), LR (% of episodes that neither reached the goal nor
 crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
 has no separate outcome for the latter) and SR (% reached the goal), and beside them the
@@ -158,32 +159,44 @@ def rollout_episodes(policy, params: core.EnvParams, key: jax.Array, n_episodes:
 
 @jax.jit
 def _step_one(state: core.EnvState, action: jax.Array, acc: dict[str, jax.Array], k_act: jax.Array,
-              params: core.EnvParams) -> tuple[core.EnvState, dict[str, jax.Array]]:
-    """One step of one episode and its totals ``acc`` (each (1,)), as :func:`rollout` adds them."""
-    _, state, reward, term, trunc, info = core.step(k_act, state, action, params)
+              params: core.EnvParams) -> tuple[jax.Array, core.EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
+    """One step of one episode and its totals ``acc`` (each (1,)), as :func:`rollout` adds them:
+    ``(next_obs, state, reward, terminated, acc)``."""
+    obs, state, reward, term, trunc, info = core.step(k_act, state, action, params)
     one = lambda x: jnp.asarray(x)[None]  # noqa: E731
-    return state, _add_step(acc, one(reward), one(term), one(trunc), jax.tree.map(one, info))
+    return obs, state, reward, term, _add_step(acc, one(reward), one(term), one(trunc), jax.tree.map(one, info))
 
 
 _reset_one = jax.jit(core.reset)
 
 
+def oracle_flight(params: core.EnvParams, host: core.EnvParams, reset_key: jax.Array, k_act: jax.Array):
+    """One episode flown by the oracle of :mod:`uavpath.world.policies`: plan from the reset
+    state, then track the plan step by step. ``host`` is ``params`` as numpy (the planner and
+    controller read it often). Yields, per step, ``(obs, action, reward, next_obs,
+    terminated, acc)``, ``acc`` the episode's totals so far (each (1,)) as :func:`rollout`
+    gives them; the last step is the one that ends the episode."""
+    obs, state = _reset_one(reset_key, params)
+    plan = policies.plan(host, jax.device_get(state))
+    acc = _totals(1, False)
+    while not bool(acc["done"][0]):
+        action = policies.track(plan, jax.device_get(state), host)
+        next_obs, state, reward, term, acc = _step_one(state, action, acc, k_act, params)
+        yield obs, action, reward, next_obs, term, acc
+        obs = next_obs
+
+
 def oracle_episodes(params: core.EnvParams, key: jax.Array, n_episodes: int,
                     on_batch=None) -> dict[str, np.ndarray]:
-    """The episodes of :func:`rollout_episodes` (the same reset keys) flown by the oracle of
-    :mod:`uavpath.world.policies`, one at a time: plan from the reset state, then track the
-    plan step by step. Per-episode totals as :func:`rollout` gives them; ``on_batch(done)``
-    after each episode."""
+    """The episodes of :func:`rollout_episodes` (the same reset keys) flown by the oracle
+    (:func:`oracle_flight`), one at a time. Per-episode totals as :func:`rollout` gives them;
+    ``on_batch(done)`` after each episode."""
     reset_keys, k_act = episode_keys(key, n_episodes)
-    host = jax.device_get(params)  # numpy leaves: the planner and controller read them often
+    host = jax.device_get(params)
     parts = []
     for i in range(n_episodes):
-        _, state = _reset_one(reset_keys[i], params)
-        plan = policies.plan(host, jax.device_get(state))
-        acc = _totals(1, False)
-        while not bool(acc["done"][0]):
-            action = policies.track(plan, jax.device_get(state), host)
-            state, acc = _step_one(state, action, acc, k_act, params)
+        for *_, acc in oracle_flight(params, host, reset_keys[i], k_act):
+            pass
         parts.append(jax.device_get(acc))
         if on_batch is not None:
             on_batch(i + 1)

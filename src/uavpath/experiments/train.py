@@ -42,7 +42,7 @@ import numpy as np
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.agents.replay import ReplayConfig
-from uavpath.experiments import checkpoint, resume_checks, rundir, validation
+from uavpath.experiments import checkpoint, demos, resume_checks, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
@@ -50,13 +50,14 @@ from uavpath.validate import (
     check_bool,
     check_int,
     check_memory,
+    check_number,
     check_table,
     format_bytes,
     read_toml,
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, EnvParams, make_params, obs_length
+from uavpath.world.env import ACTION_SIZE, EnvParams, make_params, obs_length, obs_size
 
 # May differ between the first run and a resume: how long to train, how often to write.
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
@@ -76,7 +77,10 @@ class RunConfig:
     ``n_envs`` [1, 2^16]; ``chunk`` [1, 10^7] vectorised steps; ``checkpoint_every`` [1, 10^6]
     chunks; ``snapshot_every`` [0, 2^31 - 1] episodes; ``validate_every`` [0, 10^6] chunks;
     ``validate_episodes`` [1, 10^5] per training scenario; ``speed_ramp`` [0, 2^31 - 1] env
-    steps (:func:`ramped`). The replay buffer, networks, batches and
+    steps (:func:`ramped`); ``demo_episodes`` [0, 10^5] per demonstration scenario, with
+    ``demo_ratio`` in (0, 1) (and 0 without demonstrations) leaving at least one transition of
+    each minibatch to each source, ``demo_scenarios`` scenario names (empty: the training
+    ones), and one-step returns. The replay buffer, networks, batches, demonstrations and
     chunk records together must fit in this machine's memory (:func:`memory_estimate`).
     """
 
@@ -96,6 +100,12 @@ class RunConfig:
     # A curriculum: episodes that start at env step t meet moving obstacles at min(1, t /
     # speed_ramp) of their scenario's speed (validation and evaluation at full speed); 0: none.
     speed_ramp: int = 0
+    # Oracle demonstrations (uavpath.experiments.demos): this many episodes of each of
+    # demo_scenarios ("E6,E8"; empty: the training scenarios), planned before the first chunk;
+    # demo_ratio of every minibatch is drawn from them. 0: none.
+    demo_episodes: int = 0
+    demo_scenarios: str = ""
+    demo_ratio: float = 0.0
     progress: bool = True
     agent: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
@@ -120,6 +130,7 @@ class RunConfig:
         check_int(self.validate_every, "validate_every", 0, 10**6)
         check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
         check_int(self.speed_ramp, "speed_ramp", 0, MAX_COUNT)
+        self._check_demos()
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
@@ -135,6 +146,46 @@ class RunConfig:
         field = max(parts, key=lambda name: parts[name][1])
         detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
+
+    def _check_demos(self) -> None:
+        check_int(self.demo_episodes, "demo_episodes", 0, 10**5)
+        if not isinstance(self.demo_scenarios, str):
+            raise ConfigError("demo_scenarios", f"must be a comma-separated list of scenarios, got "
+                              f"{short_repr(self.demo_scenarios)}")
+        check_number(self.demo_ratio, "demo_ratio", 0.0, 1.0)
+        if not self.demo_episodes:
+            if self.demo_ratio or self.demo_scenarios:
+                raise ConfigError("demo_episodes", "demo_ratio and demo_scenarios need demo_episodes > 0")
+            return
+        batch = self.agent_config().batch_size
+        if not 1 <= self.demo_batch <= batch - 1:
+            raise ConfigError("demo_ratio", f"must leave at least one of the {batch} transitions of a "
+                              f"minibatch to the demonstrations and one to the replay buffer, got "
+                              f"{self.demo_ratio} ({self.demo_batch} demonstrations)")
+        if self.agent_config().n_step > 1:
+            raise ConfigError("demo_episodes", "demonstrations are one-step transitions: they need agent.n_step = 1")
+        train_obs = obs_size(make_params(self.scenarios[0], **self.env))
+        for name in self.demo_names:
+            if not name:
+                raise ConfigError("demo_scenarios", f"has an empty name: {short_repr(self.demo_scenarios)}")
+            try:
+                size = obs_size(make_params(name, **self.env))
+            except ValueError as exc:  # ConfigError is one too
+                raise ConfigError("demo_scenarios", getattr(exc, "message", str(exc))) from None
+            if size != train_obs:
+                raise ConfigError("demo_scenarios", f"{name} observes {size} values, the training "
+                                  f"scenarios {train_obs}")
+
+    @property
+    def demo_names(self) -> list[str]:
+        """The scenarios the oracle demonstrates, each once (``demo_scenarios``, else the training ones)."""
+        names = [s.strip() for s in self.demo_scenarios.split(",")] if self.demo_scenarios else self.scenarios
+        return list(dict.fromkeys(names))
+
+    @property
+    def demo_batch(self) -> int:
+        """Demonstrations per minibatch: ``round(demo_ratio · batch_size)``."""
+        return round(self.demo_ratio * self.agent_config().batch_size)
 
     @property
     def scenarios(self) -> list[str]:
@@ -237,11 +288,14 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     networks = 5 * n_params * f32
     batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
     records = cfg.chunk * cfg.n_envs * 16 * f32
+    # At most the time limit's steps per episode (the default time limit unless env sets one).
+    demonstrations = cfg.demo_episodes * len(cfg.demo_names) * int(cfg.env.get("max_steps", 1000)) * transition
     return {
         "agent.replay.capacity": ("the replay buffer", buffer),
         "agent.hidden": ("the networks", networks),
         "agent.batch_size": ("a batch", batch),
         "chunk": ("a chunk's records", records),
+        "demo_episodes": ("the demonstrations", demonstrations),
     }
 
 
@@ -460,6 +514,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         by_steps = cfg.steps is not None and int(carry.t) >= cfg.steps
         return by_steps or (cfg.episodes is not None and logs.episodes >= cfg.episodes)
 
+    demo_data = _demonstrations(cfg, run_dir, env) if cfg.demo_episodes else None
     bar = _progress(cfg, logs.episodes, 0 if carry is None else int(carry.t))
     if carry is None:
         carry = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)  # one jitted call
@@ -468,7 +523,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         while not done() and not interrupt.requested:
             t0, wall = int(carry.t), time.perf_counter()
             chunk_env = ramped(env, t0, cfg.speed_ramp)
-            new_carry, records = loop.train_chunk(chunk_env, agent_cfg, carry, cfg.chunk, info_keys)
+            new_carry, records = loop.train_chunk(chunk_env, agent_cfg, carry, cfg.chunk, info_keys,
+                                                  demo_data, cfg.demo_batch if demo_data is not None else 0)
             records = jax.device_get(records)
             metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
             # NaN marks "no update this step" in the records; a diverged update shows
@@ -508,6 +564,25 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         if bar is not None:
             bar.close()
     return run_dir
+
+
+def _demonstrations(cfg: RunConfig, run_dir: Path, env: functional.FunctionalEnv):
+    """The run's demonstrations as device arrays: read from ``demos.npz`` if an earlier start of
+    this run planned them (checked to be this run's), else planned now and written there."""
+    path = run_dir / demos.DEMOS_FILE
+    expected = {"seed": cfg.seed + demos.DEMO_SEED_OFFSET, "episodes": cfg.demo_episodes,
+                "scenarios": cfg.demo_names}
+    if path.is_file():
+        data, record = demos.load(path, expected, env.obs_size, env.action_size)
+    else:
+        wall = time.perf_counter()
+        data, record = demos.generate(cfg.demo_names, cfg.env, cfg.seed, cfg.demo_episodes)
+        demos.save(path, data, record)
+        rates = ", ".join(f"{name} {r['SR']:.1f} %" for name, r in record["scenarios"].items())
+        print(f"demonstrations: {record['transitions']} transitions from {cfg.demo_episodes} oracle "
+              f"episodes of each of {', '.join(cfg.demo_names)} in {time.perf_counter() - wall:.0f} s "
+              f"(the oracle's SR: {rates})", file=sys.stderr)
+    return jax.device_put(data)
 
 
 def _nanmean(v: np.ndarray) -> float | None:
