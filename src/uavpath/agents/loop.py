@@ -146,9 +146,6 @@ def train_chunk(
     env_step = env.batched_step()
     env_sizes = (env.obs_size, env.action_size)
 
-    # Sampling and the priority write-back run at every step (``where=learning`` makes the
-    # write-back a no-op while waiting): only the update sits in the ``lax.cond``, because a
-    # buffer inside it made XLA:CPU copy the sum tree twice per step.
     if (demos is None) != (demo_batch == 0) or not 0 <= demo_batch < config.batch_size:
         raise ValueError(f"demos need a demo_batch in [1, batch_size - 1] and a demo_batch needs demos: "
                          f"got demo_batch {demo_batch}, batch_size {config.batch_size}, "
@@ -156,15 +153,14 @@ def train_chunk(
     if demos is not None and config.n_step > 1:
         raise ValueError("demonstrations are one-step transitions: they need n_step = 1")
 
+    # Sampling and the priority write-back run at every step (``where=learning`` makes the
+    # write-back a no-op while waiting): only the update sits in the ``lax.cond``, because a
+    # buffer inside it made XLA:CPU copy the sum tree twice per step.
     def sample(buffer, key):
-        """``(batch, idx, weights)``: the buffer's share and, with demos, the demonstrations'."""
+        """``(batch, idx, weights)``: from the buffer and, with demos, the demonstrations."""
         if demos is None:
             return rb.sample(buffer, key, config.batch_size)
-        k_buf, k_demo = jax.random.split(key)
-        batch, idx, weights = rb.sample(buffer, k_buf, config.batch_size - demo_batch)
-        j = jax.random.randint(k_demo, (demo_batch,), 0, demos.reward.shape[0])
-        batch = jax.tree.map(lambda a, d: jnp.concatenate([a, d[j]]), batch, demos._replace(discount=None))
-        return batch, idx, jnp.concatenate([weights, jnp.ones(demo_batch, weights.dtype)])
+        return replay_lib.sample_with_demos(rb, buffer, key, config.batch_size, demos, demo_batch)
 
     batch_shapes, _, weight_shapes = jax.eval_shape(sample, carry.replay, carry.key)
     metric_shapes = jax.eval_shape(algo.update, carry.agent, batch_shapes, weight_shapes)[1]

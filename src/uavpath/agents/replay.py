@@ -9,6 +9,7 @@ Each constructor returns a :class:`Replay`, a named tuple of pure functions in t
     batch, idx, weights = rb.sample(state, key, 128)
     state = rb.update(state, idx, td_abs)      # new priorities |δ| + ε (no-op for uniform)
     state = rb.update(state, idx, td_abs, where=learning)  # unchanged where ``learning`` is False
+    batch, idx, weights = replay.sample_with_demos(rb, state, key, 128, demos, 32)  # + a fixed dataset
 
 All four are jittable (``batch_size`` is static). ``where`` (a traced bool allowed) lets a
 training loop write back at every step instead of putting the buffer inside a ``lax.cond``,
@@ -265,6 +266,29 @@ def n_step(
         alive = go & ~terminated
     return batch._replace(reward=reward, next_obs=next_obs, terminated=terminated,
                           discount=jnp.asarray(gamma, jnp.float32) ** m)
+
+
+def sample_with_demos(
+    replay: Replay, state: ReplayState, key: Array, batch_size: int, demos: Transition, n_demos: int
+) -> tuple[Transition, Array, Array]:
+    """A minibatch of ``batch_size − n_demos`` transitions sampled from the buffer followed
+    by ``n_demos`` drawn uniformly (with replacement) from the fixed dataset ``demos``
+    (one-step transitions, leaves ``(D, ...)``): RLPD's symmetric sampling (Ball et al. 2023)
+    with a share ``n_demos / batch_size``.
+
+    Returns ``(batch, idx, weights)`` like ``replay.sample``: ``idx`` the buffer's slots only
+    (``batch_size − n_demos``,), so its priorities can be written back with the first
+    ``len(idx)`` TD errors; ``weights`` (batch_size,) the buffer's importance weights, then 1
+    for every demonstration (they are sampled uniformly, so need no correction).
+    ``batch_size`` and ``n_demos`` are static, ``0 <= n_demos < batch_size``.
+    """
+    if not 0 <= n_demos < batch_size:
+        raise ValueError(f"n_demos must be in [0, batch_size - 1], got {n_demos} of {batch_size}")
+    k_buf, k_demo = jax.random.split(key)
+    batch, idx, weights = replay.sample(state, k_buf, batch_size - n_demos)
+    j = jax.random.randint(k_demo, (n_demos,), 0, demos.reward.shape[0])
+    batch = jax.tree.map(lambda b, d: jnp.concatenate([b, d[j].astype(b.dtype)]), batch, demos._replace(discount=None))
+    return batch, idx, jnp.concatenate([weights, jnp.ones(n_demos, weights.dtype)])
 
 
 # ---------------------------------------------------------------------------------------

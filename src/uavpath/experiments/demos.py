@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -101,7 +102,7 @@ def load(path: str | Path, expected: dict[str, Any], obs_size: int, action_size:
         with np.load(path, allow_pickle=False) as z:
             record = json.loads(str(z["record"]))
             arrays = {k: np.asarray(z[k]) for k in FIELDS}
-    except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # JSONDecodeError is a ValueError
         raise DemosError(f"{path}: not a readable demonstrations file ({exc}); delete it to plan them again") from None
     for key in ("seed", "episodes"):
         if record.get(key) != expected[key]:
