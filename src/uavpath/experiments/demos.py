@@ -33,6 +33,7 @@ import numpy as np
 from uavpath import files
 from uavpath.agents.replay import Transition
 from uavpath.experiments import rollout
+from uavpath.validate import UserError
 from uavpath.world import env as core
 
 DEMO_SEED_OFFSET = 3_000_000  # not training's seed, nor validation's + 2 000 000, nor the test's + 1 000 000
@@ -40,8 +41,9 @@ DEMOS_FILE = "demos.npz"
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 
 
-class DemosError(ValueError):
-    """A demonstrations file that is missing a field, damaged, or another run's."""
+class DemosError(UserError, ValueError):
+    """A demonstrations file that is missing a field, damaged, or another run's (the CLI
+    reports it in one line, as every :class:`~uavpath.validate.UserError`)."""
 
 
 def oracle_transitions(params: core.EnvParams, key: jax.Array, n_episodes: int) -> tuple[Transition, dict[str, Any]]:
