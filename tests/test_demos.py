@@ -84,9 +84,12 @@ def test_a_run_plans_its_demonstrations_once_and_resumes_exactly(tmp_path, monke
                                                           "scenarios": ["E0"]}, 36, 4)
     assert record["transitions"] == len(data.reward) == 120  # two episodes cut at 60 steps
     first = train.run(tiny(steps=300), out=tmp_path / "split")
-    monkeypatch.setattr(demos, "generate", lambda *a: pytest.fail("a resume planned its demonstrations again"))
+    monkeypatch.setattr(demos, "generate", lambda *a: pytest.fail("a resume planned its demonstrations"))
     train.run(tiny(), resume=first)
-    leaves = lambda run: [np.asarray(x) for x in jax.tree.leaves(train.checkpoint.load(run / "checkpoint.npz")[0])]  # noqa: E731
+
+    def leaves(run):
+        return [np.asarray(x) for x in jax.tree.leaves(train.checkpoint.load(run / "checkpoint.npz")[0])]
+
     assert all(np.array_equal(a, b) for a, b in zip(leaves(first), leaves(whole), strict=True))
     plain = train.run(tiny(demo_episodes=0, demo_ratio=0.0), out=tmp_path / "plain")
     assert not (plain / demos.DEMOS_FILE).exists()

@@ -327,7 +327,8 @@ def test_sample_with_demos_takes_a_fixed_share_from_each_source():
     j = -np.asarray(batch.reward[48:]).astype(int) - 1
     np.testing.assert_array_equal(batch.next_obs[48:], demos.next_obs[j])
     keys = jax.random.split(jax.random.PRNGKey(4), 400)
-    rewards = jax.jit(jax.vmap(lambda k: replay.sample_with_demos(rb, state, k, 64, demos, 16)[0].reward))(keys)
+    draw_rewards = jax.vmap(lambda k: replay.sample_with_demos(rb, state, k, 64, demos, 16)[0].reward)
+    rewards = jax.jit(draw_rewards)(keys)
     drawn = -np.asarray(rewards)[:, 48:].ravel().astype(int) - 1
     assert chi2_stat(drawn, np.full(7, 1 / 7)) < chi2_critical(6)
     assert np.all(np.asarray(rewards)[:, :48] >= 0)

@@ -287,7 +287,8 @@ def sample_with_demos(
     k_buf, k_demo = jax.random.split(key)
     batch, idx, weights = replay.sample(state, k_buf, batch_size - n_demos)
     j = jax.random.randint(k_demo, (n_demos,), 0, demos.reward.shape[0])
-    batch = jax.tree.map(lambda b, d: jnp.concatenate([b, d[j].astype(b.dtype)]), batch, demos._replace(discount=None))
+    batch = jax.tree.map(lambda b, d: jnp.concatenate([b, d[j].astype(b.dtype)]), batch,
+                         demos._replace(discount=None))
     return batch, idx, jnp.concatenate([weights, jnp.ones(n_demos, weights.dtype)])
 
 

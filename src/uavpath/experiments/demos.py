@@ -46,7 +46,8 @@ class DemosError(UserError, ValueError):
     reports it in one line, as every :class:`~uavpath.validate.UserError`)."""
 
 
-def oracle_transitions(params: core.EnvParams, key: jax.Array, n_episodes: int) -> tuple[Transition, dict[str, Any]]:
+def oracle_transitions(params: core.EnvParams, key: jax.Array,
+                       n_episodes: int) -> tuple[Transition, dict[str, Any]]:
     """Every step of ``n_episodes`` oracle episodes from ``key`` (the reset keys of
     :func:`rollout.episode_keys`), as one numpy :class:`Transition` with a leading axis of
     steps, and the episodes' summary (:func:`rollout.summarize`: the oracle's SR on them)."""
@@ -55,10 +56,11 @@ def oracle_transitions(params: core.EnvParams, key: jax.Array, n_episodes: int) 
     steps: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
     totals = []
     for i in range(n_episodes):
-        for obs, action, reward, next_obs, term, acc in rollout.oracle_flight(params, host, reset_keys[i], k_act):
-            for k, v in zip(FIELDS, (obs, action, reward, next_obs, term), strict=True):
+        flight = list(rollout.oracle_flight(params, host, reset_keys[i], k_act))
+        for *transition, _ in flight:
+            for k, v in zip(FIELDS, transition, strict=True):
                 steps[k].append(np.asarray(v))
-        totals.append(jax.device_get(acc))
+        totals.append(jax.device_get(flight[-1][-1]))  # the episode's totals after its last step
     data = Transition(
         obs=np.stack(steps["obs"]).astype(np.float32),
         action=np.stack(steps["action"]).astype(np.float32),
@@ -70,7 +72,8 @@ def oracle_transitions(params: core.EnvParams, key: jax.Array, n_episodes: int) 
     return data, summary
 
 
-def generate(scenarios: list[str], env: dict[str, Any], seed: int, episodes: int) -> tuple[Transition, dict[str, Any]]:
+def generate(scenarios: list[str], env: dict[str, Any], seed: int,
+             episodes: int) -> tuple[Transition, dict[str, Any]]:
     """The demonstrations of a run: ``episodes`` oracle episodes in each of ``scenarios``
     (with the run's ``env`` overrides, so in its observation layout) on the worlds of
     ``seed + DEMO_SEED_OFFSET``, concatenated in scenario order; and their record
@@ -79,7 +82,8 @@ def generate(scenarios: list[str], env: dict[str, Any], seed: int, episodes: int
     for name in scenarios:
         wall = time.perf_counter()
         params = core.make_params(name, **env)
-        data, summary = oracle_transitions(params, rollout.scenario_key(seed + DEMO_SEED_OFFSET, name), episodes)
+        key = rollout.scenario_key(seed + DEMO_SEED_OFFSET, name)
+        data, summary = oracle_transitions(params, key, episodes)
         parts.append(data)
         record["scenarios"][name] = {"transitions": int(data.reward.shape[0]), "SR": summary["SR"],
                                      "CR": summary["CR"], "seconds": round(time.perf_counter() - wall, 1)}
@@ -95,7 +99,8 @@ def save(path: str | Path, data: Transition, record: dict[str, Any]) -> None:
         np.savez(f, record=np.asarray(json.dumps(record, sort_keys=True)), **arrays)
 
 
-def load(path: str | Path, expected: dict[str, Any], obs_size: int, action_size: int) -> tuple[Transition, dict[str, Any]]:
+def load(path: str | Path, expected: dict[str, Any], obs_size: int,
+         action_size: int) -> tuple[Transition, dict[str, Any]]:
     """Demonstrations written by :func:`save`, checked: every field present with consistent
     shapes (``obs_size``, ``action_size``), finite, and a record whose seed, episode count and
     scenarios equal ``expected``'s (a file of another run is refused, not used)."""
@@ -105,7 +110,8 @@ def load(path: str | Path, expected: dict[str, Any], obs_size: int, action_size:
             record = json.loads(str(z["record"]))
             arrays = {k: np.asarray(z[k]) for k in FIELDS}
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # JSONDecodeError is a ValueError
-        raise DemosError(f"{path}: not a readable demonstrations file ({exc}); delete it to plan them again") from None
+        raise DemosError(f"{path}: not a readable demonstrations file ({exc}); "
+                         "delete it to plan them again") from None
     for key in ("seed", "episodes"):
         if record.get(key) != expected[key]:
             raise DemosError(f"{path} holds the demonstrations of another run: {key} {record.get(key)!r}, "
@@ -123,4 +129,5 @@ def load(path: str | Path, expected: dict[str, Any], obs_size: int, action_size:
             raise DemosError(f"{path}: {k} holds NaN or infinite values")
     if n == 0 or n != record.get("transitions"):
         raise DemosError(f"{path}: {n} transitions, its record says {record.get('transitions')}")
-    return Transition(**{k: arrays[k].astype(bool if k == "terminated" else np.float32) for k in FIELDS}), record
+    data = Transition(**{k: arrays[k].astype(bool if k == "terminated" else np.float32) for k in FIELDS})
+    return data, record

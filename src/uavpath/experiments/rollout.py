@@ -5,9 +5,9 @@
 stops as soon as every episode has ended. Episode ``i`` of a key has the same reset key however
 many episodes run and however they are batched. :func:`oracle_episodes` flies the same episodes
 with the planning oracle, one at a time (:func:`oracle_flight`, which also gives each step's
-transition: the demonstrations of :mod:`uavpath.experiments.demos`). :func:`summarize` turns per-episode totals into the
-paper's AR (mean episode return), LR (% of episodes that neither reached the goal nor
-crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
+transition: the demonstrations of :mod:`uavpath.experiments.demos`). :func:`summarize` turns
+per-episode totals into the paper's AR (mean episode return), LR (% of episodes that neither
+reached the goal nor crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
 has no separate outcome for the latter) and SR (% reached the goal), and beside them the
 out-of-bounds rate on its own, the mean path length and steps to the goal of successful
 episodes, and the mean over episodes of the minimum obstacle clearance.
@@ -159,12 +159,13 @@ def rollout_episodes(policy, params: core.EnvParams, key: jax.Array, n_episodes:
 
 @jax.jit
 def _step_one(state: core.EnvState, action: jax.Array, acc: dict[str, jax.Array], k_act: jax.Array,
-              params: core.EnvParams) -> tuple[jax.Array, core.EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
+              params: core.EnvParams) -> tuple[jax.Array, core.EnvState, jax.Array, jax.Array, dict]:
     """One step of one episode and its totals ``acc`` (each (1,)), as :func:`rollout` adds them:
     ``(next_obs, state, reward, terminated, acc)``."""
     obs, state, reward, term, trunc, info = core.step(k_act, state, action, params)
     one = lambda x: jnp.asarray(x)[None]  # noqa: E731
-    return obs, state, reward, term, _add_step(acc, one(reward), one(term), one(trunc), jax.tree.map(one, info))
+    acc = _add_step(acc, one(reward), one(term), one(trunc), jax.tree.map(one, info))
+    return obs, state, reward, term, acc
 
 
 _reset_one = jax.jit(core.reset)
@@ -195,9 +196,8 @@ def oracle_episodes(params: core.EnvParams, key: jax.Array, n_episodes: int,
     host = jax.device_get(params)
     parts = []
     for i in range(n_episodes):
-        for *_, acc in oracle_flight(params, host, reset_keys[i], k_act):
-            pass
-        parts.append(jax.device_get(acc))
+        *_, last_step = oracle_flight(params, host, reset_keys[i], k_act)
+        parts.append(jax.device_get(last_step[-1]))  # the episode's totals after its last step
         if on_batch is not None:
             on_batch(i + 1)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

@@ -163,7 +163,8 @@ class RunConfig:
                               f"minibatch to the demonstrations and one to the replay buffer, got "
                               f"{self.demo_ratio} ({self.demo_batch} demonstrations)")
         if self.agent_config().n_step > 1:
-            raise ConfigError("demo_episodes", "demonstrations are one-step transitions: they need agent.n_step = 1")
+            raise ConfigError("demo_episodes", "demonstrations are one-step transitions: they need "
+                              "agent.n_step = 1")
         train_obs = obs_size(make_params(self.scenarios[0], **self.env))
         for name in self.demo_names:
             if not name:
@@ -289,7 +290,8 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
     records = cfg.chunk * cfg.n_envs * 16 * f32
     # At most the time limit's steps per episode (the default time limit unless env sets one).
-    demonstrations = cfg.demo_episodes * len(cfg.demo_names) * int(cfg.env.get("max_steps", 1000)) * transition
+    longest = int(cfg.env.get("max_steps", 1000))
+    demonstrations = cfg.demo_episodes * len(cfg.demo_names) * longest * transition
     return {
         "agent.replay.capacity": ("the replay buffer", buffer),
         "agent.hidden": ("the networks", networks),
