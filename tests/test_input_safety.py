@@ -120,8 +120,8 @@ def test_a_checkpoint_of_another_run_with_the_same_shapes_is_refused(copy, chang
 
 
 def test_a_run_from_before_a_setting_existed_still_evaluates_and_resumes(copy, capsys):
-    """A run folder written before ``speed_ramp`` and ``validate_*`` existed (neither its
-    run.json nor its checkpoint has them) evaluates and resumes; the keys count as the values
+    """A run folder written before ``speed_ramp``, ``validate_*`` and ``demo_*`` existed
+    (neither its run.json nor its checkpoint has them) evaluates and resumes; the keys count as the values
     those versions ran with (resume_checks.ADDED_LATER), so asking for another value on resume
     is still refused."""
     from uavpath.agents import loop
@@ -132,7 +132,7 @@ def test_a_run_from_before_a_setting_existed_still_evaluates_and_resumes(copy, c
     path = copy / checkpoint.CHECKPOINT_FILE
     tree, meta = checkpoint.load(path, like=template)
     old = {k: v for k, v in meta["config"].items() if k not in resume_checks.ADDED_LATER}
-    assert len(old) == len(meta["config"]) - 3
+    assert len(old) == len(meta["config"]) - len(resume_checks.ADDED_LATER) == 12
     checkpoint.save(path, tree, {**meta, "config": old})
     manifest = json.loads((copy / "run.json").read_text())
     manifest["config"] = {k: v for k, v in manifest["config"].items() if k not in resume_checks.ADDED_LATER}
