@@ -146,10 +146,9 @@ def train_chunk(
     env_step = env.batched_step()
     env_sizes = (env.obs_size, env.action_size)
 
-    if (demos is None) != (demo_batch == 0) or not 0 <= demo_batch < config.batch_size:
-        raise ValueError(f"demos need a demo_batch in [1, batch_size - 1] and a demo_batch needs demos: "
-                         f"got demo_batch {demo_batch}, batch_size {config.batch_size}, "
-                         f"demos {'given' if demos is not None else 'None'}")
+    if (demos is None) != (demo_batch == 0):  # its range: replay.sample_with_demos
+        raise ValueError(f"demos need a demo_batch > 0 and a demo_batch needs demos: got demo_batch "
+                         f"{demo_batch}, demos {'given' if demos is not None else 'None'}")
     if demos is not None and config.n_step > 1:
         raise ValueError("demonstrations are one-step transitions: they need n_step = 1")
 
