@@ -82,7 +82,8 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "reset": "utd2-layernorm", "buffer1m": "utd2-layernorm", "sac": "utd2-layernorm",
              "sac-weighted": "sac", "sac-pink": "sac", "sac-e8": "sac-weighted",
              "sac-utd3": "sac-weighted", "sac-batch256": "sac-weighted",
-             "sac-e8-privileged": "sac-e8", "sac-demos": "sac-weighted", "sac-small": "sac-weighted"}
+             "sac-e8-privileged": "sac-e8", "sac-demos": "sac-weighted", "sac-small": "sac-weighted",
+             "sac-gamma995": "sac-weighted"}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
