@@ -127,9 +127,10 @@ def test_load_refuses_damaged_or_mismatched_files(shipped_dir, tmp_path):
 def test_the_package_ships_its_best_agent_with_its_evaluation():
     best = shipped.load()
     m = best.manifest
-    assert m["name"] == "best" and m["algo"] == "sac" and m["preset"] == "benchmarks/best/sac-weighted.toml"
+    assert m["name"] == "best" and m["algo"] == "sac" and m["preset"] == "benchmarks/best/sac-small.toml"
     assert m["config"]["scenario"] == "E1,E2,E3,E4,E5,E6,E6,E7,E8,E8,E8"
     assert best.env == {"lidar_rate": True, "obs_position": True} and m["obs_size"] == 53
+    assert m["hidden"] == [128, 128] and m["env_steps_trained"] == 5_610_000
     assert set(m["evaluation"]["scenarios"]) == {f"E{i}" for i in range(1, 9)}
     assert m["git"]["commit"] and m["command"][1] == "train"
 
@@ -143,7 +144,7 @@ def test_the_shipped_agent_flies_a_fixed_episode_of_e6_to_the_goal():
     assert len(episode.infos) == FIXED_EPISODE_STEPS
 
 
-FIXED_EPISODE_STEPS = 63  # the shipped agent's E6 seed-0 episode (exact: same weights, same floats)
+FIXED_EPISODE_STEPS = 57  # the shipped agent's E6 seed-0 episode (exact: same weights, same floats)
 
 
 def test_cli_evaluates_the_shipped_agent_on_the_baselines_worlds(tmp_path):

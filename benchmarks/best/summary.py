@@ -142,7 +142,7 @@ def readme_table(root: Path = Path(".")) -> list[str]:
     """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
     our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
     on the baselines' worlds (results/best/shipped-eval.json), the seeds of ``selected``, of
-    ``utd2-layernorm`` and of ``sac``, the preset we recommend."""
+    ``utd2-layernorm``, of ``sac``, of ``sac-weighted`` and of ``sac-small``, the preset we recommend."""
     rows = []
     for name, what in (("goal", "`goal`"), ("reactive", "`reactive`"), ("oracle", "`oracle` (400 episodes)")):
         ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
@@ -180,8 +180,10 @@ def readme_table(root: Path = Path(".")) -> list[str]:
     preset_rows("utd2-layernorm", "the `utd2-layernorm` preset (`selected` + 2 updates per step + "
                 "layer-normalised critics)")
     preset_rows("sac", "the `sac` preset (the `utd2-layernorm` recipe learnt by SAC)")
-    preset_rows("sac-weighted", "**the `sac-weighted` preset** (`sac` with E6 twice and E8 three times "
-                "in the mixture), recommended")
+    preset_rows("sac-weighted", "the `sac-weighted` preset (`sac` with E6 twice and E8 three times "
+                "in the mixture)")
+    preset_rows("sac-small", "**the `sac-small` preset** (`sac-weighted` with 128-128 networks for "
+                "6 500 000 env steps), recommended")
     lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
     for what, cells in rows:
         lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
@@ -195,7 +197,7 @@ def main() -> None:
     folder = Path(sys.argv[1] if len(sys.argv) > 1 else "results/best")
     runs = load(folder)
     lines: list[str] = []
-    first = ["sac-weighted", "sac", "utd2-layernorm", "selected", "best", "rear"]
+    first = ["sac-small", "sac-weighted", "sac", "utd2-layernorm", "selected", "best", "rear"]
     for preset in [*first, *sorted(p for p in runs if p not in first)]:
         if preset in runs:
             lines += per_preset(preset, runs[preset])
