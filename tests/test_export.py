@@ -34,23 +34,29 @@ needs_extra = pytest.mark.skipif(
 
 
 def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36):
-    """An agent in the shapes ``init`` gives, its actor uniform in ±scale/√fan_in (three times
-    PyTorch's default, so that the tanh saturates in part), the rest zeros: made with numpy,
-    so no JAX program is compiled for it."""
+    """An agent in the shapes ``init`` gives, its actor (and averaged actor, if it keeps one)
+    uniform in ±scale/√fan_in (three times PyTorch's default, so that the tanh saturates in
+    part), the rest zeros: made with numpy, so no JAX program is compiled for it."""
     template = jax.eval_shape(
         lambda: loop.algorithm(agent_cfg).init(jax.random.PRNGKey(0), agent_cfg, obs_size, 4)
     )
     agent = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     rng = np.random.default_rng(seed)
-    actor = [{k: (scale / np.sqrt(layer["w"].shape[0]) * rng.uniform(-1, 1, v.shape)).astype(np.float32)
-              for k, v in layer.items()} for layer in agent.actor]
-    return dataclasses.replace(agent, actor=actor)
+
+    def draw(params):
+        return [{k: (scale / np.sqrt(layer["w"].shape[0]) * rng.uniform(-1, 1, v.shape)).astype(np.float32)
+                 for k, v in layer.items()} for layer in params]
+
+    average = None if agent.actor_average is None else draw(agent.actor_average)
+    return dataclasses.replace(agent, actor=draw(agent.actor), actor_average=average)
 
 
-def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = None) -> Path:
-    """A run folder of ``algo`` whose checkpoint holds a :func:`random_agent`, without training."""
+def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = None,
+             agent: dict | None = None) -> Path:
+    """A run folder of ``algo`` whose checkpoint holds a :func:`random_agent`, without training;
+    ``agent`` adds learner options."""
     cfg = train.RunConfig(algo=algo, scenario="E0", steps=1000, episodes=None, progress=False,
-                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}}, env=env or {})
+                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}, **(agent or {})}, env=env or {})
     agent_cfg = cfg.agent_config()
     run = rundir.create(folder, "")
     rundir.write_manifest(run, cfg.to_dict(), cfg.seed, ["test_export"])

@@ -14,7 +14,7 @@ import pytest
 from test_export import make_run, needs_extra
 
 from uavpath import cli
-from uavpath.agents import loop
+from uavpath.agents import loop, sac
 from uavpath.experiments import evaluate, export, shipped
 from uavpath.world import env as core
 from uavpath.world import render
@@ -48,8 +48,10 @@ def test_ship_then_load_gives_the_runs_greedy_action(shipped_dir):
     assert core.obs_size(best.make_params("E3")) == 50
 
 
-def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
-    run = make_run(tmp_path / "sac", "sac", env={"lidar_rate": True})
+@pytest.mark.parametrize("average", [0.0, 0.01])
+def test_a_sac_run_ships_its_greedy_mean_action(tmp_path, average):
+    """... of the averaged actor where the run kept one (``actor_average``), not the online one."""
+    run = make_run(tmp_path / "sac", "sac", env={"lidar_rate": True}, agent={"actor_average": average})
     shipped.ship(run, fake_evaluation("sac"), "p", out_dir=tmp_path / "best")
     best = shipped.load(tmp_path / "best")
     assert best.manifest["algo"] == "sac"
@@ -57,6 +59,8 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
     obs = np.random.default_rng(1).uniform(-1, 1, (64, 50)).astype(np.float32)
     want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
+    online = np.tanh(sac.gaussian_params(agent.actor, obs)[0])
+    assert np.allclose(np.asarray(want), online) == (average == 0.0)
     # SAC's last layer (μ and log σ) under a td3 manifest is refused, not flown.
     manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
     manifest["algo"] = "td3"

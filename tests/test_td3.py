@@ -122,6 +122,40 @@ def test_policy_delay(preset, delay):
         state = new
 
 
+def test_actor_average_moves_on_actor_steps_only_and_is_what_the_greedy_policy_flies():
+    """``actor_average = r``: θ̄ starts at θ and becomes r θ + (1 − r) θ̄ after each delayed
+    actor step (computed here from the states before and after); the greedy action is π_θ̄(s),
+    exploring stays on the online actor π_θ(s) + σ ε."""
+    rate = 0.25
+    config = td3.TD3Config(hidden=(8,), policy_delay=2, actor_average=rate)
+    state = _init(jax.random.PRNGKey(0), config, OBS, ACT)
+    for ours, online in zip(jax.tree.leaves(state.actor_average), jax.tree.leaves(state.actor), strict=True):
+        np.testing.assert_array_equal(ours, online)
+    update = jax.jit(td3.update)
+    for i in range(1, 5):
+        new, _, _ = update(state, batch(seed=i), jnp.ones(B))
+        if i % 2:
+            assert not _changed(state.actor_average, new.actor_average)
+        else:
+            for avg, old, actor in zip(*map(jax.tree.leaves, (new.actor_average, state.actor_average, new.actor)),
+                                       strict=True):
+                np.testing.assert_allclose(avg, rate * actor + (1 - rate) * old, rtol=1e-6, atol=1e-7)
+        state = new
+    assert _changed(state.actor, state.actor_average)
+    obs = batch().obs
+    greedy = td3.act(state, obs, None, explore=False)
+    np.testing.assert_array_equal(greedy, networks.actor_apply(state.actor_average, obs))
+    assert _changed(greedy, networks.actor_apply(state.actor, obs))
+    key = jax.random.PRNGKey(3)
+    want = jnp.clip(networks.actor_apply(state.actor, obs)
+                    + config.exploration_noise * jax.random.normal(key, (B, ACT)), -1, 1)
+    np.testing.assert_allclose(td3.act(state, obs, key, explore=True), want, rtol=1e-6)
+    # Off (the default) the state holds no averaged actor: no leaf, so older checkpoints load.
+    off = _init(jax.random.PRNGKey(0), dataclasses.replace(config, actor_average=0.0), OBS, ACT)
+    assert off.actor_average is None
+    assert len(jax.tree.leaves(state)) == len(jax.tree.leaves(off)) + len(jax.tree.leaves(off.actor))
+
+
 def test_soft_update_is_eq8():
     target, online = {"w": jnp.zeros(3)}, {"w": jnp.ones(3)}
     np.testing.assert_allclose(networks.soft_update(target, online, 0.01)["w"], 0.01)

@@ -126,12 +126,12 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
 
     Turns ``replay="prioritized"`` into a :class:`ReplayConfig` and a ``hidden`` list into a
     tuple, then validates ``batch_size``, ``learning_starts``, ``gradient_steps``, ``n_step``,
-    ``reset_every``, ``noise_color``, ``tau``, ``gamma``, ``layer_norm``, ``hidden``, ``replay``
-    and every field in ``positive`` (learning rates and the like).
+    ``reset_every``, ``noise_color``, ``actor_average``, ``tau``, ``gamma``, ``layer_norm``,
+    ``hidden``, ``replay`` and every field in ``positive`` (learning rates and the like).
     """
     # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; gradient_steps
     # [1, 64] per vector step; n_step [1, 64]; reset_every [0, 2^31 - 1] updates; noise_color
-    # [0, 4] (β: 2 is already a random walk's spectrum); tau (0, 1];
+    # [0, 4] (β: 2 is already a random walk's spectrum); actor_average [0, 1] (0: off); tau (0, 1];
     # gamma [0, 1]; layer_norm a bool; the ``positive`` fields finite and > 0; hidden 1 to 16
     # layers of 1 to 2^16 units. Whether networks, batches and buffer fit in memory is checked where the
     # observation size is known (uavpath.experiments.train.RunConfig).
@@ -145,6 +145,7 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     check_int(config.n_step, "n_step", 1, MAX_N_STEP)
     check_int(config.reset_every, "reset_every", 0, MAX_INT32)
     check_number(config.noise_color, "noise_color", 0.0, 4.0)
+    check_number(config.actor_average, "actor_average", 0.0, 1.0)
     check_bool(config.layer_norm, "layer_norm")
     check_number(config.tau, "tau", 0.0, 1.0, open_low=True)
     check_number(config.gamma, "gamma", 0.0, 1.0)

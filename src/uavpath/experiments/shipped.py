@@ -29,7 +29,7 @@ import jax
 import numpy as np
 
 from uavpath import files
-from uavpath.agents import networks
+from uavpath.agents import loop, networks
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
@@ -125,7 +125,7 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
                            f"{meta.get('env_step')}")
     run = rundir.read_manifest(run_dir)
-    data = _weights_bytes(agent.actor)
+    data = _weights_bytes(loop.algorithm(agent_cfg).greedy_actor(agent))
     params = core.make_params(cfg.scenarios[0], **cfg.env)
     manifest = {
         "format": FORMAT,

@@ -263,7 +263,7 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     The replay buffer (float32 observations, actions and rewards, a bool per transition, the
     priorities and sum tree of prioritised replay, the argsort of rank-based replay), the
     networks (parameters, targets, two Adam moments and the gradients of the actor and every
-    critic), one batch through them (activations forward and backward, the target networks'
+    critic, and the averaged actor with ``actor_average``), one batch through them (activations forward and backward, the target networks'
     forward), and a chunk's per-step records (about 16 float32 values per step and env).
     """
     f32 = 4
@@ -284,9 +284,9 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     def params(widths: tuple[int, ...]) -> int:
         return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
 
-    n_params = params((obs, *agent.hidden, actor_out))
-    n_params += n_critics * params((obs + ACTION_SIZE, *agent.hidden, 1))
-    networks = 5 * n_params * f32
+    actor_params = params((obs, *agent.hidden, actor_out))
+    n_params = actor_params + n_critics * params((obs + ACTION_SIZE, *agent.hidden, 1))
+    networks = (5 * n_params + (actor_params if agent.actor_average else 0)) * f32
     batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
     records = cfg.chunk * cfg.n_envs * 16 * f32
     # At most the time limit's steps per episode (the default time limit unless env sets one).
