@@ -56,7 +56,8 @@ def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = N
     """A run folder of ``algo`` whose checkpoint holds a :func:`random_agent`, without training;
     ``agent`` adds learner options."""
     cfg = train.RunConfig(algo=algo, scenario="E0", steps=1000, episodes=None, progress=False,
-                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}, **(agent or {})}, env=env or {})
+                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}, **(agent or {})},
+                          env=env or {})
     agent_cfg = cfg.agent_config()
     run = rundir.create(folder, "")
     rundir.write_manifest(run, cfg.to_dict(), cfg.seed, ["test_export"])

@@ -137,8 +137,8 @@ def test_actor_average_moves_on_actor_steps_only_and_is_what_the_greedy_policy_f
         if i % 2:
             assert not _changed(state.actor_average, new.actor_average)
         else:
-            for avg, old, actor in zip(*map(jax.tree.leaves, (new.actor_average, state.actor_average, new.actor)),
-                                       strict=True):
+            trees = (new.actor_average, state.actor_average, new.actor)
+            for avg, old, actor in zip(*map(jax.tree.leaves, trees), strict=True):
                 np.testing.assert_allclose(avg, rate * actor + (1 - rate) * old, rtol=1e-6, atol=1e-7)
         state = new
     assert _changed(state.actor, state.actor_average)

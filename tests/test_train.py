@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from uavpath import cli
-from uavpath.experiments import checkpoint, plot, train
+from uavpath.experiments import checkpoint, evaluate, plot, train
 from uavpath.experiments.episodes import OUTCOMES, read_episodes
 from uavpath.validate import ConfigError
 
@@ -70,7 +70,17 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
     # A crash after more logging than the checkpoint knows: resume must drop those rows.
     with open(first / "episodes.csv", "a") as f:
         f.write("999,99999,1.0,1,success\n")
-    train.run(tiny(steps=900), resume=first)
+    command = ["uavpath", "train", "--resume", "RUN", "--steps", "900"]
+    train.run(tiny(steps=900), resume=first, command=command)
+    # run.json now holds the budget the run was trained to, and the resume's own record
+    manifest = json.loads((first / "run.json").read_text())
+    assert manifest["config"]["steps"] == 900
+    assert manifest["config"] == json.loads((straight / "run.json").read_text())["config"]
+    (resumed,) = manifest["resumes"]
+    assert resumed["env_step"] == 600 and resumed["changed"] == {"steps": [600, 900]}
+    assert resumed["command"][-1] == "900" and resumed["versions"]["jax"] == jax.__version__
+    assert manifest["command"] != resumed["command"]  # the start's record is kept
+    assert evaluate.load_run(first)[0].steps == 900
     # TensorBoard hides what the first process logged at or after the resume step
     resumed_file = sorted((first / "tb").iterdir(), key=lambda p: p.stat().st_mtime_ns)[-1]
     starts = [e for e in tensorboard_events(resumed_file) if e.HasField("session_log")]

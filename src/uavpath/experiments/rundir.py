@@ -263,6 +263,35 @@ def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, comma
     return path
 
 
+def record_resume(
+    run_dir: str | Path, config: dict[str, Any], env_step: int, command: Iterable[str]
+) -> dict[str, Any]:
+    """Rewrite ``run.json`` (atomically) for a resume of ``run_dir`` from ``env_step``; returns it.
+
+    Its ``config`` becomes the resumed invocation's resolved ``config`` (which
+    :func:`check_resume` has compared with the stored one), so that what evaluates, exports or
+    ships the run reads the budget it was trained to, not the first start's. A list
+    ``resumes`` gains one entry: ``env_step``, the UTC ``time``, the ``command`` line, the
+    dotted keys whose value ``changed`` (``{key: [before, after]}``, ``null`` for absent),
+    and the :func:`git_state` and :func:`versions` the resume ran with. What the start
+    recorded (``started``, ``git``, ``versions``, ``command``) stays as it was.
+    """
+    manifest = read_manifest(run_dir)
+    before, after = manifest["config"], _canonical(config)
+
+    def value(tree: Any, dotted: str) -> Any:
+        for part in dotted.split("."):
+            tree = tree.get(part) if isinstance(tree, dict) else None
+        return tree
+
+    changed = {d: [value(before, d), value(after, d)] for d in _differences(before, after)}
+    entry = {"env_step": int(env_step), "time": utc_now(), "command": [str(a) for a in command],
+             "changed": changed, "git": git_state(), "versions": versions()}
+    manifest = {**manifest, "config": after, "resumes": [*manifest.get("resumes", []), entry]}
+    atomic_write_text(Path(run_dir) / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
 def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     """The parsed ``run.json`` of ``run_dir``; :class:`RunDirError` if missing or invalid."""
     path = Path(run_dir) / MANIFEST

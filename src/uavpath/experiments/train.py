@@ -263,8 +263,9 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     The replay buffer (float32 observations, actions and rewards, a bool per transition, the
     priorities and sum tree of prioritised replay, the argsort of rank-based replay), the
     networks (parameters, targets, two Adam moments and the gradients of the actor and every
-    critic, and the averaged actor with ``actor_average``), one batch through them (activations forward and backward, the target networks'
-    forward), and a chunk's per-step records (about 16 float32 values per step and env).
+    critic, and the averaged actor with ``actor_average``), one batch through them
+    (activations forward and backward, the target networks' forward), and a chunk's
+    per-step records (about 16 float32 values per step and env).
     """
     f32 = 4
     replay = agent.replay
@@ -480,6 +481,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         carry, episodes_logged, metrics_logged = None, 0, 0
         recent = deque(maxlen=100)
         history = []
+    if resume is not None:  # every check has passed: record the resume and its budget in run.json
+        rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [])
     logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
     if cfg.validate_every:
         validation.write_log(run_dir, history)  # rows made after the checkpoint are made again
