@@ -107,4 +107,10 @@ def test_batches_give_the_episodes_of_one_rollout(monkeypatch):
     assert seen == [3, 6, 7]
     for k in whole:
         assert batched[k].shape == (7,)
-        np.testing.assert_array_equal(batched[k], whole[k], err_msg=k)
+        if np.issubdtype(np.asarray(whole[k]).dtype, np.floating):
+            # The same episodes (outcomes and lengths exact); XLA may vectorise a batch of 3 and
+            # one of 7 differently, so float sums and minima can differ in their last bits (the
+            # return by 2e-6 relative and min_clearance by 1e-7 on one CPU).
+            np.testing.assert_allclose(batched[k], whole[k], rtol=2e-5, atol=1e-4, err_msg=k)
+        else:
+            np.testing.assert_array_equal(batched[k], whole[k], err_msg=k)
