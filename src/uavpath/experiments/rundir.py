@@ -280,9 +280,8 @@ def record_resume(
     before, after = manifest["config"], _canonical(config)
 
     def value(tree: Any, dotted: str) -> Any:
-        for part in dotted.split("."):
-            tree = tree.get(part) if isinstance(tree, dict) else None
-        return tree
+        found = _value(tree, dotted)
+        return None if found is _ABSENT else found
 
     changed = {d: [value(before, d), value(after, d)] for d in _differences(before, after)}
     entry = {"env_step": int(env_step), "time": utc_now(), "command": [str(a) for a in command],
@@ -325,13 +324,24 @@ def _differences(stored: Any, requested: Any, prefix: str = "") -> list[str]:
     return [] if stored == requested else [prefix or "<config>"]
 
 
-def lookup(config: Any, dotted: str) -> str:
-    """The JSON text of the value at dotted key ``dotted`` of ``config``, or ``<absent>``."""
+_ABSENT = object()
+
+
+def _value(config: Any, dotted: str) -> Any:
+    """The value at dotted key ``dotted`` of ``config``, or ``_ABSENT``."""
     value = config
     for part in dotted.split("."):
         if not isinstance(value, dict) or part not in value:
-            return "<absent>"
+            return _ABSENT
         value = value[part]
+    return value
+
+
+def lookup(config: Any, dotted: str) -> str:
+    """The JSON text of the value at dotted key ``dotted`` of ``config``, or ``<absent>``."""
+    value = _value(config, dotted)
+    if value is _ABSENT:
+        return "<absent>"
     text = json.dumps(value)
     return text if len(text) <= 80 else text[:77] + "..."
 
