@@ -139,6 +139,29 @@ def selection(folder: Path) -> list[str]:
     return lines
 
 
+def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-average"),
+               after: int = 2_000_000) -> list[str]:
+    """Seed by seed, how much the mean validation SR moves after ``after`` env steps: its low
+    and high, the largest change between two successive validations, and the last one (the
+    last weights)."""
+    lines = [f"Validation after {after:,} env steps, seed by seed: mean SR over E1–E8 on the "
+             "validation worlds (200 per scenario), in %.", "",
+             "| preset | seed | low | high | largest change between two validations | last |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for preset in presets:
+        for path in sorted(folder.glob(f"{preset}-s*/validation.jsonl")):
+            if not re.fullmatch(rf"{re.escape(preset)}-s\d+", path.parent.name):
+                continue
+            rows = [json.loads(x) for x in path.read_text().splitlines()]
+            score = np.array([r["score"][0] for r in rows if r["env_step"] >= after])
+            if len(score) < 2:
+                continue
+            seed = path.parent.name.removeprefix(f"{preset}-s")
+            lines.append(f"| {preset} | {seed} | {score.min():.1f} | {score.max():.1f} | "
+                         f"{np.abs(np.diff(score)).max():.1f} | {score[-1]:.1f} |")
+    return lines
+
+
 def readme_table(root: Path = Path(".")) -> list[str]:
     """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
     our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
@@ -204,6 +227,7 @@ def main() -> None:
             lines += per_preset(preset, runs[preset])
     lines += ablations(runs)
     lines += ["", *selection(folder)]
+    lines += ["", *steadiness(folder)]
     print("\n".join(lines))
 
 
