@@ -95,6 +95,7 @@ radius = 10.0
 height = 60.0
 """
 
+SHORT = ["--chunk", "1", "--steps", "2", "--no-progress"]  # were a bad config accepted, a short run
 # (id, argv given the inputs folder b, expected exit status, text the message must contain)
 CASES = [
     # --- run folders: evaluate, plot, show, render, train --resume
@@ -243,6 +244,40 @@ CASES = [
     ("report-record-is-a-folder", lambda b: ["report", f"{b}/results-folder"], 2, "benchmark.json"),
     ("report-missing", lambda b: ["report", f"{b}/nonexistent"], 2, "nonexistent"),
     ("report-file", lambda b: ["report", f"{b}/afile"], 2, "afile"),
+    # --- issue 33: unbounded work, confusing errors
+    ("evaluate-episodes-out-of-memory",
+     lambda b: ["evaluate", "--policy", "goal", "--scenarios", "E0", "--episodes", "1000000000000"], 2,
+     "--episodes"),
+    ("evaluate-episodes-beyond-int64",
+     lambda b: ["evaluate", "--policy", "goal", "--scenarios", "E0", "--episodes", "9" * 23], 2,
+     "--episodes"),
+    ("evaluate-episodes-for-days",
+     lambda b: ["evaluate", "--policy", "goal", "--scenarios", "E0", "--episodes", "100000000"], 2,
+     "at most 10000000"),
+    ("evaluate-empty-scenario-name",
+     lambda b: ["evaluate", "--policy", "goal", "--scenarios", "E0,,E2", "--episodes", "2"], 2, "empty name"),
+    ("evaluate-trailing-comma",
+     lambda b: ["evaluate", "--policy", "goal", "--scenarios", "E0,E2,", "--episodes", "2"], 2, "empty name"),
+    ("train-empty-scenario-name", lambda b: ["train", "--scenario", "E1,,E8"], 2, "empty name"),
+    ("train-trailing-comma", lambda b: ["train", "--scenario", "E1,E8,", "--n-envs", "3"], 2, "empty name"),
+    ("train-only-commas", lambda b: ["train", "--scenario", ",,"], 2, "empty name"),
+    ("train-mixture-of-observation-sizes",
+     lambda b: ["train", "--scenario", "E1," + toml(b, "rates.toml", SCENARIO + "[env]\nlidar_rate = true\n"),
+                "--n-envs", "2", *SHORT], 2, "observations of one size"),
+    ("train-config-run-agent-number",
+     lambda b: ["train", "--config", toml(b, "ra5.toml", "[run]\nagent = 5\n"), *SHORT], 2, "'run.agent'"),
+    ("train-config-run-env-table",
+     lambda b: ["train", "--config", toml(b, "re.toml", "[run.env]\nlidar_rate = true\n"), *SHORT], 2,
+     "'run.env'"),
+    ("train-steps-below-one-chunk",
+     lambda b: ["train", "--scenario", "E1, E8", "--n-envs", "2", "--steps", "100"], 2,
+     "less than one chunk of 2000 env steps"),
+    ("scenario-tiny-radius",
+     lambda b: ["show", toml(b, "thin.toml", SCENARIO.replace("radius = 10.0", "radius = 1e-300"))], 2,
+     "at least 0.1 m"),
+    ("scenario-tiny-box",
+     lambda b: ["show", toml(b, "thinbox.toml", 'name = "x"\n[[obstacles]]\nkind = "box"\n'
+                                                "size = [10.0, 0.001, 20.0]\n")], 2, "at least 0.1 m"),
     # --- valid input still works
     ("scenarios", lambda b: ["scenarios"], 0, ""),
     ("show-good-scenario-file",
@@ -349,3 +384,35 @@ def test_an_unreadable_file_is_named(world, capsys, monkeypatch, name, argv):
     err = capsys.readouterr().err.strip()
     assert code == 2 and "Traceback" not in err, err
     assert len(err.splitlines()) == 1 and name in err, err
+
+
+def test_a_scenario_of_256_small_cylinders_places_them_in_a_loop_of_fixed_size(tmp_path):
+    """``show`` of 256 small cylinders ran past a minute: the placement loop was unrolled, one
+    copy per obstacle, and compiling it grew with N². Beyond ``UNROLL_MAX`` obstacles it is a
+    ``fori_loop`` (the graph no longer grows with N), which places them exactly where the
+    unrolled loop does."""
+    import jax
+    import numpy as np
+
+    from uavpath.world import catalog, env, layout
+
+    def scenario(count):
+        path = toml(tmp_path, f"many{count}.toml", SCENARIO.replace("count = 2", f"count = {count}")
+                    .replace("radius = 10.0", "radius = 0.5"))
+        return env.make_params(catalog.get(path))
+
+    key = jax.random.PRNGKey(3)
+    sizes = []
+    for params in (scenario(64), scenario(256)):
+        sizes.append(len(jax.make_jaxpr(lambda k, p=params: layout.sample_layout(k, p))(key).eqns))
+    assert sizes[0] == sizes[1] < 1000  # unrolled: about 10 more per obstacle
+    params = scenario(layout.UNROLL_MAX + 4)
+    looped = jax.jit(lambda k: layout.sample_layout(k, params))(key)
+    unrolled_max, layout.UNROLL_MAX = layout.UNROLL_MAX, 10**6
+    try:
+        unrolled = jax.jit(lambda k: layout.sample_layout(k, params))(key)
+    finally:
+        layout.UNROLL_MAX = unrolled_max
+    assert bool(looped[2]) and bool(unrolled[2])
+    for a, b in zip(looped, unrolled, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

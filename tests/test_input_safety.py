@@ -269,8 +269,12 @@ def test_a_second_writer_is_refused_naming_the_holder(copy, tmp_path, capsys):
 # --------------------------------------------------------------------------- start-up
 
 
-@pytest.mark.parametrize("delay", [0.2, 0.8])
-def test_ctrl_c_soon_after_start_is_not_lost(tmp_path, delay):
+@pytest.mark.parametrize(("signum", "status", "delay"),
+                         [(signal.SIGINT, 130, 0.2), (signal.SIGINT, 130, 0.8), (signal.SIGTERM, 143, 0.8)],
+                         ids=["sigint-0.2", "sigint-0.8", "sigterm-0.8"])
+def test_ctrl_c_soon_after_start_is_not_lost(tmp_path, signum, status, delay):
+    """A signal checkpoints and ends the run with the shell's status for it: 130 after SIGINT,
+    143 after SIGTERM (issue 33: it exited 0)."""
     config = tmp_path / "tiny.toml"
     config.write_text(TINY_TOML)
     out = tmp_path / "run"
@@ -284,12 +288,13 @@ def test_ctrl_c_soon_after_start_is_not_lost(tmp_path, delay):
         while not (out / "run.json").exists() and time.time() < deadline and proc.poll() is None:
             time.sleep(0.02)
         time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=240)
     finally:
         proc.kill()
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == status, stderr
     assert "interrupted: checkpoint written at env step" in stdout
+    assert "Traceback" not in stderr and f"interrupted ({signal.Signals(signum).name}" in stderr
     _, meta = checkpoint.load(out / checkpoint.CHECKPOINT_FILE)
     assert meta["env_step"] < 10000000
 
@@ -302,6 +307,8 @@ def test_a_budget_before_learning_starts_warns_and_the_steps_taken_are_reported(
             "--out", str(out), "--no-progress"]
     assert cli.main(argv) == 0
     captured = capsys.readouterr()
+    assert "note: training stops between chunks of 150 env steps (chunk x n_envs): the budget of 250 " \
+           "runs to 300" in captured.err
     assert "warning: the budget of 250 env steps ends before learning starts" in captured.err
     assert "learning_starts = 1000" in captured.err
     assert f"{out}: " in captured.out and " 300 env steps" in captured.out  # two chunks of 150
@@ -320,3 +327,111 @@ def test_sizes_that_cannot_fit_in_memory_are_refused_with_what_they_need():
     expected = r"'x': a buffer would need about 2.0 kB of memory; this machine has 1.0 kB"
     with pytest.raises(ConfigError, match=expected):
         check_memory(2000, "x", "a buffer", available=1000)
+
+
+# --------------------------------------------------------------------------- issue 33
+
+
+BENCH_TOML = textwrap.dedent("""
+    [benchmark]
+    name = "long"
+    algos = ["td3"]
+    train_scenario = "E0"
+    eval_scenarios = ["E0"]
+    steps = 15000000
+    eval_episodes = 2
+    trajectory_scenarios = []
+    baselines = []
+    chunk = 150
+    checkpoint_every = 1
+    [agent]
+    learning_starts = 150
+    hidden = [16, 16]
+    replay = { capacity = 512 }
+    [env]
+    max_steps = 30
+""")
+
+
+def test_sigterm_ends_a_benchmark_as_it_ends_train(tmp_path):
+    """143 after SIGTERM, with the running trial checkpointed (it exited 130, SIGINT's status)."""
+    bench = tmp_path / "long.toml"
+    bench.write_text(BENCH_TOML)
+    out = tmp_path / "results"
+    proc = subprocess.Popen([sys.executable, "-m", "uavpath.cli", "benchmark", str(bench), "--out", str(out),
+                             "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = out / "trials" / "td3-E0-s0" / "run"
+    try:
+        deadline = time.time() + 300
+        saved = run / checkpoint.CHECKPOINT_FILE
+        while not saved.exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=240)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, stderr
+    assert "Traceback" not in stderr and "rerun the same command to resume" in stderr
+    assert benchmark.status(out, "td3-E0-s0") == "pending"
+    assert 0 < checkpoint.metadata(run / checkpoint.CHECKPOINT_FILE)["env_step"] < 15000000
+
+
+def test_a_resume_budget_below_the_steps_taken_is_refused(copy, capsys):
+    before = snapshot(copy)
+    assert cli.main(["train", "--resume", str(copy), "--steps", "150"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "it has taken 300 already; give --steps 300 or more" in err, err
+    with pytest.raises(rundir.RunDirError, match="has taken 300"):
+        train.run(tiny(steps=150), resume=copy)
+    assert snapshot(copy) == before  # run.json keeps its budget of 300
+
+
+def test_a_budget_below_one_chunk_is_refused(copy, tmp_path):
+    """``--steps 100`` with 1000 envs trained a whole chunk, 1 000 000 env steps."""
+    with pytest.raises(ConfigError, match=r"'steps': 100 env steps is less than one chunk of 300 env steps "
+                                          r"\(chunk 150 x n_envs 2\)"):
+        train.run(tiny(steps=100, n_envs=2), out=tmp_path / "new")
+    assert not (tmp_path / "new").exists()
+    train.run(tiny(steps=400), resume=copy)  # above one chunk: whole chunks, as documented
+    assert checkpoint.metadata(copy / checkpoint.CHECKPOINT_FILE)["env_step"] == 450
+
+
+def _shipped_copy(tmp_path):
+    from uavpath.experiments import shipped
+
+    out = tmp_path / "best"
+    shutil.copytree(shipped.DIR, out)
+    return shipped, out, json.loads((out / shipped.MANIFEST).read_text())
+
+
+def test_the_shipped_manifest_is_covered_by_its_hash(tmp_path):
+    """Editing env.lidar_range made the shipped agent crash in every E1 episode, unnoticed."""
+    shipped, out, manifest = _shipped_copy(tmp_path)
+    assert shipped.load(out).manifest == manifest
+    manifest["env"]["lidar_range"] = 5.0
+    (out / shipped.MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(shipped.ShippedError, match="do not match its SHA-256"):
+        shipped.load(out)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [(lambda m: m.update(version=99), "format version 99; this uavpath reads version 2"),
+     (lambda m: m.pop("files"), "field 'files' must be a table \\(lacks it\\)"),
+     (lambda m: m.pop("env"), "field 'env' must be a table \\(lacks it\\)"),
+     (lambda m: m.pop("config"), "field 'config'"),
+     (lambda m: m.pop("env_steps_trained"), "field 'env_steps_trained'"),
+     (lambda m: m.update(obs_size="53"), "field 'obs_size' must be an integer \\(got str\\)"),
+     (lambda m: m["env"].update(colour="red"), "field 'env.colour': unknown key"),
+     (lambda m: m.update(files={}), "sha256 of actor.npz")],
+    ids=["version", "no-files", "no-env", "no-config", "no-steps", "obs-size-str", "unknown-env-key",
+         "empty-files"],
+)
+def test_a_sealed_manifest_with_a_missing_or_unknown_key_is_one_line(tmp_path, capsys, change, message):
+    """Even a manifest whose hash was recomputed after the edit is refused, in one line, naming the key."""
+    shipped, out, manifest = _shipped_copy(tmp_path)
+    change(manifest)
+    (out / shipped.MANIFEST).write_text(json.dumps(shipped.seal(manifest)))
+    with pytest.raises(shipped.ShippedError, match=message) as caught:
+        shipped.load(out)
+    assert "\n" not in str(caught.value)

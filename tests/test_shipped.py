@@ -64,7 +64,7 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path, average):
     # SAC's last layer (μ and log σ) under a td3 manifest is refused, not flown.
     manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
     manifest["algo"] = "td3"
-    (tmp_path / "best" / shipped.MANIFEST).write_text(json.dumps(manifest))
+    (tmp_path / "best" / shipped.MANIFEST).write_text(json.dumps(shipped.seal(manifest)))
     with pytest.raises(shipped.ShippedError, match=r"expected float32 \(16, 4\)"):
         shipped.load(tmp_path / "best")
 
@@ -103,7 +103,7 @@ def test_load_refuses_damaged_or_mismatched_files(shipped_dir, tmp_path):
         if env is not None:
             m["env"] = env
         (out / shipped.WEIGHTS).write_bytes(data)
-        (out / shipped.MANIFEST).write_text(json.dumps(m))
+        (out / shipped.MANIFEST).write_text(json.dumps(shipped.seal(m)))
 
     good = [{k: np.asarray(v) for k, v in layer.items()} for layer in shipped.load(folder).actor.params]
     rewrite(good, env={})  # the env options give 36 values, the manifest says 50

@@ -5,9 +5,13 @@ never another exception. Validation only (no layout sampling, no training): a fe
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
+import os
 import random
+import stat
+import threading
 from pathlib import Path
 
 import pytest
@@ -183,3 +187,67 @@ def test_the_unmutated_files_load(tmp_path, kind):
             file = tmp_path / f"{name}.toml"
             file.write_text(tomli_w.dumps(data))
             _load(kind, file)
+
+
+# --------------------------------------------------------------------------- what is read (issue 33)
+
+SHORT = ["--chunk", "1", "--steps", "1", "--no-progress"]
+INPUTS = [  # (id, argv given the TOML input f and a scratch folder d)
+    ("show", lambda f, d: ["show", str(f), "--out", f"{d}/x.png", "--size", "64x64"]),
+    # --chunk 1 --steps 1: if the file were read as an empty config, training would be short
+    ("train-config", lambda f, d: ["train", "--config", str(f), "--out", f"{d}/run", *SHORT]),
+    ("train-scenario", lambda f, d: ["train", "--scenario", str(f), "--out", f"{d}/run", *SHORT]),
+    ("evaluate-scenarios", lambda f, d: ["evaluate", "--policy", "goal", "--scenarios", str(f),
+                                         "--episodes", "2"]),
+    ("benchmark", lambda f, d: ["benchmark", str(f), "--out", f"{d}/results"]),
+]
+
+
+@contextlib.contextmanager
+def _writer_after(fifo: Path, seconds: float = 10.0):
+    """Code that waits for a FIFO's writer forever (the bug) gets one after ``seconds``, so that
+    the test fails instead of hanging."""
+    stop = threading.Event()
+
+    def write() -> None:
+        if stop.wait(seconds):
+            return
+        while not stop.is_set():
+            try:
+                fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+            except OSError:  # no reader (yet)
+                stop.wait(0.1)
+                continue
+            os.write(fd, b"x = 1\n")
+            os.close(fd)
+            return
+
+    thread = threading.Thread(target=write, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo", "huge"])
+@pytest.mark.parametrize("argv", [i[1] for i in INPUTS], ids=[i[0] for i in INPUTS])
+def test_toml_inputs_are_read_only_from_regular_files_of_at_most_1_mb(tmp_path, capsys, kind, argv):
+    """A device (a scratch copy of /dev/null, as /dev/zero would fill the memory), a FIFO (which
+    blocked forever) or a file over 1 MB is refused in one line, before it is read."""
+    path = tmp_path / "in.toml"
+    if kind == "device":
+        try:
+            os.mknod(path, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+        except OSError as exc:
+            pytest.skip(f"cannot make a device node here: {exc}")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    else:
+        path.write_text("# a comment\n" * 100_000)  # 1.2 MB of valid TOML
+    with _writer_after(path) if kind == "fifo" else contextlib.nullcontext():
+        code = cli.main(argv(path, tmp_path))
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert str(path) in err and ("larger than 1.0 MB" if kind == "huge" else "not a regular file") in err, err

@@ -21,7 +21,8 @@ Errors the user can fix print one line naming the file, field or option and exit
 every :class:`uavpath.validate.UserError` (bad settings, missing, wrong-kind or damaged
 files and folders, foreign checkpoints, a folder another process writes to), bad arguments,
 and paths the operating system refuses. Output paths are checked before any work starts.
-Ctrl+C exits with 130. Tracebacks are left for bugs.
+A signal ends a command with the shell's status for it: 130 after SIGINT (Ctrl+C), 143 after
+SIGTERM; ``train`` and ``benchmark`` write their checkpoints first. Tracebacks are left for bugs.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from pathlib import Path
 
 import jax
 
-from uavpath.validate import ConfigError, UserError, check_output_file, check_output_folder
+from uavpath.validate import ConfigError, UserError, check_memory, check_output_file, check_output_folder
 from uavpath.world import compile_cache, env, render
 from uavpath.world.catalog import get
 from uavpath.world.scenario import PRESETS, Scenario
@@ -74,6 +75,16 @@ def load_scenario(name_or_path: str) -> Scenario:
         return get(name_or_path)
     except (ConfigError, ValueError) as exc:  # ConfigError is a ValueError; named for clarity
         raise UsageError(str(exc)) from None
+
+
+def _output_file(path: str, option: str, may_replace: Sequence[str] = ()) -> None:
+    """Refuse, before any work, an output file that cannot be written (a folder, a device or
+    pipe such as ``/dev/null`` or ``/dev/stdout``, a missing or read-only folder) or that names a
+    file a run or results folder's owner writes (``RUN/checkpoint.npz``)."""
+    from uavpath.experiments import rundir
+
+    check_output_file(path, option)
+    rundir.check_not_owned(path, option, may_replace)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -217,7 +228,7 @@ def _show(args: argparse.Namespace) -> int:
     """Picture of the reset state, or of the state after ``--steps`` steps with its trail."""
     if args.steps < 0:
         raise UsageError(f"--steps must be >= 0, got {args.steps}")
-    check_output_file(args.out, "--out")  # before any work: a folder, a missing or read-only one
+    _output_file(args.out, "--out")  # before any work: a folder, a device, a missing or read-only one
     scenario, params, episode = _run_episode(args, args.steps)
     step = len(episode.infos)
     outcome = render.outcome(episode)
@@ -252,7 +263,7 @@ def frame_indices(n_states: int, every: int) -> list[int]:
 
 def _render(args: argparse.Namespace) -> int:
     """GIF of one episode; prints its outcome, length and return."""
-    check_output_file(args.gif, "--gif")
+    _output_file(args.gif, "--gif")
     scenario, params, episode = _run_episode(args, args.max_steps)
     outcome = render.outcome(episode)
     frames = []
@@ -341,9 +352,13 @@ def _train(args: argparse.Namespace) -> int:
     if not args.resume:
         for name in cfg.scenarios:
             load_scenario(name)
+    planned = train.planned_steps(cfg)  # at least one chunk (train.run checks it too)
+    if args.resume:
+        train.check_resume_budget(cfg, args.resume)  # before the warnings below
+    if planned != cfg.steps and (not args.resume or args.steps is not None):
+        print(f"uavpath train: note: training stops between chunks of {cfg.chunk * cfg.n_envs} env steps "
+              f"(chunk x n_envs): the budget of {cfg.steps} runs to {planned}", file=sys.stderr)
     starts = cfg.agent_config().learning_starts  # the first update is at env step `starts`
-    per_chunk = cfg.chunk * cfg.n_envs
-    planned = None if cfg.steps is None else -(-cfg.steps // per_chunk) * per_chunk
     if planned is not None and planned <= starts:
         _warn_no_learning(f"the budget of {cfg.steps} env steps", starts)
     try:
@@ -375,7 +390,7 @@ def _plot(args: argparse.Namespace) -> int:
     from uavpath.experiments import plot
 
     _run_dir(args.run_dir, check_checkpoint=False)  # the plot reads episodes.csv only
-    check_output_file(args.out or str(Path(args.run_dir) / "training.png"), "--out")
+    _output_file(args.out or str(Path(args.run_dir) / "training.png"), "--out", ["training.png"])
     try:
         out = plot.plot_run(args.run_dir, args.out)
     except FileNotFoundError as exc:
@@ -397,7 +412,8 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                        "or best, the trained agent shipped in the package")
     parser.add_argument("--scenarios", default="E1,E2,E3,E4,E5,E6,E7,E8",
                         help="comma-separated presets or TOML files (default E1..E8)")
-    parser.add_argument("--episodes", type=_positive, default=2000, help="per scenario (2000)")
+    parser.add_argument("--episodes", type=_positive, default=2000,
+                        help="per scenario, at most 10 000 000 (2000)")
     parser.add_argument("--seed", type=_seed,
                         help="evaluation seed S: the worlds are drawn from S + 1 000 000, which "
                         "training never uses (default: the run's seed; 0 with --policy)")
@@ -412,11 +428,18 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     """Test the run's greedy policy or a baseline on the same worlds; print Tables 2-3 figures."""
-    from uavpath.experiments import checkpoint, evaluate
+    from uavpath.experiments import checkpoint, evaluate, rollout
 
-    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-    if not scenarios:
+    scenarios = [s.strip() for s in args.scenarios.split(",")]
+    if not any(scenarios):
         raise UsageError(f"--scenarios names no scenario: {args.scenarios!r}")
+    if not all(scenarios):
+        raise UsageError(f"--scenarios has an empty name in its comma-separated list: {args.scenarios!r}")
+    if args.episodes > rollout.MAX_EPISODES:
+        raise UsageError(f"--episodes must be at most {rollout.MAX_EPISODES} per scenario, "
+                         f"got {args.episodes}")
+    check_memory(rollout.memory_estimate(args.episodes), "--episodes",
+                 f"the totals of {args.episodes} episodes per scenario")
     if args.run_dir is not None:
         _run_dir(args.run_dir)
     elif args.checkpoint != "auto":
@@ -424,7 +447,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     elif args.shield and args.policy != "best":
         raise UsageError("--shield protects a learned policy: give RUN_DIR or --policy best, not a baseline")
     if args.json:
-        check_output_file(args.json, "--json")
+        _output_file(args.json, "--json")
     for name in scenarios:
         load_scenario(name)
     try:
@@ -460,12 +483,14 @@ def _export(args: argparse.Namespace) -> int:
     """Write the run's greedy policy as an ONNX graph, with a JSON manifest beside it."""
     from uavpath.experiments import export
 
-    if args.run_dir == "best" and not Path("best").is_dir():
-        check_output_file(args.onnx, "--onnx")
+    shipped = args.run_dir == "best" and not Path("best").is_dir()
+    if not shipped:
+        _run_dir(args.run_dir)
+    for path in (args.onnx, str(export.manifest_path(args.onnx))):  # both files it writes
+        _output_file(path, "--onnx")
+    if shipped:
         m = export.export_shipped(_shipped(), args.onnx)
     else:
-        _run_dir(args.run_dir)
-        check_output_file(args.onnx, "--onnx")
         m = export.export_run(args.run_dir, args.onnx)  # errors: UserError / OSError, reported by main
     print(f"wrote {args.onnx} ({m['algo']}, {m['env_steps_trained']} env steps: observation "
           f"(N, {m['input']['shape'][1]}) -> action (N, {m['output']['shape'][1]}), opset {m['opset']}) "
@@ -492,7 +517,10 @@ def _benchmark(args: argparse.Namespace) -> int:
     check_output_folder(args.out, "--out")
     if args.report:
         check_output_folder(args.report, "--report")
-    with benchmark.hold(args.out):  # one writer per results folder, until the report is written
+    from uavpath.experiments import checkpoint
+
+    # one writer per results folder, until the report is written; SIGTERM ends it as SIGINT does
+    with benchmark.hold(args.out), checkpoint.sigterm_interrupts():
         benchmark.prepare(bench, args.out, sys.argv)
         return _run_benchmark(args, bench)
 
@@ -528,11 +556,11 @@ def _run_benchmark(args: argparse.Namespace, bench) -> int:
                                command=sys.argv, on_done=on_done)
     except ImportError as exc:
         raise UsageError(str(exc)) from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # SIGINT, or checkpoint.Interrupted (SIGINT/SIGTERM)
         print(f"\ninterrupted: running trials checkpointed; rerun the same command to resume "
               f"(finished trials are skipped): uavpath benchmark {args.file} --out {args.out}",
               file=sys.stderr)
-        return 130
+        return getattr(exc, "exit_status", EXIT_INTERRUPTED)
     failed = [k for k, v in states.items() if v == "failed"]
     print(f"{len(states) - len(failed)} of {len(states)} trials done" +
           (f"; failed: {', '.join(failed)} (see trials/<id>/error.json; rerun to retry)" if failed else ""))
@@ -621,9 +649,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         _error(args.command, f"{where}{exc.strerror or exc}")
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"\nuavpath {args.command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:  # checkpoint.Interrupted says which signal, and what was kept
+        why = f" ({exc})" if str(exc) else ""
+        print(f"\nuavpath {args.command}: interrupted{why}", file=sys.stderr)
+        return getattr(exc, "exit_status", EXIT_INTERRUPTED)
 
 
 def _error(command: str, message: str) -> None:

@@ -6,6 +6,12 @@
 - :func:`append_jsonl` writes one record per line and ``fsync``\\ s it. A record counts once
   its newline is on disk: :func:`read_jsonl` ignores a last line without one (torn by a
   crash), and the next :func:`append_jsonl` cuts such a fragment off before appending.
+
+Nothing here writes through a symbolic link or onto a special file: a file updated in place
+(:func:`open_in_place`: a log, a lock) is opened with ``O_NOFOLLOW`` and must be a regular
+file, and :func:`atomic_writer` replaces only a regular file, never a link, device, pipe,
+socket or folder, so ``--json /dev/null`` run as root cannot replace ``/dev/null``. Both raise
+:class:`NotARegularFile`, a :class:`~uavpath.validate.UserError` naming the path.
 """
 
 from __future__ import annotations
@@ -14,9 +20,71 @@ import contextlib
 import json
 import os
 import secrets
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
+
+from uavpath.validate import UserError
+
+
+class NotARegularFile(UserError, OSError):
+    """A path uavpath would write is a symbolic link (inside its folders), a device, a pipe,
+    a socket or a folder; the message names it."""
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a pipe (FIFO)"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_replaceable(path: str | Path) -> None:
+    """Raise :class:`NotARegularFile` unless ``path`` is missing or a regular file: what
+    :func:`atomic_writer` may replace. A symbolic link (``/dev/stdout`` is one) is refused, as
+    the rename would replace the link itself, and so are a device, pipe, socket or folder."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    if not stat.S_ISREG(mode):
+        raise NotARegularFile(
+            f"{path} is {_kind(mode)}, not a regular file: uavpath replaces only regular files "
+            "(give the name of a file to write)"
+        )
+
+
+def open_in_place(path: str | Path, flags: int, mode: int = 0o644) -> int:
+    """``os.open(path, flags)`` without following a symbolic link, for a file updated in place
+    inside a run or results folder (a log appended to, a lock); returns the descriptor.
+
+    A link (``O_NOFOLLOW``) or anything but a regular file (``O_NONBLOCK`` keeps a pipe from
+    blocking the open) is a :class:`NotARegularFile`: writes never leave the folder.
+    """
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, mode)
+    except OSError:
+        try:
+            mode = os.lstat(path).st_mode
+        except OSError:
+            mode = stat.S_IFREG
+        if stat.S_ISLNK(mode):
+            raise NotARegularFile(
+                f"{path} is a symbolic link: uavpath does not write the files of its folders "
+                "through links (remove the link)"
+            ) from None
+        if not stat.S_ISREG(mode):
+            raise NotARegularFile(f"{path} is {_kind(mode)}, not a regular file") from None
+        raise
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise NotARegularFile(f"{path} is {_kind(mode)}, not a regular file")
+    os.set_blocking(fd, True)
+    return fd
 
 # --------------------------------------------------------------------------- atomic files
 
@@ -40,9 +108,12 @@ def atomic_writer(path: str | Path, binary: bool = False) -> Iterator[IO[Any]]:
     """Open a temporary file that replaces ``path`` atomically when the block succeeds.
 
     If the block raises (or the process dies), ``path`` keeps its previous content and the
-    temporary file is removed (or, after a hard kill, left as a hidden ``.NAME.tmp-*``).
+    temporary file is removed (or, after a hard kill, left as a hidden ``.NAME.tmp-*``). A
+    ``path`` that exists as anything but a regular file (a link, a device, a pipe) is refused
+    before anything is written (:func:`check_replaceable`).
     """
     path = Path(path)
+    check_replaceable(path)
     temp = _temp_name(path)
     try:
         with open(temp, "wb") if binary else open(temp, "w", encoding="utf-8") as f:
@@ -89,10 +160,10 @@ def append_jsonl(path: str | Path, record: dict[str, Any]) -> None:
     """Append ``record`` as one JSON line to ``path`` and ``fsync`` it.
 
     A torn last line left by a crash is cut off first, so it never merges with this record.
+    The file is opened with :func:`open_in_place` (a link is refused, never followed).
     """
     line = (json.dumps(record, separators=(",", ":")) + "\n").encode()
-    path = Path(path)
-    with open(path, "r+b" if path.exists() else "xb") as f:
+    with os.fdopen(open_in_place(path, os.O_RDWR | os.O_CREAT), "r+b") as f:
         _cut_torn_tail(f)
         f.seek(0, os.SEEK_END)
         f.write(line)  # one write per record: a crash tears at most this line

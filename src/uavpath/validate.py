@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import tempfile
 import tomllib
 from pathlib import Path
@@ -89,11 +90,30 @@ def short_repr(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+MAX_TOML_BYTES = 1_000_000  # a config, scenario or benchmark file is a few kB
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """The tables of a TOML file; a missing or malformed file is a :class:`ConfigError` naming it."""
+    """The tables of a TOML file; a missing or malformed file is a :class:`ConfigError` naming it.
+
+    Only a regular file of at most :data:`MAX_TOML_BYTES` is read: a device (``/dev/zero``), a
+    pipe (which would block) or a huge file is refused before it fills the memory.
+    """
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        # O_NONBLOCK: opening a FIFO with no writer returns at once instead of waiting forever.
+        with open(path, "rb", opener=lambda p, flags: os.open(p, flags | os.O_NONBLOCK)) as f:
+            mode = os.fstat(f.fileno()).st_mode
+            if stat.S_ISDIR(mode):
+                raise IsADirectoryError
+            if not stat.S_ISREG(mode):
+                raise ConfigError("<file>", "not a regular file (a device, pipe or socket); give a "
+                                  "TOML file", str(path))
+            data = f.read(MAX_TOML_BYTES + 1)
+        if len(data) > MAX_TOML_BYTES:
+            raise ConfigError("<file>", f"larger than {format_bytes(MAX_TOML_BYTES)}; a TOML input "
+                              "of uavpath is a few kB", str(path))
+        return tomllib.loads(data.decode("utf-8"))
     except FileNotFoundError:
         raise ConfigError("<file>", "no such file", str(path)) from None
     except IsADirectoryError:
@@ -113,11 +133,23 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 def check_output_file(path: str | Path, name: str) -> Path:
     """``path`` as a :class:`Path` if a file can be written there, else a :class:`ConfigError`
-    for option or field ``name``: the path is a folder, or its folder is missing, not a folder
-    or not writable. Nothing is created."""
+    for option or field ``name``: the path is a folder or exists as anything but a regular
+    file (a symbolic link such as ``/dev/stdout``, a device such as ``/dev/null``, a pipe, a
+    socket), or its folder is missing, not a folder or not writable. Nothing is created."""
     p = Path(path)
     if p.is_dir():
         raise ConfigError(name, f"{p} is a folder; give the name of a file to write")
+    try:
+        mode = os.lstat(p).st_mode
+    except OSError:
+        mode = stat.S_IFREG  # missing: a new file
+    if stat.S_ISLNK(mode):
+        raise ConfigError(name, f"{p} is a symbolic link (as /dev/stdout is); uavpath replaces the file "
+                          "it writes, which would replace the link: give the name of a regular file")
+    if not stat.S_ISREG(mode):
+        raise ConfigError(name, f"{p} exists and is not a regular file (a device, pipe or socket); "
+                          "uavpath writes only regular files and never replaces another kind: give "
+                          "the name of a file")
     parent = p.parent
     if not parent.exists():
         raise ConfigError(name, f"cannot write {p}: the folder {parent} does not exist (create it first)")

@@ -331,11 +331,7 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
             train.run(cfg, out=run_dir, command=sys.argv)
         else:
             train.run(cfg, resume=run_dir, command=sys.argv)
-        wall += time.perf_counter() - start
-        after = _env_step(run_dir)
-        if cfg.steps is not None and after < cfg.steps and not _finished(trial, run_dir, after):
-            # train.run returns early only when SIGINT/SIGTERM asked it to (after checkpointing)
-            raise KeyboardInterrupt(f"{trial.id} interrupted at env step {after}")
+        wall += time.perf_counter() - start  # SIGINT/SIGTERM: train.run raised checkpoint.Interrupted
     start = time.perf_counter()
     results = evaluate.evaluate_run(run_dir, list(bench.eval_scenarios), bench.eval_episodes, q_bias=True)
     figures = _trajectories(trial, run_dir, out)
@@ -430,6 +426,7 @@ def hold(results_dir: str | Path):
     if results_dir.exists() and not results_dir.is_dir():
         raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
     _mkdir(results_dir)
+    rundir.check_no_links(results_dir, "results folder")
     return rundir.lock(results_dir, "results folder")
 
 
@@ -604,7 +601,8 @@ def _spawn(job: tuple, cores: frozenset[int] | None = None):
     env.pop(CORES_ENV, None)
     if cores is not None:
         env[CORES_ENV] = ",".join(map(str, sorted(cores)))
-    with open(out / "worker.log", "ab") as log:
+    log_fd = files.open_in_place(out / "worker.log", os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+    with os.fdopen(log_fd, "ab") as log:
         return subprocess.Popen(
             [sys.executable, "-m", "uavpath.experiments.benchmark",
              json.dumps([spec, algo, seed, results_dir])],

@@ -35,17 +35,21 @@ and (given a template) the tree structure; any problem is a :class:`CheckpointEr
 naming the file, never a silently fresh or partial state.
 
 Interrupts. :class:`GracefulInterrupt` turns SIGINT/SIGTERM into a flag that the training
-loop checks between jitted chunks, so that it can save and exit cleanly.
+loop checks between jitted chunks, so that it can save and exit cleanly; the training then
+raises :class:`Interrupted`, whose ``exit_status`` (130 after SIGINT, 143 after SIGTERM) the
+CLI exits with.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import signal
 import sys
 import threading
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +70,17 @@ _PY_SCALARS = {bool: "bool", int: "int", float: "float"}  # exact types: np.floa
 
 class CheckpointError(UserError, RuntimeError):
     """A checkpoint is missing, corrupt, truncated or does not match; names the file."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped the work (after writing its checkpoint, where there was work to
+    keep). :attr:`exit_status` is the shell's convention for a process ended by that signal,
+    128 + its number: 130 after SIGINT, 143 after SIGTERM."""
+
+    def __init__(self, message: str, signum: int = signal.SIGINT):
+        super().__init__(message)
+        self.signum = int(signum)
+        self.exit_status = 128 + self.signum
 
 
 # --------------------------------------------------------------------------- key paths
@@ -444,6 +459,7 @@ class GracefulInterrupt:
     def __init__(self) -> None:
         self.requested = False
         self.signal_name: str | None = None
+        self.signum: int | None = None
         self._previous: dict[int, Any] = {}
 
     def _handle(self, signum: int, frame: Any) -> None:
@@ -455,6 +471,7 @@ class GracefulInterrupt:
         if self.requested:
             return
         self.requested = True
+        self.signum = signum
         self.signal_name = signal.Signals(signum).name
         print(
             f"\nuavpath: {self.signal_name} received; finishing the current chunk, saving a "
@@ -475,3 +492,20 @@ class GracefulInterrupt:
             # None: a handler not installed from Python, which cannot be reinstated
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)
         self._previous.clear()
+
+
+@contextlib.contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """For the block, SIGTERM raises :class:`Interrupted` (exit status 143) where SIGINT raises
+    ``KeyboardInterrupt``: for a process that only waits (a benchmark's parent, whose children
+    checkpoint when it stops them), so that both signals end it the same way. A
+    :class:`GracefulInterrupt` entered inside takes precedence while it is held."""
+
+    def handle(signum: int, frame: Any) -> None:
+        raise Interrupted(f"{signal.Signals(signum).name} received", signum)
+
+    previous = signal.signal(signal.SIGTERM, handle)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)

@@ -40,6 +40,7 @@ from uavpath.world import env as core
 from uavpath.world import policies
 
 BATCH = 2048  # episodes per jitted rollout: bounds memory for any episode count
+MAX_EPISODES = 10**7  # per scenario and call: about 0.8 GB of keys and totals (memory_estimate)
 CHUNK = 25  # steps between checks whether every episode has ended
 
 
@@ -135,6 +136,12 @@ def rollout(policy, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Ar
     init = _totals(reset_keys.shape[0], q_bias)
     (_, _, acc), _ = jax.lax.while_loop(running, chunk, ((obs, states, init), 0))
     return acc
+
+
+def memory_estimate(n_episodes: int) -> int:
+    """Rough bytes :func:`rollout_episodes` holds for ``n_episodes`` besides one batch: the reset
+    keys (8 B each) and the per-episode totals (at most 36 B each), twice while they are joined."""
+    return n_episodes * (8 + 2 * 36)
 
 
 def rollout_episodes(policy, params: core.EnvParams, key: jax.Array, n_episodes: int,

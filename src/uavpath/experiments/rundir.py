@@ -27,7 +27,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from uavpath.files import atomic_write_text
+from uavpath.files import NotARegularFile, atomic_write_text, open_in_place
 from uavpath.validate import UserError
 
 try:
@@ -37,6 +37,13 @@ except ImportError:  # pragma: no cover - not on POSIX: no locking
 
 MANIFEST = "run.json"
 LOCK_FILE = ".lock"
+# What uavpath itself writes in a run folder (train, plot) and in a results folder (benchmark,
+# report): no output option may name one of these (check_not_owned). Kept in step with the
+# modules' constants by tests/test_files_links.py.
+RUN_FILES = frozenset({MANIFEST, LOCK_FILE, "checkpoint.npz", "episodes.csv", "metrics.jsonl",
+                       "validation.jsonl", "best.npz", "demos.npz", "training.png", "tb", "snapshots"})
+RESULTS_FILES = frozenset({"benchmark.json", LOCK_FILE, "trials", "baselines", "report.md", "report.html",
+                           "figures", ".jax-cache"})
 _VERSIONED = ("uavpath", "jax", "jaxlib", "numpy", "optax", "gymnasium")
 
 
@@ -83,6 +90,7 @@ def create(out_dir: str | Path | None, name_hint: str, *, resume: bool = False) 
             raise RunDirError(
                 f"cannot resume {run_dir}: it has no {MANIFEST}, so it is not a run folder (check the path)"
             )
+        check_no_links(run_dir)
         return run_dir
     if out_dir is not None:
         run_dir = check_new(out_dir)
@@ -129,6 +137,42 @@ def check_new(out_dir: str | Path) -> Path:
     return run_dir
 
 
+def check_no_links(folder: str | Path, what: str = "run folder") -> None:
+    """Raise :class:`RunDirError` if an entry of ``folder`` (a run or results folder) is a
+    symbolic link: uavpath writes its files in place, and a link (``episodes.csv``, ``.lock``,
+    ``tb``...) would lead those writes out of the folder. Checked before anything is written."""
+    try:
+        links = sorted(p.name for p in Path(folder).iterdir() if p.is_symlink())
+    except OSError as e:
+        raise RunDirError(f"cannot read the {what} {folder}: {e.strerror or e}") from None
+    if links:
+        raise RunDirError(
+            f"the {what} {folder} holds symbolic links ({', '.join(links)}): uavpath writes the "
+            "files of its folders in place and never through a link; replace them with the files "
+            "(or copy the folder with cp -L) and try again"
+        )
+
+
+def check_not_owned(path: str | Path, option: str, may_replace: Iterable[str] = ()) -> None:
+    """Raise :class:`RunDirError` if the output file ``path`` (of option ``option``) names a
+    file that uavpath writes inside a run folder (:data:`RUN_FILES`, the folder holding
+    ``run.json``) or a results folder (:data:`RESULTS_FILES`, holding ``benchmark.json``), in
+    it or below it: ``export RUN --onnx RUN/checkpoint.npz`` must not replace the checkpoint.
+    ``may_replace``: paths relative to such a folder the caller writes itself
+    (``plot``: ``training.png``). A new file of another name in such a folder is allowed."""
+    p = Path(os.path.abspath(path))
+    allowed = set(may_replace)
+    for folder in p.parents:
+        rel = p.relative_to(folder)
+        for marker, names, what in ((MANIFEST, RUN_FILES, "run folder"),
+                                    ("benchmark.json", RESULTS_FILES, "results folder")):
+            if rel.parts[0] in names and rel.as_posix() not in allowed and (folder / marker).is_file():
+                raise RunDirError(
+                    f"option {option}: {path} is {rel.as_posix()} of the {what} {folder}, which "
+                    "uavpath writes itself; write to a file of another name"
+                )
+
+
 def _mkdir(path: Path, **kwargs: Any) -> None:
     """``path.mkdir(**kwargs)``; an OS refusal becomes a :class:`RunDirError` naming it."""
     try:
@@ -147,7 +191,8 @@ def lock(folder: str | Path, what: str = "run folder") -> Iterator[None]:
     """Hold the exclusive write lock of ``folder`` for the block (re-entrant in one process).
 
     Takes ``fcntl.flock`` on ``folder/.lock`` and writes this process's PID into it; the lock
-    goes with the process, so a crashed or killed writer never leaves a folder locked.
+    goes with the process, so a crashed or killed writer never leaves a folder locked. A
+    ``.lock`` that is a symbolic link or not a regular file is refused, never followed.
 
     Raises:
       FolderInUse: another process holds it (the message names its PID).
@@ -165,7 +210,9 @@ def lock(folder: str | Path, what: str = "run folder") -> Iterator[None]:
         return
     path = key / LOCK_FILE
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = open_in_place(path, os.O_RDWR | os.O_CREAT)  # a link would carry the PID elsewhere
+    except NotARegularFile as e:
+        raise RunDirError(f"cannot lock the {what} {folder}: {e}") from None
     except OSError as e:
         raise RunDirError(f"cannot lock the {what} {folder}: {path}: {e.strerror or e}") from None
     try:

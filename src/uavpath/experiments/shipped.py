@@ -9,11 +9,14 @@ it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
   (:func:`uavpath.agents.sac.act`), so both are π(s) = tanh(MLP(s)[:4]);
 * ``manifest.json``: the preset, the run's config (its ``env`` table: the observation the actor
   expects), the training command and commit, the seed and env steps, the evaluation table it
-  was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``.
+  was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``; and
+  ``sha256``, the SHA-256 of every other field (sorted, compact JSON: :func:`seal`), so that
+  no field (say ``env.lidar_range``, which changes what the actor sees) changes unnoticed.
 
 :func:`ship` writes both from a run folder and its ``uavpath evaluate --json`` file
 (``benchmarks/best/ship.py``); :func:`load` reads them back and refuses files that do not match
-their manifest (hash, layer shapes, observation size) with a :class:`ShippedError`.
+their manifest (hash, layer shapes, observation size), a manifest whose hash does not match,
+of another :data:`VERSION`, or lacking a field, with a one-line :class:`ShippedError`.
 """
 
 from __future__ import annotations
@@ -34,10 +37,15 @@ from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
 from uavpath.world import policies
+from uavpath.world.config import EnvConfig
 
 DIR = Path(__file__).resolve().parent / "policies" / "best"
 WEIGHTS, MANIFEST = "actor.npz", "manifest.json"
 FORMAT = "uavpath-shipped-policy"
+VERSION = 2  # 2: the manifest carries the SHA-256 of its own fields
+# The fields load reads, with their types; a manifest lacking one is refused naming it.
+REQUIRED = {"algo": str, "config": dict, "env": dict, "obs_size": int, "env_steps_trained": int,
+            "files": dict}
 
 
 class ShippedError(UserError):
@@ -129,7 +137,7 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
     params = core.make_params(cfg.scenarios[0], **cfg.env)
     manifest = {
         "format": FORMAT,
-        "version": 1,
+        "version": VERSION,
         "name": "best",
         "note": note,
         "preset": preset,
@@ -154,12 +162,45 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
         "files": {WEIGHTS: {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}},
         "versions": rundir.versions(),
     }
+    manifest = seal(manifest)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with files.atomic_writer(out_dir / WEIGHTS, binary=True) as f:
         f.write(data)
     files.atomic_write_text(out_dir / MANIFEST, json.dumps(manifest, indent=2) + "\n")
     return manifest
+
+
+def _manifest_hash(manifest: dict[str, Any]) -> str:
+    rest = {k: v for k, v in manifest.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(rest, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def seal(manifest: dict[str, Any]) -> dict[str, Any]:
+    """``manifest`` with ``sha256`` set to the SHA-256 of its other fields (sorted, compact JSON)."""
+    return {**{k: v for k, v in manifest.items() if k != "sha256"}, "sha256": _manifest_hash(manifest)}
+
+
+def _check_manifest(manifest: Any, source: Path) -> None:
+    """Refuse (one line each) a manifest of another format or version, whose ``sha256`` does not
+    match its fields, or that lacks a field :func:`load` reads."""
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise ShippedError(f"{source}: not a {FORMAT} manifest")
+    if manifest.get("version") != VERSION:
+        raise ShippedError(f"{source}: format version {manifest.get('version')!r}; this uavpath reads "
+                           f"version {VERSION} (ship the policy again with this version)")
+    if manifest.get("sha256") != _manifest_hash(manifest):
+        raise ShippedError(f"{source}: its fields do not match its SHA-256: the manifest was changed or "
+                           "damaged (ship the policy again rather than editing it)")
+    for key, kind in REQUIRED.items():
+        value = manifest.get(key)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            got = "lacks it" if key not in manifest else f"got {type(value).__name__}"
+            what = {str: "a string", dict: "a table", int: "an integer"}[kind]
+            raise ShippedError(f"{source}: field '{key}' must be {what} ({got})")
+    entry = manifest["files"].get(WEIGHTS)
+    if not isinstance(entry, dict) or not isinstance(entry.get("sha256"), str):
+        raise ShippedError(f"{source}: field 'files' must give the sha256 of {WEIGHTS}")
 
 
 def load(directory: str | Path = DIR) -> Shipped:
@@ -171,17 +212,20 @@ def load(directory: str | Path = DIR) -> Shipped:
     except FileNotFoundError as exc:
         missing = Path(exc.filename).name
         raise ShippedError(f"no shipped policy in {directory}: {missing} is missing") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ShippedError(f"{directory / MANIFEST}: not valid JSON ({exc})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise ShippedError(f"{directory / MANIFEST}: not a {FORMAT} manifest")
+    _check_manifest(manifest, directory / MANIFEST)
     want = manifest["files"][WEIGHTS]["sha256"]
     got = hashlib.sha256(data).hexdigest()
     if got != want:
         raise ShippedError(f"{directory / WEIGHTS}: SHA-256 {got[:12]}… does not match the manifest's "
                            f"{want[:12]}…: the weights were changed or damaged")
     env = dict(manifest["env"])
-    obs_size = core.obs_size(core.make_params("E1", **env))
+    try:
+        EnvConfig.from_dict(env)  # an unknown key or a bad value: one line naming it
+        obs_size = core.obs_size(core.make_params("E1", **env))
+    except ValueError as exc:  # a ConfigError
+        raise ShippedError(f"{directory / MANIFEST}: {exc}") from None
     if manifest.get("obs_size") != obs_size:
         raise ShippedError(f"{directory / MANIFEST}: obs_size {manifest.get('obs_size')}, but its env "
                            f"options {env} give {obs_size}")
@@ -196,7 +240,7 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
     ``shield``, behind :func:`uavpath.world.policies.shield`."""
     base = seed + evaluate.EVAL_SEED_OFFSET
     results: dict[str, Any] = {
-        "run": None, "algo": "best", "trained_on": best.manifest["config"]["scenario"],
+        "run": None, "algo": "best", "trained_on": best.manifest["config"].get("scenario"),
         "env_steps_trained": best.manifest["env_steps_trained"],
         "checkpoint": best.manifest.get("checkpoint"), "eval_seed": base, "shield": shield,
         "scenarios": {},

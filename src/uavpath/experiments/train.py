@@ -29,6 +29,7 @@ import csv
 import dataclasses
 import functools
 import math
+import os
 import sys
 import time
 from collections import deque
@@ -120,6 +121,9 @@ class RunConfig:
         check_int(self.seed, "seed", 0, MAX_SEED)
         check_int(self.n_envs, "n_envs", 1, 2**16)
         names = self.scenarios
+        if not all(names):
+            raise ConfigError("scenario", f"has an empty name in its comma-separated list: "
+                              f"{short_repr(self.scenario)}")
         if len(names) > 1 and self.n_envs % len(names):
             raise ConfigError("n_envs", f"a mixture of {len(names)} scenarios ({self.scenario}) steps the "
                               f"same number of environments of each: n_envs must be a multiple of "
@@ -142,10 +146,26 @@ class RunConfig:
         check_table(self.env, "env")
         agent = self.agent_config()  # validates the overrides
         EnvConfig.from_dict(self.env)
+        if len(set(names)) > 1:
+            self._check_mixture()
         parts = memory_estimate(self, agent)
         field = max(parts, key=lambda name: parts[name][1])
         detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
+
+    def _check_mixture(self) -> None:
+        """The scenarios of a mixture must give observations of one size (one network sees them all)."""
+        sizes = {}
+        for name in dict.fromkeys(self.scenarios):
+            try:
+                sizes[name] = obs_size(make_params(name, **self.env))
+            except ValueError as exc:  # ConfigError is one too: an unknown or invalid scenario
+                raise ConfigError("scenario", getattr(exc, "message", str(exc))) from None
+        if len(set(sizes.values())) > 1:
+            detail = ", ".join(f"{name} {size}" for name, size in sizes.items())
+            raise ConfigError("scenario", f"a mixture's scenarios must give observations of one size "
+                              f"(their [env] tables differ in lidar_rate, obs_position, lidar_rear or "
+                              f"obs_obstacles): {detail} values")
 
     def _check_demos(self) -> None:
         check_int(self.demo_episodes, "demo_episodes", 0, 10**5)
@@ -243,6 +263,10 @@ class RunConfig:
             raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env)", source)
         for table in ("run", "agent", "env"):
             check_table(data.get(table, {}), table, source)
+        for table in ("agent", "env"):
+            if table in data.get("run", {}):
+                raise ConfigError(f"run.{table}", f"is a table of its own: write its keys under [{table}], "
+                                  f"not {table} = ... in [run]", source)
         kwargs = dict(data.get("run", {}), agent=data.get("agent", {}), env=data.get("env", {}))
         if "steps" in kwargs and "episodes" not in kwargs:
             kwargs["episodes"] = None  # as `--steps` does: the default episode count would cut the run short
@@ -255,6 +279,39 @@ class RunConfig:
             return cls(**kwargs)
         except ConfigError as exc:
             raise ConfigError(exc.field, exc.message, source) from None
+
+
+def planned_steps(cfg: RunConfig) -> int | None:
+    """The env steps a budget of ``cfg.steps`` trains (``None`` without one): the whole chunks of
+    ``chunk × n_envs`` env steps that reach it. A :class:`ConfigError` if it is less than one
+    chunk, which would train a whole chunk (``--steps 100`` with 1000 envs: 1 000 000 steps).
+
+    Training stops only between jitted chunks. A shorter last chunk is not run instead: it
+    would compile a second loop (most of a minute, cold) and move the chunk boundaries, where
+    checkpoints, validation and the speed ramp happen, so that N steps, stop, N more would no
+    longer equal 2N straight.
+    """
+    if cfg.steps is None:
+        return None
+    per_chunk = cfg.chunk * cfg.n_envs
+    if cfg.steps < per_chunk:
+        raise ConfigError("steps", f"{cfg.steps} env steps is less than one chunk of {per_chunk} env steps "
+                          f"(chunk {cfg.chunk} x n_envs {cfg.n_envs}), and training stops only between "
+                          f"chunks: give at least {per_chunk}, or a smaller chunk")
+    return -(-cfg.steps // per_chunk) * per_chunk
+
+
+def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None = None) -> None:
+    """Raise ``rundir.RunDirError`` if ``cfg.steps`` is below the ``taken`` env steps of the run
+    in ``run_dir`` (default: those of its checkpoint's header): a resume never shrinks a run."""
+    if taken is None:
+        saved = checkpoint.latest(run_dir)
+        taken = 0 if saved is None else int(checkpoint.metadata(saved)["env_step"])
+    if cfg.steps is not None and cfg.steps < taken:
+        raise rundir.RunDirError(
+            f"cannot resume {run_dir} with a budget of {cfg.steps} env steps: it has taken {taken} "
+            f"already; give --steps {taken} or more"
+        )
 
 
 def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dict[str, tuple[str, int]]:
@@ -340,7 +397,8 @@ class _Logs:
     def add_episodes(self, rows: list[tuple]) -> None:
         if not rows:
             return
-        with open(self.episodes_csv, "a", newline="") as f:
+        fd = files.open_in_place(self.episodes_csv, os.O_WRONLY | os.O_APPEND)  # never through a link
+        with os.fdopen(fd, "a", newline="") as f:
             csv.writer(f).writerows(rows)
             f.flush()
         self.episodes += len(rows)
@@ -424,17 +482,20 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
     """Train as ``cfg`` says into a new run folder ``out`` (or continue ``resume``).
 
     Returns the run folder. Raises :class:`TrainingDiverged` on NaN/inf, ConfigError on a bad
-    config, ``rundir.RunDirError`` on a resume whose config differs, whose logs are damaged or
-    whose folder another process holds (``rundir.FolderInUse``), ``checkpoint.CheckpointError``
+    config or a budget of env steps below one chunk (:func:`planned_steps`),
+    ``rundir.RunDirError`` on a resume whose budget is below the steps it has taken, whose
+    config differs, whose logs are damaged, whose folder holds a symbolic link or whose folder
+    another process holds (``rundir.FolderInUse``), ``checkpoint.CheckpointError``
     on a corrupt, mismatched or foreign checkpoint (never a silent fresh start). Everything a
     resume reads is checked before anything is written.
 
     The folder is locked (:func:`uavpath.experiments.rundir.lock`) while the run writes. A
     resumed folder without a checkpoint (stopped before its first one) starts again from
     scratch in place. SIGINT/SIGTERM are caught from the first line on, before any JAX work:
-    one that arrives during set-up ends the run before its first chunk (raising
-    ``KeyboardInterrupt`` if no run folder exists yet, else writing the checkpoint), one
-    during training after the current chunk, with a checkpoint.
+    one that arrives during set-up ends the run before its first chunk (before anything is
+    written if no run folder exists yet, else writing the checkpoint), one during training
+    after the current chunk, with a checkpoint; either way :class:`checkpoint.Interrupted`
+    is raised then (its ``exit_status`` 130 or 143 is the CLI's).
     """
     with checkpoint.GracefulInterrupt() as interrupt, contextlib.ExitStack() as held:
         return _run(cfg, out, resume, command, interrupt, held)
@@ -444,11 +505,15 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
          interrupt: checkpoint.GracefulInterrupt, held: contextlib.ExitStack) -> Path:
     agent_cfg = cfg.agent_config()
     path = None
-    if resume is not None:
+    if resume is None:
+        planned_steps(cfg)
+    else:
         run_dir = rundir.create(resume, "", resume=True)
         held.enter_context(rundir.lock(run_dir))
         manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE,
                                        added_later=resume_checks.ADDED_LATER)
+        if cfg.steps != manifest["config"].get("steps"):
+            planned_steps(cfg)  # a budget set now; an old run keeps the one it was started with
         path = checkpoint.latest(run_dir)
         if path is None:
             resume_checks.check_never_checkpointed(run_dir, manifest)
@@ -464,10 +529,12 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         recent = deque(recent_outcomes, maxlen=100)
         history = resume_checks.check_validation(path, meta, cfg.validate_every)
         resume_step = int(carry.t)
+        check_resume_budget(cfg, run_dir, resume_step)
     else:
         if resume is None:
-            if interrupt.requested:
-                raise KeyboardInterrupt  # before the run folder exists: nothing written
+            if interrupt.requested:  # before the run folder exists: nothing written
+                raise checkpoint.Interrupted(f"{interrupt.signal_name}: stopped before the run "
+                                             "folder was made", interrupt.signum)
             run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
             held.enter_context(rundir.lock(run_dir))
             rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
@@ -564,6 +631,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         if interrupt.requested:
             print(f"\ninterrupted: checkpoint written at env step {int(carry.t)}; "
                   f"continue with: uavpath train --resume {run_dir}")
+            raise checkpoint.Interrupted(f"{interrupt.signal_name}: checkpoint written at env step "
+                                         f"{int(carry.t)} in {run_dir}", interrupt.signum)
     finally:
         logs.close()
         if bar is not None:

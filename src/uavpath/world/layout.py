@@ -13,6 +13,10 @@ PARK = -1.0e4  # where an obstacle that could not be placed is put: far outside 
 # Placement tries per obstacle. Of 100k E4 layouts (check_placeable with trials=20000,
 # seeds 0-4), 1 fails with 32 tries and 0.57% with the first 16.
 CANDIDATES = 32
+# Up to this many obstacles the placement loop is unrolled (fastest for the presets' few
+# obstacles); beyond, a lax.fori_loop places them: an unrolled loop's graph grows with N² and
+# compiling it for 256 obstacles took minutes. Both give the same layout.
+UNROLL_MAX = 32
 
 
 def _footprints(params: EnvParams) -> tuple[Array, Array]:
@@ -63,23 +67,37 @@ def sample_layout(key: Array, params: EnvParams, tries: int = CANDIDATES) -> tup
     )  # (N, K, 2)
     zone_free = jnp.all(gap_zone >= params.region_margin, axis=-1)  # (N, K)
 
-    # Obstacle i checks only the i placed before it (static slices: an unrolled loop).
-    xy = jnp.zeros((0, 2), jnp.float32)
-    oks = [jnp.ones((), bool)]
-    for i in range(n):
-        gap_obs = geometry.footprint_gap(
-            cands[i, :, None], half[i], radius[i], xy[None], half[None, :i], radius[None, :i]
-        )  # (K, i)
-        free = jnp.all(gap_obs >= params.obstacle_gap, axis=1) & zone_free[i]
-        first = jnp.argmax(free)
-        oks.append(free[first])
-        # An obstacle without a free candidate is parked far outside, where it conflicts with none.
-        xy = jnp.concatenate([xy, jnp.where(free[first], cands[i, first], PARK)[None]])
+    # Obstacle i checks only the i placed before it: static slices in an unrolled loop, or a
+    # mask over all N in a fori_loop (the same gaps, so the same choice).
+    if n <= UNROLL_MAX:
+        xy = jnp.zeros((0, 2), jnp.float32)
+        oks = [jnp.ones((), bool)]
+        for i in range(n):
+            gap_obs = geometry.footprint_gap(
+                cands[i, :, None], half[i], radius[i], xy[None], half[None, :i], radius[None, :i]
+            )  # (K, i)
+            free = jnp.all(gap_obs >= params.obstacle_gap, axis=1) & zone_free[i]
+            first = jnp.argmax(free)
+            oks.append(free[first])
+            # An obstacle without a free candidate is parked far outside, where it conflicts with none.
+            xy = jnp.concatenate([xy, jnp.where(free[first], cands[i, first], PARK)[None]])
+        ok = jnp.all(jnp.stack(oks))
+    else:
+        def place(i, carry):
+            xy, ok = carry
+            gap_obs = geometry.footprint_gap(
+                cands[i, :, None], half[i], radius[i], xy[None], half[None], radius[None]
+            )  # (K, N)
+            free = jnp.all((gap_obs >= params.obstacle_gap) | (jnp.arange(n) >= i), axis=1) & zone_free[i]
+            first = jnp.argmax(free)
+            return xy.at[i].set(jnp.where(free[first], cands[i, first], PARK)), ok & free[first]
+
+        xy, ok = jax.lax.fori_loop(0, n, place, (jnp.zeros((n, 2), jnp.float32), jnp.ones((), bool)))
     box_h = 2 * params.box_half[:, 2]
     base_lo = jnp.broadcast_to(params.band[0], box_h.shape)
     base_hi = params.world[2] - box_h
     box_base = base_lo + rng.uniform(k_z, box_h.shape) * (base_hi - base_lo)
-    return xy, box_base, jnp.all(jnp.stack(oks))
+    return xy, box_base, ok
 
 
 def check_placeable(params: EnvParams, trials: int = 256, seed: int = 0, tries: int = CANDIDATES) -> float:

@@ -42,6 +42,7 @@ OBSTACLE_KINDS = ("cylinder", "box")
 DIRECTIONS = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0)}
 MAX_OBSTACLE_SPEED = 40.0
 MAX_OBSTACLES = 256
+MIN_OBSTACLE_SIZE = 0.1  # m: the least radius, height or box side (a pole; the UAV's radius is 0.5 m)
 
 
 @dataclass(frozen=True)
@@ -122,8 +123,9 @@ class Scenario:
                 fail(f"{where}.size", f"a {g.kind} needs {want} sizes, got {g.size}")
             names = ("radius", "height") if g.kind == "cylinder" else ("size",) * 3
             for name, s in zip(names, g.size, strict=True):
-                if not (math.isfinite(s) and s > 0):
-                    fail(f"{where}.{name}", f"must be a positive number, got {s}")
+                if not (math.isfinite(s) and s >= MIN_OBSTACLE_SIZE):
+                    fail(f"{where}.{name}", f"must be at least {MIN_OBSTACLE_SIZE} m (a thinner obstacle "
+                         f"slips between the LIDAR's rays), got {s}")
             wx, wy, wz = self.env.world_size
             if g.kind == "cylinder":
                 r, h = g.size
