@@ -6,7 +6,7 @@ the current value); ``--sweeps`` passes over all constants. The objective is the
 rate over E1–E8 of ``--episodes`` episodes each on the keys ``scenario_key(SEED, name)``
 (``--seed``, default 0), which are not held-out keys: ``uavpath evaluate`` draws its worlds
 from ``scenario_key(S + EVAL_SEED_OFFSET, name)``. The constants found go into
-``uavpath.world.policies.REACTIVE`` by hand.
+``uavpath.world.baselines.REACTIVE`` by hand.
 
     nice -n 19 python benchmarks/tune_reactive.py            # prints every trial and the result
 
@@ -19,9 +19,9 @@ import argparse
 import json
 import time
 
+from uavpath import baselines
 from uavpath.experiments import evaluate
 from uavpath.world import env as core
-from uavpath.world import policies
 
 SCENARIOS = ("E1", "E2", "E3", "E4", "E5", "E6", "E7", "E8")
 START = {"half_width": 6.0, "reach": 40.0, "free_weight": 3.0, "momentum": 0.5, "stop": 8.0,
@@ -42,7 +42,7 @@ def objective(constants: dict[str, float], episodes: int, seed: int) -> dict[str
     out = {}
     for name in SCENARIOS:
         params = core.make_params(name)
-        policy = policies.make("reactive", params, **constants)
+        policy = baselines.make("reactive", params, **constants)
         acc = evaluate.rollout_episodes(policy, params, evaluate.scenario_key(seed, name), episodes)
         out[name] = evaluate.summarize(acc)["SR"]
     return out

@@ -56,9 +56,10 @@ def room(module: str) -> str:
 ALLOWED = {
     "base": {"base"},
     "world": {"base", "world"},
+    "baselines": {"base", "world"},
     "agents": {"base", "agents", "world"},
-    "experiments": {"base", "world", "agents", "experiments"},
-    "cli": {"base", "world", "agents", "experiments", "root"},
+    "experiments": {"base", "world", "baselines", "agents", "experiments"},
+    "cli": {"base", "world", "baselines", "agents", "experiments", "root"},
     "root": {"base", "world"},
     "shim": {"base"},
 }
@@ -116,7 +117,7 @@ def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 def test_every_module_lives_in_a_room():
     rooms = {room(m) for m in modules()}
     assert rooms <= set(ALLOWED), rooms - set(ALLOWED)
-    assert {"world", "agents", "experiments", "cli"} <= rooms
+    assert {"world", "baselines", "agents", "experiments", "cli"} <= rooms
 
 
 def test_no_upward_imports():
@@ -134,6 +135,9 @@ def test_no_import_cycles():
         ("uavpath.agents.td3", "uavpath.world.env", "only through agents.functional"),
         ("uavpath.agents.loop", "uavpath.experiments.rundir", "agents may not import experiments"),
         ("uavpath.experiments.plot", "uavpath.env", "may not import shim"),
+        ("uavpath.world.render", "uavpath.baselines", "world may not import baselines"),
+        ("uavpath.baselines", "uavpath.experiments.rollout", "baselines may not import experiments"),
+        ("uavpath.agents.td3", "uavpath.baselines", "agents may not import baselines"),
     ],
 )
 def test_the_check_catches_an_upward_import(mod, extra, expect):

@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import proj3d
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+from uavpath import baselines
 from uavpath.world import env, render
 
 
@@ -137,7 +138,8 @@ def test_rollout_is_reproducible_and_stops_at_max_steps():
 
 def test_goal_policy_reaches_the_goal_in_an_empty_world():
     params = env.make_params("E0")
-    episode = render.rollout(params, jax.random.PRNGKey(1), render.make_policy("goal", params), 120)
+    episode = render.rollout(params, jax.random.PRNGKey(1), render.jitted(baselines.make("goal", params)),
+                             120)
     assert render.outcome(episode) == "success"
     assert len(episode.infos) < 100
     assert render.episode_return(episode) == pytest.approx(sum(i["reward"] for i in episode.infos))

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import jax
 
+from uavpath import baselines
 from uavpath.validate import ConfigError, UserError, check_output_file, check_output_folder
 from uavpath.world import compile_cache, env, render
 from uavpath.world.catalog import get
@@ -157,7 +158,7 @@ def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
     parser.add_argument("--scenario", dest="run_scenario",
                         help="with a run folder: the scenario to fly in (default: the training one)")
     parser.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
-    parser.add_argument("--policy", choices=(*render.POLICIES, "best"), default="goal",
+    parser.add_argument("--policy", choices=(*render.POLICIES, *baselines.JITTABLE, "best"), default="goal",
                         help="who flies the UAV without a run folder (default goal: turn toward "
                         "the goal and fly; best: the trained agent shipped in the package)")
     parser.add_argument("--no-lidar", dest="lidar", action="store_false",
@@ -191,7 +192,10 @@ def _run_episode(args: argparse.Namespace, max_steps: int):
             policy = render.jitted(best.actor)
         else:
             params = env.make_params(scenario)
-            policy = render.make_policy(args.policy, params)
+            if args.policy in baselines.JITTABLE:
+                policy = render.jitted(baselines.make(args.policy, params))
+            else:
+                policy = render.make_policy(args.policy, params)
     episode = render.rollout(params, jax.random.PRNGKey(args.seed), policy, max_steps)
     return scenario, params, episode
 
@@ -387,11 +391,9 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    from uavpath.world.policies import NAMES
-
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("run_dir", nargs="?", help="a run folder written by `uavpath train`")
-    which.add_argument("--policy", choices=(*NAMES, "best"),
+    which.add_argument("--policy", choices=(*baselines.NAMES, "best"),
                        help="a baseline instead of a run: goal (fly straight at it), reactive "
                        "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time); "
                        "or best, the trained agent shipped in the package")

@@ -96,8 +96,9 @@ class BenchmarkConfig:
         # Ranges: seeds 1 to 10 000 distinct integers in [0, 2^31 - 1]; episodes and steps as
         # RunConfig's; eval_episodes and curve_episodes [1, 10^7]; curve_every [0, 2^31 - 1]
         # env steps; success_threshold [0, 100] %; chunk and checkpoint_every as RunConfig's.
+        from uavpath import baselines
         from uavpath.agents import PRESETS
-        from uavpath.world import policies, scenario
+        from uavpath.world import scenario
 
         if not isinstance(self.name, str) or not self.name:
             raise ConfigError("name", f"must be a non-empty string, got {short_repr(self.name)}")
@@ -120,7 +121,7 @@ class BenchmarkConfig:
         _check_names((self.train_scenario,), "train_scenario", scenario.PRESETS)
         _check_names(self.eval_scenarios, "eval_scenarios", scenario.PRESETS)
         _check_names(self.trajectory_scenarios, "trajectory_scenarios", scenario.PRESETS, empty_ok=True)
-        _check_names(self.baselines, "baselines", policies.NAMES, empty_ok=True)
+        _check_names(self.baselines, "baselines", baselines.NAMES, empty_ok=True)
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps (the training budget)")
         for name in ("episodes", "steps"):

@@ -3,7 +3,7 @@
 ``uavpath evaluate RUN_DIR --scenarios E1,...,E8 --episodes 2000 [--json out.json]``
 
 ``uavpath evaluate --policy goal|reactive|oracle ... [--seed S]`` tests a baseline of
-:mod:`uavpath.world.policies` the same way, on the worlds of a run of seed ``S``
+:mod:`uavpath.baselines` the same way, on the worlds of a run of seed ``S``
 (:func:`evaluate_policy`): the jittable ones in the same rollout as a learner, the oracle one
 episode at a time on the same reset keys (:func:`oracle_episodes`).
 
@@ -22,7 +22,7 @@ from typing import Any
 
 import jax
 
-from uavpath import files
+from uavpath import baselines, files
 from uavpath.agents import loop
 from uavpath.experiments import checkpoint, rundir, validation
 
@@ -41,7 +41,6 @@ from uavpath.experiments.rollout import (  # noqa: F401
 )
 from uavpath.experiments.train import RunConfig, make_env
 from uavpath.world import env as core
-from uavpath.world import policies
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
 
@@ -87,7 +86,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     ``results["scenarios"][name]`` holds :func:`summarize`'s figures; with ``q_bias``,
     ``results["q_bias"][name]`` those of :func:`summarize_q_bias`. With ``progress``, a bar
     per scenario on stderr. With ``shield``, the policy flies behind the safety layer
-    :func:`uavpath.world.policies.shield` (``results["shield"]`` says so) and no Q-value bias
+    :func:`uavpath.world.baselines.shield` (``results["shield"]`` says so) and no Q-value bias
     is measured (the critic did not choose the shield's actions).
     """
     q_bias = q_bias and not shield
@@ -104,7 +103,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
         with progress_bar(name, episodes, progress) as on_batch:
             policy = Greedy(agent_cfg, agent)
             if shield:
-                policy = policies.shield(policy, params)
+                policy = baselines.shield(policy, params)
             acc = rollout_episodes(policy, params, scenario_key(base, name), episodes, q_bias, on_batch)
         results["scenarios"][name] = summarize(acc)
         if q_bias:
@@ -114,7 +113,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
 
 def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, seed: int = 0,
                     progress: bool = False, env: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Evaluate the baseline ``policy`` (:data:`uavpath.world.policies.NAMES`) on each
+    """Evaluate the baseline ``policy`` (:data:`uavpath.world.baselines.NAMES`) on each
     scenario, on the worlds :func:`evaluate_run` draws for a run of seed ``seed`` (with the
     EnvConfig overrides ``env``, as a run's ``env`` table).
 
@@ -122,8 +121,8 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
     training fields ``None``. ``oracle`` flies its episodes one at a time
     (:func:`oracle_episodes`); the others run batched in :func:`rollout`.
     """
-    if policy not in policies.NAMES:
-        raise ValueError(f"unknown policy {policy!r}: use one of {', '.join(policies.NAMES)}")
+    if policy not in baselines.NAMES:
+        raise ValueError(f"unknown policy {policy!r}: use one of {', '.join(baselines.NAMES)}")
     base = seed + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": policy, "trained_on": None, "env_steps_trained": None, "checkpoint": None,
@@ -136,7 +135,7 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
             if policy == "oracle":
                 acc = oracle_episodes(params, key, episodes, on_batch)
             else:
-                acc = rollout_episodes(policies.make(policy, params), params, key, episodes,
+                acc = rollout_episodes(baselines.make(policy, params), params, key, episodes,
                                        on_batch=on_batch)
         results["scenarios"][name] = summarize(acc)
     return results

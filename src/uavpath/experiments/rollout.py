@@ -35,9 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavpath import baselines
 from uavpath.agents import loop
 from uavpath.world import env as core
-from uavpath.world import policies
 
 BATCH = 2048  # episodes per jitted rollout: bounds memory for any episode count
 CHUNK = 25  # steps between checks whether every episode has ended
@@ -99,7 +99,7 @@ def rollout(policy, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Ar
     """Episodes of ``policy`` from ``reset_keys`` (E, 2), all at once; per-episode totals, each (E,).
 
     ``policy`` is a pytree callable ``obs (E, 36) -> action (E, 4)``: a :class:`Greedy`
-    learner or a jittable baseline of :mod:`uavpath.world.policies`.
+    learner or a jittable baseline of :mod:`uavpath.baselines`.
     Steps in chunks of ``CHUNK`` and stops after the chunk in which the last episode ended
     (at most ``max_steps`` steps: the time limit ends every episode): finished episodes are
     frozen, so the totals equal those of a scan over all ``max_steps`` steps.
@@ -172,16 +172,16 @@ _reset_one = jax.jit(core.reset)
 
 
 def oracle_flight(params: core.EnvParams, host: core.EnvParams, reset_key: jax.Array, k_act: jax.Array):
-    """One episode flown by the oracle of :mod:`uavpath.world.policies`: plan from the reset
+    """One episode flown by the oracle of :mod:`uavpath.baselines`: plan from the reset
     state, then track the plan step by step. ``host`` is ``params`` as numpy (the planner and
     controller read it often). Yields, per step, ``(obs, action, reward, next_obs,
     terminated, acc)``, ``acc`` the episode's totals so far (each (1,)) as :func:`rollout`
     gives them; the last step is the one that ends the episode."""
     obs, state = _reset_one(reset_key, params)
-    plan = policies.plan(host, jax.device_get(state))
+    plan = baselines.plan(host, jax.device_get(state))
     acc = _totals(1, False)
     while not bool(acc["done"][0]):
-        action = policies.track(plan, jax.device_get(state), host)
+        action = baselines.track(plan, jax.device_get(state), host)
         next_obs, state, reward, term, acc = _step_one(state, action, acc, k_act, params)
         yield obs, action, reward, next_obs, term, acc
         obs = next_obs

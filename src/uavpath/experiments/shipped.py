@@ -28,12 +28,11 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavpath import files
+from uavpath import baselines, files
 from uavpath.agents import loop, networks
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
-from uavpath.world import policies
 
 DIR = Path(__file__).resolve().parent / "policies" / "best"
 WEIGHTS, MANIFEST = "actor.npz", "manifest.json"
@@ -193,7 +192,7 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
                      progress: bool = False, shield: bool = False) -> dict[str, Any]:
     """:func:`uavpath.experiments.evaluate.evaluate_policy` for the shipped policy: the same
     worlds (those of a run of seed ``seed``), metrics and layout, with ``algo`` ``"best"``; with
-    ``shield``, behind :func:`uavpath.world.policies.shield`."""
+    ``shield``, behind :func:`uavpath.world.baselines.shield`."""
     base = seed + evaluate.EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": "best", "trained_on": best.manifest["config"]["scenario"],
@@ -203,7 +202,7 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
     }
     for name in scenarios:
         params = best.make_params(name)
-        policy = policies.shield(best.actor, params) if shield else best.actor
+        policy = baselines.shield(best.actor, params) if shield else best.actor
         with evaluate.progress_bar(name, episodes, progress) as on_batch:
             acc = evaluate.rollout_episodes(policy, params, evaluate.scenario_key(base, name), episodes,
                                             on_batch=on_batch)

@@ -27,7 +27,7 @@ from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from uavpath import files
-from uavpath.world import env, lidar, policies
+from uavpath.world import env, lidar
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
@@ -373,24 +373,22 @@ def _act(policy, obs: jax.Array) -> jax.Array:
     return policy(obs)
 
 
-POLICIES = ("random", "hover", *policies.JITTABLE)
+POLICIES = ("random", "hover")
 
 
 def jitted(policy) -> Policy:
     """A :func:`rollout` policy ``(obs, rng) -> action`` calling the pytree policy
-    ``obs -> action`` (a baseline, a shipped actor) jitted."""
+    ``obs -> action`` (a baseline of :mod:`uavpath.baselines`, a shipped actor) jitted."""
     return lambda obs, rng: np.asarray(_act(policy, obs))
 
 
 def make_policy(name: str, params: env.EnvParams) -> Policy:
-    """A policy ``(obs, rng) -> action`` by name: ``random``, ``hover``, or one of the jittable
-    baselines of :mod:`uavpath.world.policies` (``goal``, ``reactive``), called jitted."""
+    """A policy ``(obs, rng) -> action`` by name: ``random`` (uniform actions) or ``hover``
+    (zero actions); the baselines of :mod:`uavpath.baselines` fly through :func:`jitted`."""
     if name == "random":
         return _random_policy
     if name == "hover":
         return _hover_policy
-    if name in policies.JITTABLE:
-        return jitted(policies.make(name, params))
     raise ValueError(f"unknown policy {name!r}: use one of {', '.join(POLICIES)}")
 
 

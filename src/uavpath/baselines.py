@@ -1,4 +1,7 @@
-"""Baseline policies that learn nothing: what a learner is measured against.
+"""Baseline policies that learn nothing, and the safety layer: what a learner is measured against.
+
+A room of its own above the world (it reads the world's observation and state) and below the
+experiments that fly it (docs/architecture.md).
 
 Two read only the 36-value observation (layout in :func:`uavpath.world.env.observe`) and are
 jittable JAX, batched over leading axes (``obs (..., 36) -> action (..., 4)``), so they run
@@ -247,6 +250,7 @@ def make(name: str, params: EnvParams, **constants: float):
         return Reactive(params.world, params.yaw_gain, params.lidar_range, params.max_speed,
                         params.drag / params.force_scale[0], **values)
     raise ValueError(f"unknown policy {name!r}: use one of {', '.join(JITTABLE)}")
+
 
 
 # s: the shield takes over when the free reach along the flight direction is shorter than the

@@ -10,11 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavpath import cli
+from uavpath import baselines, cli
 from uavpath.agents import td3
 from uavpath.experiments import evaluate, train
 from uavpath.world import env as core
-from uavpath.world import policies, render
+from uavpath.world import render
 from uavpath.world.scenario import ObstacleGroup, Scenario
 
 E4 = core.make_params("E4")
@@ -32,9 +32,9 @@ def observations(n=200):
     return np.concatenate([uniform, np.asarray(real)])
 
 
-@pytest.mark.parametrize("name", policies.JITTABLE)
+@pytest.mark.parametrize("name", baselines.JITTABLE)
 def test_policies_return_valid_actions_in_batch(name):
-    policy = policies.make(name, E4)
+    policy = baselines.make(name, E4)
     obs = observations()
     actions = np.asarray(jax.jit(lambda p, o: p(o))(policy, obs))
     assert actions.shape == (len(obs), core.ACTION_SIZE) and actions.dtype == np.float32
@@ -65,9 +65,9 @@ def test_goal_policy_in_jax_acts_as_the_numpy_one(frame):
     params = core.make_params("E4", obs_frame=frame)
     obs = observations()  # any 36 numbers will do as input, whichever frame made them
     reference = np.stack([goal_numpy(params)(o) for o in obs])
-    batched = np.asarray(policies.make("goal", params)(jnp.asarray(obs)))
+    batched = np.asarray(baselines.make("goal", params)(jnp.asarray(obs)))
     np.testing.assert_allclose(batched, reference, atol=2e-5)
-    numpy_face = render.make_policy("goal", params)  # what render and show fly
+    numpy_face = render.jitted(baselines.make("goal", params))  # what render and show fly
     np.testing.assert_allclose(np.stack([numpy_face(o, None) for o in obs[:8]]), reference[:8], atol=2e-5)
 
 
@@ -96,7 +96,7 @@ def test_reactive_beats_goal_on_training_worlds():
     # E4 worlds of a training key (never a held-out one): the goal policy flies into what is
     # in the way, the reactive one goes round it.
     key = evaluate.scenario_key(3, "E4")
-    sr = {name: evaluate.summarize(evaluate.rollout_episodes(policies.make(name, E4), E4, key, 48))["SR"]
+    sr = {name: evaluate.summarize(evaluate.rollout_episodes(baselines.make(name, E4), E4, key, 48))["SR"]
           for name in ("goal", "reactive")}
     assert sr["reactive"] >= sr["goal"] + 40.0, sr
 
@@ -118,20 +118,20 @@ def test_shield_hands_over_only_when_contact_is_close_ahead():
     # At 15 m/s the shield acts within 15 · 1.5 + 8 = 30.5 m of free reach.
     for ahead, acts in ((20.0, True), (29.0, True), (33.0, False), (45.0, False)):
         params, obs = _facing_a_pillar(ahead, 15.0)
-        goal, reactive = policies.make("goal", params), policies.make("reactive", params)
-        shielded = policies.shield(goal, params)
+        goal, reactive = baselines.make("goal", params), baselines.make("reactive", params)
+        shielded = baselines.shield(goal, params)
         assert bool(shielded.takes_over(obs)) == acts, ahead
         want = reactive(obs) if acts else goal(obs)
         np.testing.assert_array_equal(np.asarray(shielded(obs)), np.asarray(want))
     params, obs = _facing_a_pillar(20.0, 0.5)  # hovering: nothing to brake for
-    assert not bool(policies.shield(policies.make("goal", params), params).takes_over(obs))
+    assert not bool(baselines.shield(baselines.make("goal", params), params).takes_over(obs))
 
 
 def test_shield_lets_the_straight_line_policy_go_round_obstacles():
     key = evaluate.scenario_key(3, "E4")  # a training key
-    goal = policies.make("goal", E4)
+    goal = baselines.make("goal", E4)
     sr = {name: evaluate.summarize(evaluate.rollout_episodes(p, E4, key, 48))["SR"]
-          for name, p in (("goal", goal), ("shielded", policies.shield(goal, E4)))}
+          for name, p in (("goal", goal), ("shielded", baselines.shield(goal, E4)))}
     assert sr["shielded"] >= sr["goal"] + 30.0, sr
 
 
@@ -150,7 +150,7 @@ def flown_points(plan, params, dt=0.05):
 def test_oracle_plan_keeps_its_margin_from_every_obstacle(scenario, seed):
     params = core.make_params(scenario)
     _, state = jax.jit(core.reset)(jax.random.PRNGKey(seed), params)
-    plan = policies.plan(jax.device_get(params), jax.device_get(state))
+    plan = baselines.plan(jax.device_get(params), jax.device_get(state))
     assert plan.found
     np.testing.assert_allclose(plan.points[0], state.pos, atol=1e-4)
     np.testing.assert_allclose(plan.points[-1], state.goal, atol=1e-4)
@@ -165,9 +165,9 @@ def test_oracle_plan_keeps_its_margin_from_every_obstacle(scenario, seed):
         return jax.vmap(at)(points, xy)
 
     clearance = clearance(jnp.asarray(t, jnp.float32), jnp.asarray(points, jnp.float32))
-    assert float(clearance.min()) >= policies.MARGIN - 1e-3, clearance.min()
+    assert float(clearance.min()) >= baselines.MARGIN - 1e-3, clearance.min()
     walls = np.minimum(points[:, :2], np.asarray(params.world)[:2] - points[:, :2]).min()
-    assert walls >= policies.MARGIN - 1e-3
+    assert walls >= baselines.MARGIN - 1e-3
 
 
 def test_oracle_reaches_the_goal_in_a_simple_world():
