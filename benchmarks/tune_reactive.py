@@ -6,7 +6,7 @@ the current value); ``--sweeps`` passes over all constants. The objective is the
 rate over E1–E8 of ``--episodes`` episodes each on the keys ``scenario_key(SEED, name)``
 (``--seed``, default 0), which are not held-out keys: ``uavpath evaluate`` draws its worlds
 from ``scenario_key(S + EVAL_SEED_OFFSET, name)``. The constants found go into
-``uavpath.world.baselines.REACTIVE`` by hand.
+``uavpath.baselines.REACTIVE`` by hand.
 
     nice -n 19 python benchmarks/tune_reactive.py            # prints every trial and the result
 

@@ -11,9 +11,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
-BASE = {"uavpath.validate", "uavpath.files", "uavpath._moved"}
-# The 0.1 import paths: thin aliases of the moved modules (uavpath._moved), imported by nothing.
-SHIMS = {f"uavpath.{m}" for m in ("env", "scenario", "gym_env", "cpu", "sharding")}
+BASE = {"uavpath.validate", "uavpath.files"}
 
 
 def modules() -> dict[str, Path]:
@@ -45,8 +43,6 @@ def imports(path: Path, known: set[str]) -> set[str]:
 def room(module: str) -> str:
     if module in BASE:
         return "base"
-    if module in SHIMS:
-        return "shim"
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "root"
 
@@ -134,7 +130,6 @@ def test_no_import_cycles():
         ("uavpath.world.env", "uavpath.experiments.train", "world may not import experiments"),
         ("uavpath.agents.td3", "uavpath.world.env", "only through agents.functional"),
         ("uavpath.agents.loop", "uavpath.experiments.rundir", "agents may not import experiments"),
-        ("uavpath.experiments.plot", "uavpath.env", "may not import shim"),
         ("uavpath.world.render", "uavpath.baselines", "world may not import baselines"),
         ("uavpath.baselines", "uavpath.experiments.rollout", "baselines may not import experiments"),
         ("uavpath.agents.td3", "uavpath.baselines", "agents may not import baselines"),

@@ -54,18 +54,18 @@ def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
 
 
 # --- observations ------------------------------------------------------------------------
-@pytest.mark.parametrize("name, frame, rate, position, rear, near", [
-    ("E0", "body", False, False, False, 0), ("E4", "world", False, True, False, 3),
-    ("E6", "body", True, True, False, 0), ("E8", "world", False, False, True, 0),
-    ("E7", "body", True, True, True, 4),
-    ("E1", "body", False, False, False, 7)])
-def test_observations_stay_in_declared_space(name, frame, rate, position, rear, near):
+@pytest.mark.parametrize("name, frame, rate, position, near", [
+    ("E0", "body", False, False, 0), ("E4", "world", False, True, 3),
+    ("E6", "body", True, True, 0), ("E8", "world", True, False, 0),
+    ("E7", "body", True, True, 4),
+    ("E1", "body", False, False, 7)])
+def test_observations_stay_in_declared_space(name, frame, rate, position, near):
     params = env.make_params(name, obs_frame=frame, max_steps=40, lidar_rate=rate, obs_position=position,
-                             lidar_rear=rear, obs_obstacles=near)
+                             obs_obstacles=near)
     low, high = env.observation_bounds(params)
     obs0, (obs, final_obs, reward, *_rest) = random_rollout(params, n_envs=32, n_steps=120)
     for o in (np.asarray(obs0), np.asarray(obs), np.asarray(final_obs)):
-        size = 36 + 14 * rate + 3 * position + 5 * (1 + rate) * rear + 6 * near
+        size = 36 + 14 * rate + 3 * position + 6 * near
         assert o.dtype == np.float32 and o.shape[-1] == env.obs_size(params) == size
         assert np.all(o >= low - 1e-6) and np.all(o <= high + 1e-6)
         flags = o[..., :14]
@@ -101,25 +101,6 @@ def test_lidar_rate_is_each_rays_change_over_the_last_period():
     d_after = np.asarray(env.observe(after, params)[1])
     np.testing.assert_allclose(np.asarray(env.observe(after, params)[0][36:]),
                                (d_after - d_before) / 50.0, atol=1e-5)
-
-
-def test_lidar_rear_sees_behind_the_fan_and_how_fast_it_comes():
-    # A pillar (r = 5) 25 m behind a UAV heading +x (surface 20 m away), coming at 8 m/s: the
-    # paper's 14 rays miss it; the rear ray at 180° (the third) sees it and its shortening.
-    sc = Scenario("pillar", (ObstacleGroup("cylinder", 1, (5.0, 100.0)),), Motion(1.0, 8.0, "+x"))
-    params = env.make_params(sc, lidar_sees_ground=False, lidar_rate=True, obs_position=True, lidar_rear=True)
-    plain = env.make_params(sc, lidar_sees_ground=False, lidar_rate=True, obs_position=True)
-    behind = jnp.asarray([[175.0, 200.0]], jnp.float32)
-    state = hand_state(params, pos=(200.0, 200.0, 50.0), obstacle_xy=behind,
-                       obstacle_vel=jnp.asarray([[8.0, 0.0]], jnp.float32))
-    obs, dist = env.observe(state, params)
-    obs = np.asarray(obs)
-    assert obs.shape == (63,) and np.all(np.asarray(dist) == 50.0)  # the fan sees nothing
-    np.testing.assert_array_equal(obs[:53], np.asarray(env.observe(state, plain)[0]))
-    rear, rear_rate = obs[53:58], obs[58:63]
-    # rays at 150° and 210° pass 25 sin 30° = 12.5 m from the axis: beyond r = 5, they miss
-    np.testing.assert_allclose(rear, [1.0, 1.0, 20.0 / 50.0, 1.0, 1.0], atol=1e-5)
-    np.testing.assert_allclose(rear_rate, [0.0, 0.0, -8.0 * 0.5 / 50.0, 0.0, 0.0], atol=1e-5)
 
 
 def test_obs_position_is_the_offset_from_the_worlds_centre_in_the_observation_frame():

@@ -47,8 +47,7 @@ def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36):
         return [{k: (scale / np.sqrt(layer["w"].shape[0]) * rng.uniform(-1, 1, v.shape)).astype(np.float32)
                  for k, v in layer.items()} for layer in params]
 
-    average = None if agent.actor_average is None else draw(agent.actor_average)
-    return dataclasses.replace(agent, actor=draw(agent.actor), actor_average=average)
+    return dataclasses.replace(agent, actor=draw(agent.actor))
 
 
 def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = None,
@@ -122,9 +121,7 @@ def test_every_preset_exports_its_greedy_action(algo):
 @pytest.mark.parametrize("env, size, last", [({"lidar_rate": True}, 50, [36, 50]),
                                              ({"lidar_rate": True, "obs_position": True}, 53, [50, 53]),
                                              ({"obs_position": True}, 39, [36, 39]),
-                                             ({"lidar_rate": True, "obs_position": True, "lidar_rear": True},
-                                              63, [58, 63]),
-                                             ({"lidar_rear": True}, 41, [36, 41])])
+                                             ({"lidar_rate": True, "obs_obstacles": 2}, 62, [50, 62])])
 def test_a_policy_with_extra_observations_exports_all_its_inputs(tmp_path, env, size, last):
     run = make_run(tmp_path / "run", "td3", env=env)
     manifest = export.export_run(run, tmp_path / "rates.onnx")  # refuses unless ONNX equals JAX

@@ -119,11 +119,11 @@ def test_a_checkpoint_of_another_run_with_the_same_shapes_is_refused(copy, chang
     assert snapshot(copy) == before
 
 
-def test_a_run_from_before_a_setting_existed_still_evaluates_and_resumes(copy, capsys):
-    """A run folder written before ``speed_ramp``, ``validate_*`` and ``demo_*`` existed
-    (neither its run.json nor its checkpoint has them) evaluates and resumes; the keys count as the values
-    those versions ran with (resume_checks.ADDED_LATER), so asking for another value on resume
-    is still refused."""
+def test_a_run_folder_of_schema_1_still_evaluates_and_resumes(copy, capsys):
+    """A run folder of schema 1 (run.json without ``schema``; configs without the ``validate_*``
+    keys of ADDED, or with the settings pruned in schema 2 at their "off" value) evaluates and
+    resumes through resume_checks.migrate; asking for another value on resume is still refused,
+    and a folder whose pruned setting was on is a one-line error naming the commit that runs it."""
     from uavpath.agents import loop
     from uavpath.experiments import resume_checks
 
@@ -131,23 +131,33 @@ def test_a_run_from_before_a_setting_existed_still_evaluates_and_resumes(copy, c
     template = loop.init_carry(train.make_env(cfg), cfg.agent_config(), cfg.seed, cfg.n_envs)
     path = copy / checkpoint.CHECKPOINT_FILE
     tree, meta = checkpoint.load(path, like=template)
-    old = {k: v for k, v in meta["config"].items() if k not in resume_checks.ADDED_LATER}
-    assert len(old) == len(meta["config"]) - len(resume_checks.ADDED_LATER) == 12
+    old = {k: v for k, v in meta["config"].items() if k not in resume_checks.ADDED}
+    assert len(old) == len(meta["config"]) - len(resume_checks.ADDED) == 12
+    old.update(speed_ramp=0, demo_episodes=0, demo_scenarios="", demo_ratio=0.0,
+               env={**old["env"], "lidar_rear": False}, agent={**old["agent"], "noise_color": 0.0})
     checkpoint.save(path, tree, {**meta, "config": old})
     manifest = json.loads((copy / "run.json").read_text())
-    manifest["config"] = {k: v for k, v in manifest["config"].items() if k not in resume_checks.ADDED_LATER}
-    (copy / "run.json").write_text(json.dumps(manifest))
+    assert manifest.pop("schema") == rundir.SCHEMA == 2
+    (copy / "run.json").write_text(json.dumps({**manifest, "config": old}))
+    assert resume_checks.migrate(old) == meta["config"]
     assert cli.main(["evaluate", str(copy), "--scenarios", "E0", "--episodes", "2"]) == 0
-    with pytest.raises(checkpoint.CheckpointError, match="speed_ramp: checkpoint 0, run 100"):
-        resume_checks.refuse_foreign(path, old, {**cfg.to_dict(), "speed_ramp": 100})
+    with pytest.raises(checkpoint.CheckpointError, match="validate_every: checkpoint 0, run 3"):
+        resume_checks.refuse_foreign(path, old, {**cfg.to_dict(), "validate_every": 3})
     assert train.run(tiny(steps=450), resume=copy) == copy
     capsys.readouterr()
+    (copy / "run.json").write_text(json.dumps({**manifest, "config": {**old, "speed_ramp": 100}}))
+    assert cli.main(["evaluate", str(copy), "--scenarios", "E0", "--episodes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "speed_ramp" in err and resume_checks.REMOVED_AFTER in err and len(err.strip().splitlines()) == 1
+    (copy / "run.json").write_text(json.dumps({**manifest, "schema": 3}))
+    assert cli.main(["evaluate", str(copy), "--scenarios", "E0", "--episodes", "2"]) == 2
+    assert "schema 3" in capsys.readouterr().err
 
 
 def test_every_run_setting_added_since_checkpoints_existed_has_its_older_value():
     """A RunConfig field added since 89cbbc8 (the code of the committed paper-budget runs, the
-    first fields below) must be in resume_checks.ADDED_LATER with its default, or run folders
-    of older versions stop loading."""
+    first fields below) must be in resume_checks.ADDED with its default, or run folders of older
+    versions stop loading; a config of this version migrates to itself."""
     import dataclasses
 
     from uavpath.experiments import resume_checks
@@ -155,9 +165,33 @@ def test_every_run_setting_added_since_checkpoints_existed_has_its_older_value()
     first = {"algo", "scenario", "seed", "episodes", "steps", "n_envs", "chunk", "checkpoint_every",
              "snapshot_every", "progress", "agent", "env"}
     added = {f.name for f in dataclasses.fields(train.RunConfig)} - first
-    assert added == set(resume_checks.ADDED_LATER)
+    assert added == set(resume_checks.ADDED)
     defaults = train.RunConfig(**TINY).to_dict()
-    assert all(defaults[k] == v for k, v in resume_checks.ADDED_LATER.items())
+    assert all(defaults[k] == v for k, v in resume_checks.ADDED.items())
+    assert resume_checks.migrate(defaults) == defaults
+    removed = {k for k in resume_checks.REMOVED if "." not in k}
+    assert not removed & {f.name for f in dataclasses.fields(train.RunConfig)}
+
+
+def test_every_committed_run_folder_config_still_loads():
+    """The run.json of every run folder in the repository's record (results/, research/) builds
+    this version's RunConfig, or names the pruned setting it used and the commit that runs it."""
+    from pathlib import Path
+
+    from uavpath.experiments import resume_checks
+
+    root = Path(__file__).resolve().parents[1]
+    manifests = [p for top in ("results", "research") for p in sorted((root / top).rglob(rundir.MANIFEST))]
+    if not manifests:
+        pytest.skip("no committed run folders in this checkout")
+    loaded = 0
+    for path in manifests:
+        try:
+            train.manifest_config(path.parent)
+            loaded += 1
+        except ConfigError as exc:
+            assert exc.field in resume_checks.REMOVED and resume_checks.REMOVED_AFTER in str(exc), (path, exc)
+    assert loaded >= len(manifests) // 2
 
 
 def test_evaluate_and_render_refuse_a_checkpoint_of_another_run(copy, capsys):

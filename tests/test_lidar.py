@@ -131,20 +131,6 @@ def assert_matches_march(got, pos, dirs, cyl, box, sees_ground):
     np.testing.assert_array_equal((got < RANGE)[robust], (marched < RANGE)[robust])
 
 
-cast_rear = jax.jit(lidar.cast_rear)
-
-
-@settings(max_examples=60, deadline=None)
-@given(worlds())
-def test_rear_rays_match_ray_march(world):
-    cyl, box, pos, yaw, sees_ground = world
-    state, params = make_world(cyl, box, pos, yaw, sees_ground)
-    got = np.asarray(cast_rear(state, params))
-    k = np.deg2rad([120, 150, 180, 210, 240])  # the spec's angles, counter-clockwise from the heading
-    dirs = np.stack([np.cos(yaw + k), np.sin(yaw + k), 0 * k], 1)
-    assert_matches_march(got, pos, dirs, cyl, box, sees_ground)
-
-
 def test_ray_order_on_a_hand_built_scene():
     # Facing +x from (200, 200, 30): pillars (r = 1) 10 m to the right, 20 m to the left and
     # 30 m ahead; a small box 15 m overhead; the ground 30 m below.

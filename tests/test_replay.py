@@ -309,28 +309,3 @@ def test_n_step_stops_at_the_write_cursor_even_where_stale_rows_look_continuous(
     np.testing.assert_allclose(got.discount, [0.5, 0.25, 0.125])
 
 
-def test_sample_with_demos_takes_a_fixed_share_from_each_source():
-    """The first B − m rows are exactly what the buffer samples with the first half of the
-    key (prioritised: its slots and importance weights), the last m are demonstrations drawn
-    uniformly (χ² over many draws) with weight 1."""
-    rb = jitted(replay.prioritized(capacity=16, alpha=1.0))
-    state = rb.update(filled(rb, 10), jnp.arange(10), jnp.linspace(0.1, 2.0, 10))
-    demos = transitions(-1.0 - np.arange(7))  # rewards −1 … −7: row j holds −(j + 1)
-    key = jax.random.PRNGKey(3)
-    batch, idx, w = replay.sample_with_demos(rb, state, key, 64, demos, 16)
-    ref_batch, ref_idx, ref_w = rb.sample(state, jax.random.split(key)[0], 48)
-    np.testing.assert_array_equal(idx, ref_idx)
-    np.testing.assert_array_equal(batch.reward[:48], ref_batch.reward)
-    np.testing.assert_array_equal(w[:48], ref_w)
-    np.testing.assert_array_equal(w[48:], 1.0)
-    assert np.all(np.asarray(batch.reward[48:]) < 0) and batch.obs.shape == (64, OBS)
-    j = -np.asarray(batch.reward[48:]).astype(int) - 1
-    np.testing.assert_array_equal(batch.next_obs[48:], demos.next_obs[j])
-    keys = jax.random.split(jax.random.PRNGKey(4), 400)
-    draw_rewards = jax.vmap(lambda k: replay.sample_with_demos(rb, state, k, 64, demos, 16)[0].reward)
-    rewards = jax.jit(draw_rewards)(keys)
-    drawn = -np.asarray(rewards)[:, 48:].ravel().astype(int) - 1
-    assert chi2_stat(drawn, np.full(7, 1 / 7)) < chi2_critical(6)
-    assert np.all(np.asarray(rewards)[:, :48] >= 0)
-    with pytest.raises(ValueError, match="n_demos"):
-        replay.sample_with_demos(rb, state, key, 16, demos, 16)

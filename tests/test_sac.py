@@ -102,54 +102,11 @@ def test_act_and_update_shapes():
     assert all(np.isfinite(float(v)) for v in metrics.values())
 
 
-def test_actor_average_is_the_polyak_average_the_greedy_policy_flies():
-    """``actor_average = r``: θ̄ ← r θ + (1 − r) θ̄ after every update (checked against the
-    states before and after), greedy acting is tanh(μ_θ̄(s)), exploring samples π_θ."""
-    rate = 0.1
-    config = sac.SACConfig(hidden=(16,), actor_average=rate)
-    state = sac.init(jax.random.PRNGKey(0), config, OBS, ACT)
-    update = jax.jit(sac.update)
-    for i in range(3):
-        new, _, _ = update(state, batch(i), jnp.ones(B))
-        for avg, old, actor in zip(*map(jax.tree.leaves, (new.actor_average, state.actor_average, new.actor)),
-                                   strict=True):
-            np.testing.assert_allclose(avg, rate * actor + (1 - rate) * old, rtol=1e-6, atol=1e-7)
-        state = new
-    obs = batch().obs
-    greedy = sac.act(state, obs, None, explore=False)
-    np.testing.assert_array_equal(greedy, jnp.tanh(sac.gaussian_params(state.actor_average, obs)[0]))
-    assert not np.allclose(greedy, jnp.tanh(sac.gaussian_params(state.actor, obs)[0]))
-    key = jax.random.PRNGKey(5)
-    np.testing.assert_array_equal(sac.act(state, obs, key, explore=True),
-                                  sac.sample_action(state.actor, obs, key)[0])
-    assert sac.greedy_actor(state) is state.actor_average
-    off = sac.init(jax.random.PRNGKey(0), sac.SACConfig(hidden=(16,)), OBS, ACT)
-    assert off.actor_average is None and sac.greedy_actor(off) is off.actor
-
-
 def test_config_validation():
     for field, value in [("tau", 2.0), ("alpha_lr", 0.0), ("batch_size", 0), ("hidden", ()),
-                         ("actor_average", -0.1), ("actor_average", 1.5), ("actor_average", float("nan"))]:
+                         ("tau", float("nan"))]:
         with pytest.raises(ConfigError, match=f"field '{field}'"):
             sac.SACConfig(**{field: value})
     assert sac.SACConfig(replay="rank").replay.kind == "rank"
 
 
-def test_reset_restores_the_initial_learner_and_keeps_the_update_count():
-    """``loop.reset`` gives SAC's ``init`` afresh (networks, targets, optimisers and the
-    temperature) with ``step`` kept, so ``reset_every`` works for SAC as for TD3."""
-    from uavpath.agents import loop
-
-    config = sac.SACConfig(hidden=(16,), init_alpha=0.5, reset_every=1)
-    state = sac.init(jax.random.PRNGKey(0), config, OBS, ACT)
-    trained = state
-    for _ in range(3):
-        trained, _, _ = jax.jit(sac.update)(trained, batch(), jnp.ones(B))
-    assert not np.isclose(float(trained.log_alpha), np.log(0.5))
-    key = jax.random.PRNGKey(7)
-    fresh = loop.reset(trained, config, key, OBS, ACT)
-    assert int(fresh.step) == 3
-    ref = sac.init(key, config, OBS, ACT)
-    for ours, want in zip(jax.tree.leaves(dataclasses.replace(fresh, step=ref.step)), jax.tree.leaves(ref),
-                          strict=True):
-        np.testing.assert_array_equal(ours, want)

@@ -48,10 +48,8 @@ def test_ship_then_load_gives_the_runs_greedy_action(shipped_dir):
     assert core.obs_size(best.make_params("E3")) == 50
 
 
-@pytest.mark.parametrize("average", [0.0, 0.01])
-def test_a_sac_run_ships_its_greedy_mean_action(tmp_path, average):
-    """... of the averaged actor where the run kept one (``actor_average``), not the online one."""
-    run = make_run(tmp_path / "sac", "sac", env={"lidar_rate": True}, agent={"actor_average": average})
+def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
+    run = make_run(tmp_path / "sac", "sac", env={"lidar_rate": True})
     shipped.ship(run, fake_evaluation("sac"), "p", out_dir=tmp_path / "best")
     best = shipped.load(tmp_path / "best")
     assert best.manifest["algo"] == "sac"
@@ -59,8 +57,7 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path, average):
     obs = np.random.default_rng(1).uniform(-1, 1, (64, 50)).astype(np.float32)
     want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
-    online = np.tanh(sac.gaussian_params(agent.actor, obs)[0])
-    assert np.allclose(np.asarray(want), online) == (average == 0.0)
+    np.testing.assert_array_equal(np.asarray(want), np.tanh(sac.gaussian_params(agent.actor, obs)[0]))
     # SAC's last layer (μ and log σ) under a td3 manifest is refused, not flown.
     manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
     manifest["algo"] = "td3"

@@ -122,40 +122,6 @@ def test_policy_delay(preset, delay):
         state = new
 
 
-def test_actor_average_moves_on_actor_steps_only_and_is_what_the_greedy_policy_flies():
-    """``actor_average = r``: θ̄ starts at θ and becomes r θ + (1 − r) θ̄ after each delayed
-    actor step (computed here from the states before and after); the greedy action is π_θ̄(s),
-    exploring stays on the online actor π_θ(s) + σ ε."""
-    rate = 0.25
-    config = td3.TD3Config(hidden=(8,), policy_delay=2, actor_average=rate)
-    state = _init(jax.random.PRNGKey(0), config, OBS, ACT)
-    for ours, online in zip(jax.tree.leaves(state.actor_average), jax.tree.leaves(state.actor), strict=True):
-        np.testing.assert_array_equal(ours, online)
-    update = jax.jit(td3.update)
-    for i in range(1, 5):
-        new, _, _ = update(state, batch(seed=i), jnp.ones(B))
-        if i % 2:
-            assert not _changed(state.actor_average, new.actor_average)
-        else:
-            trees = (new.actor_average, state.actor_average, new.actor)
-            for avg, old, actor in zip(*map(jax.tree.leaves, trees), strict=True):
-                np.testing.assert_allclose(avg, rate * actor + (1 - rate) * old, rtol=1e-6, atol=1e-7)
-        state = new
-    assert _changed(state.actor, state.actor_average)
-    obs = batch().obs
-    greedy = td3.act(state, obs, None, explore=False)
-    np.testing.assert_array_equal(greedy, networks.actor_apply(state.actor_average, obs))
-    assert _changed(greedy, networks.actor_apply(state.actor, obs))
-    key = jax.random.PRNGKey(3)
-    want = jnp.clip(networks.actor_apply(state.actor, obs)
-                    + config.exploration_noise * jax.random.normal(key, (B, ACT)), -1, 1)
-    np.testing.assert_allclose(td3.act(state, obs, key, explore=True), want, rtol=1e-6)
-    # Off (the default) the state holds no averaged actor: no leaf, so older checkpoints load.
-    off = _init(jax.random.PRNGKey(0), dataclasses.replace(config, actor_average=0.0), OBS, ACT)
-    assert off.actor_average is None
-    assert len(jax.tree.leaves(state)) == len(jax.tree.leaves(off)) + len(jax.tree.leaves(off.actor))
-
-
 def test_soft_update_is_eq8():
     target, online = {"w": jnp.zeros(3)}, {"w": jnp.ones(3)}
     np.testing.assert_allclose(networks.soft_update(target, online, 0.01)["w"], 0.01)
@@ -197,8 +163,6 @@ def test_presets_and_validation():
         ("gradient_steps", 65),
         ("n_step", 0),
         ("n_step", 2.5),
-        ("reset_every", -1),
-        ("reset_every", 1.5),
         ("layer_norm", "yes"),
     ]:
         with pytest.raises(ConfigError, match=f"field '{field}'"):
@@ -322,48 +286,6 @@ def test_gradient_steps_make_that_many_updates_per_vector_step():
     assert np.isfinite(records["critic_loss"]).all()
     more, _ = loop.train_chunk(env, cfg, after, 5)
     assert int(more.agent.step) == 12
-
-
-def test_reset_every_restarts_the_learner_after_every_rth_update_and_keeps_the_buffer():
-    """With ``reset_every = 4`` the update that makes ``step`` 4 is followed by a fresh
-    ``td3.init`` (restated here by hand, key ``fold_in(k_learn, 4)``) that keeps ``step``; the
-    buffer and its priorities are those of the run without resets, and the next reset
-    comes 4 updates later."""
-    from uavpath.agents import replay as replay_lib
-
-    base = dataclasses.replace(PRESETS["itd3"], learning_starts=6, hidden=(16,), batch_size=8,
-                               replay=ReplayConfig("prioritized", 64))
-    cfg = dataclasses.replace(base, reset_every=4)
-    env = functional.uavpath_env("E0")
-    warm, _ = loop.train_chunk(env, cfg, loop.init_carry(env, cfg, seed=0, n_envs=2), 6)
-    assert int(warm.agent.step) == 3  # learning from t = 6: steps 4, 5 and 6 of the chunk
-
-    after, _ = loop.train_chunk(env, cfg, warm, 1)
-    rb = replay_lib.make(cfg.replay)
-    buffer, k_learn = act_and_store(env, cfg, warm)
-    sample, idx, weights = rb.sample(buffer, k_learn, batch_size=8)
-    updated, _, td_abs = td3.update(warm.agent, sample, weights)
-    buffer = rb.update(buffer, idx, td_abs, True)
-    fresh = td3.init(jax.random.fold_in(k_learn, 4), cfg, env.obs_size, env.action_size)
-    assert int(after.agent.step) == 4
-    for ours, ref in zip(jax.tree.leaves((after.agent.actor, after.agent.critic, after.agent.critic_target,
-                                          after.agent.actor_opt, after.agent.critic_opt, after.replay)),
-                         jax.tree.leaves((fresh.actor, fresh.critic, fresh.critic_target,
-                                          fresh.actor_opt, fresh.critic_opt, buffer)), strict=True):
-        np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=1e-6)
-    # the reset replaced the trained critic
-    assert not np.allclose(jax.tree.leaves(after.agent.critic)[0], jax.tree.leaves(updated.critic)[0])
-
-    plain, _ = loop.train_chunk(env, base, loop.init_carry(env, base, 0, 2), 7)
-    for ours, ref in zip(jax.tree.leaves(after.replay), jax.tree.leaves(plain.replay), strict=True):
-        np.testing.assert_allclose(ours, ref, rtol=1e-6, atol=1e-7)  # same buffer as without resets
-    more, _ = loop.train_chunk(env, cfg, after, 3)  # steps 5-7: trained, not reset
-    last, _ = loop.train_chunk(env, cfg, more, 1)  # step 8: reset again
-    k_learn = jax.random.split(more.key, 5)[4]
-    again = td3.init(jax.random.fold_in(k_learn, 8), cfg, env.obs_size, env.action_size)
-    assert not np.allclose(jax.tree.leaves(more.agent.actor)[0], jax.tree.leaves(fresh.actor)[0])
-    for ours, ref in zip(jax.tree.leaves(last.agent.actor), jax.tree.leaves(again.actor), strict=True):
-        np.testing.assert_allclose(ours, ref, rtol=1e-6)
 
 
 def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():

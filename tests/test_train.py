@@ -304,45 +304,21 @@ def test_a_mixture_of_scenarios_trains_resumes_and_evaluates(tmp_path):
 
 
 def test_the_best_agent_presets_are_valid_run_configs():
+    """Every research preset is a valid run config, but those that use a setting pruned in
+    schema 2 (records of the commit resume_checks.REMOVED_AFTER, which runs them)."""
+    import tomllib
     from pathlib import Path
+
+    from uavpath.experiments import resume_checks
 
     presets = sorted((Path(__file__).parents[1] / "benchmarks" / "best").glob("*.toml"))
     assert len(presets) >= 10
     for path in presets:
+        tables = tomllib.loads(path.read_text())
+        used = {*tables.get("run", {}), *(f"{t}.{k}" for t in ("agent", "env") for k in tables.get(t, {}))}
+        if used & set(resume_checks.REMOVED):
+            continue
         cfg = train.RunConfig.from_toml(path)
         assert cfg.steps and cfg.n_envs % len(cfg.scenarios) == 0, path.name
 
 
-def test_speed_ramp_slows_the_obstacles_of_new_episodes_in_proportion():
-    """``ramped`` scales every group's obstacle speed by t / speed_ramp and leaves the env alone
-    from the ramp's end on; the velocities an E0/E6 mixture resets with follow (E6 moves half
-    its obstacles at 20 m/s)."""
-    env = train.make_env(tiny(scenario="E0,E6", n_envs=4))
-    keys = jax.random.split(jax.random.key(1), 4)
-
-    def speeds(e):
-        _, states = e.batched_reset()(keys, e.params)
-        return np.abs(np.asarray(states[1].obstacle_vel)).max(axis=(1, 2))
-
-    assert np.allclose(speeds(env), 20.0)
-    assert np.allclose(speeds(train.ramped(env, 250, 1000)), 5.0)
-    assert np.all(speeds(train.ramped(env, 0, 1000)) == 0)
-    assert train.ramped(env, 1000, 1000) is env and train.ramped(env, 5, 0) is env
-    with pytest.raises(ConfigError, match="'speed_ramp'"):
-        tiny(speed_ramp=-1)
-
-
-def test_training_applies_the_speed_ramp_at_each_chunks_first_step(tmp_path, monkeypatch):
-    """Every chunk trains on ``ramped(env, t0, speed_ramp)``, t0 its first env step, resumed or
-    not; the chunk then sees obstacle speeds 0, then half (E5 moves at 10 m/s)."""
-    seen, ramped = [], train.ramped
-
-    def spy(env, t, ramp):
-        out = ramped(env, t, ramp)
-        seen.append((t, float(np.max(np.asarray(out.params.obstacle_speed)))))
-        return out
-
-    monkeypatch.setattr(train, "ramped", spy)
-    first = train.run(tiny(scenario="E5", steps=300, speed_ramp=600), out=tmp_path / "ramp")
-    train.run(tiny(scenario="E5", steps=900, speed_ramp=600), resume=first)
-    assert seen == [(0, 0.0), (300, 5.0), (600, 10.0)]

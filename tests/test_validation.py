@@ -1,4 +1,4 @@
-"""Model selection on validation worlds: best.npz, validation.jsonl, resume, evaluate's choice."""
+"""Model selection on validation worlds: selected.npz, validation.jsonl, resume, evaluate's choice."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def test_every_validation_is_logged_and_the_best_actor_kept(validated):
     running = [scores[i] > max(scores[:i], default=[-1.0]) for i in range(len(log))]
     assert [r["best"] for r in log] == running and max(i for i, r in enumerate(log) if r["best"]) == best
     cfg, agent_cfg, agent, meta = evaluate.load_run(validated)
-    assert meta["checkpoint"] == "best" and meta["env_step"] == log[best]["env_step"]
+    assert meta["checkpoint"] == "selected" and meta["env_step"] == log[best]["env_step"]
     # Flown again independently on the validation worlds, the kept actor gives its row's figures.
     for name in cfg.scenarios:
         key = evaluate.scenario_key(cfg.seed + validation.VALIDATION_SEED_OFFSET, name)
@@ -76,8 +76,8 @@ def test_resume_makes_the_same_validations_and_best(validated, tmp_path):
         f.write(json.dumps(stale) + "\n")
     train.run(tiny(), resume=first)
     assert rows(first) == rows(validated)
-    a, meta_a = checkpoint.load(first / validation.BEST_FILE)
-    b, meta_b = checkpoint.load(validated / validation.BEST_FILE)
+    a, meta_a = checkpoint.load(first / validation.SELECTED_FILE)
+    b, meta_b = checkpoint.load(validated / validation.SELECTED_FILE)
     assert meta_a["validation"] == meta_b["validation"]
     assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
@@ -89,30 +89,47 @@ def test_evaluate_chooses_best_or_last(validated, tmp_path, capsys):
     command = ["evaluate", str(validated), "--scenarios", "E0", "--episodes", "4", "--json", str(out)]
     assert cli.main(command) == 0
     results = json.loads(out.read_text())
-    assert results["checkpoint"] == "best" and results["env_steps_trained"] == best["env_step"]
+    assert results["checkpoint"] == "selected" and results["env_steps_trained"] == best["env_step"]
     assert cli.main([*command, "--checkpoint", "last"]) == 0
     assert json.loads(out.read_text())["env_steps_trained"] == 1800
     capsys.readouterr()
 
 
+def test_a_schema_1_run_folder_keeps_its_selected_weights_in_best_npz(validated, tmp_path, capsys):
+    """Before schema 2 the model-selected weights were ``best.npz``: they still load (and
+    ``--checkpoint selected`` finds them) until a resumed run writes ``selected.npz``."""
+    copy = tmp_path / "schema1"
+    shutil.copytree(validated, copy)
+    (copy / validation.SELECTED_FILE).rename(copy / validation.SCHEMA1_FILE)
+    assert validation.selected_path(copy) == copy / validation.SCHEMA1_FILE
+    want = evaluate.load_run(validated)
+    got = evaluate.load_run(copy, "selected")
+    assert got[3]["checkpoint"] == "selected" and got[3]["env_step"] == want[3]["env_step"]
+    pairs = zip(jax.tree.leaves(got[2]), jax.tree.leaves(want[2]), strict=True)
+    assert all(np.array_equal(a, b) for a, b in pairs)
+    shutil.copy(copy / validation.SCHEMA1_FILE, copy / validation.SELECTED_FILE)
+    assert validation.selected_path(copy) == copy / validation.SELECTED_FILE
+
+
 def test_bad_or_missing_best_is_refused(validated, tmp_path, capsys):
     copy = tmp_path / "copy"
     shutil.copytree(validated, copy)
-    path = copy / validation.BEST_FILE
+    path = copy / validation.SELECTED_FILE
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     with pytest.raises(checkpoint.CheckpointError):
         evaluate.load_run(copy)
     assert evaluate.load_run(copy, "last")[3]["checkpoint"] == "last"  # the last weights still load
-    # another run's best.npz (another seed) is named as such
+    # another run's selected.npz (another seed) is named as such
     other = train.run(tiny(seed=1, steps=300), out=tmp_path / "other")
-    shutil.copy(other / validation.BEST_FILE, path)
+    shutil.copy(other / validation.SELECTED_FILE, path)
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         evaluate.load_run(copy)
-    # --checkpoint best of a run that never validated: a one-line error, exit status 2
+    # --checkpoint selected of a run that never validated: a one-line error, exit status 2
     plain = train.run(tiny(validate_every=0, steps=300), out=tmp_path / "plain")
-    assert not (plain / validation.BEST_FILE).exists() and not (plain / validation.VALIDATION_FILE).exists()
-    assert cli.main(["evaluate", str(plain), "--episodes", "2", "--checkpoint", "best"]) == 2
-    assert "no best.npz" in capsys.readouterr().err
+    assert not (plain / validation.SELECTED_FILE).exists()
+    assert not (plain / validation.VALIDATION_FILE).exists()
+    assert cli.main(["evaluate", str(plain), "--episodes", "2", "--checkpoint", "selected"]) == 2
+    assert "no selected.npz" in capsys.readouterr().err
     assert cli.main(["evaluate", "--policy", "goal", "--checkpoint", "last"]) == 2
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from uavpath.world import lidar
 from uavpath.world.collision import obstacle_track
 from uavpath.world.layout import PARK
+from uavpath.world.observation import BETA, DIST, GOAL, HIT, VEL
 from uavpath.world.params import Array, EnvParams, EnvState
 
 __all__ = ["JITTABLE", "NAMES", "REACTIVE", "SHIELD_HORIZON", "Goal", "Plan", "Reactive", "Shielded",
@@ -48,12 +49,12 @@ __all__ = ["JITTABLE", "NAMES", "REACTIVE", "SHIELD_HORIZON", "Goal", "Plan", "R
 JITTABLE = ("goal", "reactive")
 NAMES = (*JITTABLE, "oracle")
 
-# Observation slices (env.observe): hit flags ξ_1..ξ_14, distances d_i / range, the goal
-# offset Δ (eq. 27), the velocity v / v_max (eq. 28), β / π (eq. 29).
-_HIT_H, _DIST_H = slice(0, 7), slice(14, 21)  # the horizontal fan d_1 (right) … d_7 (left)
-_DOWN, _UP = 21, 27  # d_8 straight down, d_14 straight up
-_HIT_SLANT, _DIST_SLANT = np.array([9, 11]), np.array([23, 25])  # d_10 at −30°, d_12 at +30°
-_GOAL, _VEL, _BETA = slice(28, 31), slice(31, 34), 34
+# Observation slices (uavpath.world.observation): hit flags ξ_1..ξ_14, distances d_i / range,
+# the goal offset Δ (eq. 27), the velocity v / v_max (eq. 28), β / π (eq. 29).
+_HIT_H, _DIST_H = slice(HIT.start, HIT.start + 7), slice(DIST.start, DIST.start + 7)  # d_1 (right) … d_7
+_DOWN, _UP = DIST.start + 7, DIST.start + 13  # d_8 down, d_14 up; d_10 at −30°, d_12 at +30°
+_HIT_SLANT, _DIST_SLANT = HIT.start + np.array([9, 11]), DIST.start + np.array([9, 11])  # d_10, d_12
+_GOAL, _VEL, _BETA = GOAL, VEL, BETA
 # Bearings of the horizontal rays, positive to the right (the sign of a_rotation that turns
 # toward them: α ← α − 2·a_rotation, eq. 21): d_1 at +90° … d_7 at −90°.
 _RAY_BEARING = -lidar.ANGLES

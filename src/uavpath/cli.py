@@ -407,9 +407,10 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shield", action="store_true",
                         help="fly the run's policy behind the safety layer: the reactive policy takes "
                         "over while the LIDAR shows contact ahead within 1.5 s (RUN_DIR or --policy best)")
-    parser.add_argument("--checkpoint", choices=("auto", "best", "last"), default="auto",
-                        help="which weights of RUN_DIR: best (kept by a run trained with validate_every), "
-                        "last (the latest checkpoint), auto (best where the run has it; default)")
+    parser.add_argument("--checkpoint", choices=("auto", "selected", "last"), default="auto",
+                        help="which weights of RUN_DIR: selected (the model selection of a run trained "
+                        "with validate_every), last (the latest checkpoint), auto (selected where the run "
+                        "has it; default)")
 
 
 def _evaluate(args: argparse.Namespace) -> int:

@@ -11,14 +11,7 @@ Per step (all ``n_envs`` environments advance together under ``vmap``):
    ``config.gradient_steps`` times (default one gradient update per vectorised step). Sample
    and write-back run at every step, the write-back masked before learning starts, so that
    only the update needs a ``lax.cond``. With ``config.n_step > 1`` each sampled transition
-   is extended to an n-step return from the rows after it (:func:`replay.n_step`). With
-   ``config.reset_every = R > 0`` the learner's networks start afresh after every R-th
-   update (:func:`reset`); the buffer is kept.
-
-With ``config.noise_color = β > 0`` the exploring policy's noise is colored
-(:mod:`~uavpath.agents.noise`): every environment draws, at each episode start, a sequence of
-:data:`NOISE_STEPS` N(0, 1) values per action value with spectrum 1/f^β and reads it step by
-step (``Carry.noise``); β = 0 (the default) draws white noise from the step's key, as before.
+   is extended to an n-step return from the rows after it (:func:`replay.n_step`).
 
 The whole training run is the :class:`Carry` pytree (agent parameters, optimiser states,
 replay data with priorities, env states, keys, counters), ready to checkpoint.
@@ -36,7 +29,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath.agents import noise as noise_lib
 from uavpath.agents import replay as replay_lib
 from uavpath.agents import sac, td3
 from uavpath.agents.functional import FunctionalEnv
@@ -44,8 +36,6 @@ from uavpath.agents.functional import FunctionalEnv
 Array = jax.Array
 Config = td3.TD3Config | sac.SACConfig
 STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
-# Length of a colored-noise sequence: an episode longer than this reads it again from the start.
-NOISE_STEPS = 1024
 
 
 class Carry(NamedTuple):
@@ -57,14 +47,6 @@ class Carry(NamedTuple):
     t: Array  # () int32: environment steps taken, summed over environments
     episode_return: Array  # (n_envs,) running return of the current episodes
     episode_length: Array  # (n_envs,) int32
-    # (n_envs, NOISE_STEPS, action_size): each episode's colored exploration noise; None
-    # with white noise (noise_color = 0), which adds no leaf to the carry or its checkpoints.
-    noise: Array | None = None
-
-
-def colored_noise(key: Array, config: Config, n_envs: int, action_size: int) -> Array:
-    """Fresh colored-noise sequences for ``n_envs`` episodes: ``(n_envs, NOISE_STEPS, action_size)``."""
-    return jnp.swapaxes(noise_lib.powerlaw(key, config.noise_color, (n_envs, action_size, NOISE_STEPS)), 1, 2)
 
 
 def algorithm(config: Config):
@@ -74,20 +56,6 @@ def algorithm(config: Config):
     if isinstance(config, sac.SACConfig):
         return sac
     raise TypeError(f"not a learner config: {type(config).__name__}")
-
-
-def reset(agent: Any, config: Config, key: Array, obs_size: int, action_size: int) -> Any:
-    """The learner re-initialised (networks, targets, optimiser states, temperature) as
-    ``init`` makes it, keeping its update count ``step``.
-
-    The periodic reset of Nikishin et al. (2022, "The primacy bias in deep RL") and D'Oro et
-    al. (2023, "Sample-efficient RL by breaking the replay ratio barrier"): networks trained
-    hard on early data lose the ability to fit later data, and fresh ones re-learned from the
-    same replay buffer recover it. Keeping ``step`` keeps the policy delay's phase and the
-    schedule of the next reset.
-    """
-    fresh = algorithm(config).init(key, config, obs_size, action_size)
-    return dataclasses.replace(fresh, step=agent.step)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
@@ -113,26 +81,16 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
         t=jnp.zeros((), jnp.int32),
         episode_return=jnp.zeros(n_envs, jnp.float32),
         episode_length=jnp.zeros(n_envs, jnp.int32),
-        noise=colored_noise(jax.random.fold_in(k_loop, 1), config, n_envs, env.action_size)
-        if config.noise_color else None,
     )
 
 
-@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys", "demo_batch"))
+@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(
-    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = (),
-    demos: replay_lib.Transition | None = None, demo_batch: int = 0,
+    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
 ) -> tuple[Carry, dict[str, Array]]:
     """``steps`` vectorised environment steps with learning, as one jitted ``lax.scan``.
 
-    ``config``, ``steps``, ``info_keys`` and ``demo_batch`` are static; ``env.params`` and
-    ``demos`` are traced.
-
-    With ``demos`` (a fixed :class:`~uavpath.agents.replay.Transition` of ``D`` one-step
-    transitions, leaves ``(D, ...)``: :mod:`uavpath.experiments.demos`) and ``demo_batch = m
-    > 0``, every minibatch is ``batch_size − m`` transitions from the replay buffer followed
-    by ``m`` drawn uniformly from ``demos``, with importance weight 1; only the buffer's
-    share writes priorities back. ``demos`` is never written, so it is not part of the carry.
+    ``config``, ``steps`` and ``info_keys`` are static; ``env.params`` is traced.
 
     Returns the new carry and per-step records, leading axis ``steps``:
     ``reward, terminated, truncated (steps, n_envs)``; ``episode_return`` (NaN unless an
@@ -144,24 +102,13 @@ def train_chunk(
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]
     env_step = env.batched_step()
-    env_sizes = (env.obs_size, env.action_size)
-
-    if (demos is None) != (demo_batch == 0):  # its range: replay.sample_with_demos
-        raise ValueError(f"demos need a demo_batch > 0 and a demo_batch needs demos: got demo_batch "
-                         f"{demo_batch}, demos {'given' if demos is not None else 'None'}")
-    if demos is not None and config.n_step > 1:
-        raise ValueError("demonstrations are one-step transitions: they need n_step = 1")
 
     # Sampling and the priority write-back run at every step (``where=learning`` makes the
     # write-back a no-op while waiting): only the update sits in the ``lax.cond``, because a
     # buffer inside it made XLA:CPU copy the sum tree twice per step.
-    def sample(buffer, key):
-        """``(batch, idx, weights)``: from the buffer and, with demos, the demonstrations."""
-        if demos is None:
-            return rb.sample(buffer, key, config.batch_size)
-        return replay_lib.sample_with_demos(rb, buffer, key, config.batch_size, demos, demo_batch)
-
-    batch_shapes, _, weight_shapes = jax.eval_shape(sample, carry.replay, carry.key)
+    batch_shapes, _, weight_shapes = jax.eval_shape(
+        lambda buffer, key: rb.sample(buffer, key, config.batch_size), carry.replay, carry.key
+    )
     metric_shapes = jax.eval_shape(algo.update, carry.agent, batch_shapes, weight_shapes)[1]
 
     def wait(agent, batch, weights):
@@ -172,11 +119,10 @@ def train_chunk(
     def one_step(c: Carry, _):
         key, k_rand, k_act, k_env, k_learn = jax.random.split(c.key, 5)
         random_action = jax.random.uniform(k_rand, (n_envs, env.action_size), minval=-1.0, maxval=1.0)
-        eps = None if c.noise is None else c.noise[jnp.arange(n_envs), c.episode_length % NOISE_STEPS]
         action = jnp.where(
             c.t < config.learning_starts,
             random_action,
-            algo.act(c.agent, c.obs, k_act, explore=True, noise=eps),
+            algo.act(c.agent, c.obs, k_act, explore=True),
         )
         obs, env_state, reward, terminated, truncated, info = env_step(
             jax.random.split(k_env, n_envs), c.env_state, action, env.params
@@ -191,33 +137,17 @@ def train_chunk(
         # XLA:CPU, and gradient_steps is small.
         n = config.gradient_steps
         for k in [k_learn] if n == 1 else jax.random.split(k_learn, n):
-            batch, idx, weights = sample(buffer, k)
+            batch, idx, weights = rb.sample(buffer, k, config.batch_size)
             if config.n_step > 1:
                 batch = replay_lib.n_step(buffer, batch, idx, config.n_step, config.gamma, n_envs)
             agent, metrics, td_abs = jax.lax.cond(learning, algo.update, wait, agent, batch, weights)
-            buffer = rb.update(buffer, idx, td_abs[: idx.shape[0]], learning)
-            if config.reset_every:  # after the update that made step a multiple of reset_every
-                agent = jax.lax.cond(
-                    learning & (agent.step % config.reset_every == 0),
-                    lambda a, k: reset(a, config, jax.random.fold_in(k, a.step), *env_sizes),
-                    lambda a, k: a,
-                    agent,
-                    k,
-                )
+            buffer = rb.update(buffer, idx, td_abs, learning)
             learned.append(metrics)
         if len(learned) > 1:  # the step's record: the mean over its updates (NaN-skipping the actor's)
             metrics = jax.tree.map(lambda *m: jnp.nanmean(jnp.stack(m)), *learned)
         done = terminated | truncated
         ep_return = c.episode_return + reward
         ep_length = c.episode_length + 1
-        noise = c.noise
-        if noise is not None:  # a new sequence for every episode that starts
-            fresh = jax.lax.cond(
-                jnp.any(done),
-                lambda: colored_noise(jax.random.fold_in(k_act, 1), config, n_envs, env.action_size),
-                lambda: noise,
-            )
-            noise = jnp.where(done[:, None, None], fresh, noise)
         record = {
             "reward": reward,
             "terminated": terminated,
@@ -236,7 +166,6 @@ def train_chunk(
             t=c.t + n_envs,
             episode_return=jnp.where(done, 0.0, ep_return),
             episode_length=jnp.where(done, 0, ep_length),
-            noise=noise,
         )
         return c, record
 

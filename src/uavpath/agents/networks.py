@@ -119,8 +119,3 @@ def soft_update(target: Params, online: Params, tau: float) -> Params:
     """Polyak averaging θ' ← τ θ + (1 − τ) θ' (eq. 8)."""
     return optax.incremental_update(online, target, tau)
 
-
-def average_actor(average: Params | None, actor: Params, rate: float) -> Params | None:
-    """The greedy policy's running average of the actor, ``θ̄ ← rate θ + (1 − rate) θ̄`` after
-    each actor step (the learners' ``actor_average``); ``None`` (averaging off) stays ``None``."""
-    return None if average is None else soft_update(average, actor, rate)

@@ -9,7 +9,6 @@ Each constructor returns a :class:`Replay`, a named tuple of pure functions in t
     batch, idx, weights = rb.sample(state, key, 128)
     state = rb.update(state, idx, td_abs)      # new priorities |δ| + ε (no-op for uniform)
     state = rb.update(state, idx, td_abs, where=learning)  # unchanged where ``learning`` is False
-    batch, idx, weights = replay.sample_with_demos(rb, state, key, 128, demos, 32)  # + a fixed dataset
 
 All four are jittable (``batch_size`` is static). ``where`` (a traced bool allowed) lets a
 training loop write back at every step instead of putting the buffer inside a ``lax.cond``,
@@ -126,15 +125,14 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
 
     Turns ``replay="prioritized"`` into a :class:`ReplayConfig` and a ``hidden`` list into a
     tuple, then validates ``batch_size``, ``learning_starts``, ``gradient_steps``, ``n_step``,
-    ``reset_every``, ``noise_color``, ``actor_average``, ``tau``, ``gamma``, ``layer_norm``,
-    ``hidden``, ``replay`` and every field in ``positive`` (learning rates and the like).
+    ``tau``, ``gamma``, ``layer_norm``, ``hidden``, ``replay`` and every field in ``positive``
+    (learning rates and the like).
     """
     # Ranges: batch_size [1, 2^20]; learning_starts [0, 2^31 - 1] env steps; gradient_steps
-    # [1, 64] per vector step; n_step [1, 64]; reset_every [0, 2^31 - 1] updates; noise_color
-    # [0, 4] (β: 2 is already a random walk's spectrum); actor_average [0, 1] (0: off); tau (0, 1];
-    # gamma [0, 1]; layer_norm a bool; the ``positive`` fields finite and > 0; hidden 1 to 16
-    # layers of 1 to 2^16 units. Whether networks, batches and buffer fit in memory is checked where the
-    # observation size is known (uavpath.experiments.train.RunConfig).
+    # [1, 64] per vector step; n_step [1, 64]; tau (0, 1]; gamma [0, 1]; layer_norm a bool; the
+    # ``positive`` fields finite and > 0; hidden 1 to 16 layers of 1 to 2^16 units. Whether
+    # networks, batches and buffer fit in memory is checked where the observation size is known
+    # (uavpath.experiments.train.RunConfig).
     if isinstance(config.replay, str):
         object.__setattr__(config, "replay", ReplayConfig(kind=config.replay))
     if isinstance(config.hidden, list):
@@ -143,9 +141,6 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     check_int(config.learning_starts, "learning_starts", 0, MAX_INT32)
     check_int(config.gradient_steps, "gradient_steps", 1, MAX_GRADIENT_STEPS)
     check_int(config.n_step, "n_step", 1, MAX_N_STEP)
-    check_int(config.reset_every, "reset_every", 0, MAX_INT32)
-    check_number(config.noise_color, "noise_color", 0.0, 4.0)
-    check_number(config.actor_average, "actor_average", 0.0, 1.0)
     check_bool(config.layer_norm, "layer_norm")
     check_number(config.tau, "tau", 0.0, 1.0, open_low=True)
     check_number(config.gamma, "gamma", 0.0, 1.0)
@@ -267,30 +262,6 @@ def n_step(
         alive = go & ~terminated
     return batch._replace(reward=reward, next_obs=next_obs, terminated=terminated,
                           discount=jnp.asarray(gamma, jnp.float32) ** m)
-
-
-def sample_with_demos(
-    replay: Replay, state: ReplayState, key: Array, batch_size: int, demos: Transition, n_demos: int
-) -> tuple[Transition, Array, Array]:
-    """A minibatch of ``batch_size − n_demos`` transitions sampled from the buffer followed
-    by ``n_demos`` drawn uniformly (with replacement) from the fixed dataset ``demos``
-    (one-step transitions, leaves ``(D, ...)``): RLPD's symmetric sampling (Ball et al. 2023)
-    with a share ``n_demos / batch_size``.
-
-    Returns ``(batch, idx, weights)`` like ``replay.sample``: ``idx`` the buffer's slots only
-    (``batch_size − n_demos``,), so its priorities can be written back with the first
-    ``len(idx)`` TD errors; ``weights`` (batch_size,) the buffer's importance weights, then 1
-    for every demonstration (they are sampled uniformly, so need no correction).
-    ``batch_size`` and ``n_demos`` are static, ``0 <= n_demos < batch_size``.
-    """
-    if not 0 <= n_demos < batch_size:
-        raise ValueError(f"n_demos must be in [0, batch_size - 1], got {n_demos} of {batch_size}")
-    k_buf, k_demo = jax.random.split(key)
-    batch, idx, weights = replay.sample(state, k_buf, batch_size - n_demos)
-    j = jax.random.randint(k_demo, (n_demos,), 0, demos.reward.shape[0])
-    batch = jax.tree.map(lambda b, d: jnp.concatenate([b, d[j].astype(b.dtype)]), batch,
-                         demos._replace(discount=None))
-    return batch, idx, jnp.concatenate([weights, jnp.ones(n_demos, weights.dtype)])
 
 
 # ---------------------------------------------------------------------------------------

@@ -10,8 +10,7 @@ One :func:`update` (every call, Stable-Baselines3 style: no policy delay):
 3. actor step on ``mean(α log π(a|s) − min_i Q_i(s, a))``, ``a ~ π(·|s)`` reparameterised;
 4. temperature step on ``−mean(log α · (log π(a|s) + H̄))`` with target entropy
    ``H̄ = −action_size`` by default: α rises while the policy's entropy is below H̄;
-5. Polyak averaging of the target critics (eq. 8), and with ``actor_average > 0`` of the
-   averaged actor that the greedy policy flies (:func:`greedy_actor`).
+5. Polyak averaging of the target critics (eq. 8).
 
 The policy is a tanh-squashed diagonal Gaussian; its log-density carries the change-of-
 variables correction ``−Σ log(1 − tanh(u)²)``, computed as ``2(log 2 − u − softplus(−2u))``
@@ -53,9 +52,6 @@ class SACConfig:
     gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
     n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
-    reset_every: int = 0  # re-initialise the networks every this many updates (loop.reset); 0: never
-    noise_color: float = 0.0  # β of the exploration noise's 1/f^β spectrum (noise): 0 white, 1 pink
-    actor_average: float = 0.0  # Polyak rate of the averaged actor the greedy policy flies; 0: off
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
@@ -92,7 +88,6 @@ class TrainState:
     """Everything an update changes; ``config`` is static (part of the tree structure)."""
 
     actor: networks.Params  # outputs (mean, log σ pre-squash), 2 · action_size
-    actor_average: networks.Params | None  # the greedy policy's averaged actor; None: averaging off
     critic: networks.Params  # leaves (2, ...)
     critic_target: networks.Params
     log_alpha: Array  # ()
@@ -115,7 +110,6 @@ def init(key: Array, config: SACConfig, obs_size: int, action_size: int) -> Trai
     tx = optimizers(config)
     return TrainState(
         actor=actor,
-        actor_average=actor if config.actor_average else None,
         critic=critic,
         critic_target=critic,
         log_alpha=log_alpha,
@@ -147,29 +141,20 @@ def squashed_log_prob(mean: Array, log_std: Array, u: Array) -> Array:
     return jnp.sum(gauss - log_det, axis=-1)
 
 
-def sample_action(
-    actor: networks.Params, obs: Array, key: Array, noise: Array | None = None
-) -> tuple[Array, Array]:
-    """Reparameterised ``a = tanh(μ + σ ε)`` and its log-probability: ``(..., A), (...)``;
-    ``ε ~ N(0, I)`` from ``key``, or ``noise`` where given (colored exploration noise)."""
+def sample_action(actor: networks.Params, obs: Array, key: Array) -> tuple[Array, Array]:
+    """Reparameterised ``a = tanh(μ + σ ε)``, ``ε ~ N(0, I)`` from ``key``, and its
+    log-probability: ``(..., A), (...)``."""
     mean, log_std = gaussian_params(actor, obs)
-    eps = jax.random.normal(key, mean.shape) if noise is None else noise
+    eps = jax.random.normal(key, mean.shape)
     u = mean + jnp.exp(log_std) * eps
     return jnp.tanh(u), squashed_log_prob(mean, log_std, u)
 
 
-def greedy_actor(state: TrainState) -> networks.Params:
-    """The actor the greedy policy flies: the averaged one with ``actor_average``, else the online one."""
-    return state.actor if state.actor_average is None else state.actor_average
-
-
-def act(state: TrainState, obs: Array, key: Array, explore: bool, noise: Array | None = None) -> Array:
-    """A sample of π(·|s) with ``explore`` (a static Python bool), else ``tanh(μ(s))`` of
-    :func:`greedy_actor`; ``noise`` replaces the standard normal ε the sample draws from ``key``
-    (:mod:`~uavpath.agents.noise`)."""
+def act(state: TrainState, obs: Array, key: Array, explore: bool) -> Array:
+    """A sample of π(·|s) with ``explore`` (a static Python bool), else ``tanh(μ(s))``."""
     if explore:
-        return sample_action(state.actor, obs, key, noise)[0]
-    return jnp.tanh(gaussian_params(greedy_actor(state), obs)[0])
+        return sample_action(state.actor, obs, key)[0]
+    return jnp.tanh(gaussian_params(state.actor, obs)[0])
 
 
 def q_value(state: TrainState, obs: Array, action: Array) -> Array:
@@ -227,7 +212,6 @@ def update(
     state = dataclasses.replace(
         state,
         actor=actor,
-        actor_average=networks.average_actor(state.actor_average, actor, cfg.actor_average),
         critic=critic,
         critic_target=networks.soft_update(state.critic_target, critic, cfg.tau),
         log_alpha=log_alpha,

@@ -63,9 +63,6 @@ class TD3Config:
     gradient_steps: int = 1  # gradient updates per vector env step (SB3's gradient_steps)
     n_step: int = 1  # n-step returns (replay.n_step), sampled from the buffer's rows
     layer_norm: bool = False  # layer-normalised critic hidden layers (networks.layer_norm)
-    reset_every: int = 0  # re-initialise the networks every this many updates (loop.reset); 0: never
-    noise_color: float = 0.0  # β of the exploration noise's 1/f^β spectrum (noise): 0 white, 1 pink
-    actor_average: float = 0.0  # Polyak rate of the averaged actor the greedy policy flies; 0: off
     hidden: tuple[int, ...] = (256, 256)
     replay: ReplayConfig = ReplayConfig()
 
@@ -112,7 +109,6 @@ class TrainState:
     """Everything an update changes; ``config`` is static (part of the tree structure)."""
 
     actor: networks.Params
-    actor_average: networks.Params | None  # the greedy policy's averaged actor; None: averaging off
     critic: networks.Params  # leaves (n_critics, ...)
     actor_target: networks.Params
     critic_target: networks.Params
@@ -131,7 +127,6 @@ def init(key: Array, config: TD3Config, obs_size: int, action_size: int) -> Trai
     tx = optimizers(config)
     return TrainState(
         actor=actor,
-        actor_average=actor if config.actor_average else None,
         critic=critic,
         actor_target=actor,
         critic_target=critic,
@@ -143,22 +138,16 @@ def init(key: Array, config: TD3Config, obs_size: int, action_size: int) -> Trai
     )
 
 
-def greedy_actor(state: TrainState) -> networks.Params:
-    """The actor the greedy policy flies: the averaged one with ``actor_average``, else the online one."""
-    return state.actor if state.actor_average is None else state.actor_average
-
-
-def act(state: TrainState, obs: Array, key: Array, explore: bool, noise: Array | None = None) -> Array:
-    """π(s) of the online actor plus σ·ε, clipped to [−1, 1], with ``explore``, where
-    ``ε ~ N(0, I)`` comes from ``key`` or ``noise`` where given (colored exploration noise,
-    :mod:`~uavpath.agents.noise`); without, π(s) of :func:`greedy_actor`. ``obs (..., obs_size)``.
+def act(state: TrainState, obs: Array, key: Array, explore: bool) -> Array:
+    """π(s) plus σ·ε, ``ε ~ N(0, I)`` from ``key``, clipped to [−1, 1], with ``explore``;
+    without, π(s). ``obs (..., obs_size)``.
 
     ``explore`` is a Python bool (static under ``jit``).
     """
-    if not explore:
-        return networks.actor_apply(greedy_actor(state), obs)
     action = networks.actor_apply(state.actor, obs)
-    eps = jax.random.normal(key, action.shape) if noise is None else noise
+    if not explore:
+        return action
+    eps = jax.random.normal(key, action.shape)
     return jnp.clip(action + state.config.exploration_noise * eps, -1.0, 1.0)
 
 
@@ -194,8 +183,7 @@ def td_target(state: TrainState, batch: Transition, key: Array) -> Array:
 
 
 def _actor_and_targets(state: TrainState, obs: Array) -> tuple[TrainState, Array]:
-    """Deterministic policy gradient through Q_1 (eq. 7), then Polyak targets (eq. 8) and the
-    averaged actor (``actor_average``)."""
+    """Deterministic policy gradient through Q_1 (eq. 7), then Polyak targets (eq. 8)."""
     cfg = state.config
     q1 = jax.tree.map(lambda x: x[:1], state.critic)
 
@@ -208,7 +196,6 @@ def _actor_and_targets(state: TrainState, obs: Array) -> tuple[TrainState, Array
         state,
         actor=actor,
         actor_opt=actor_opt,
-        actor_average=networks.average_actor(state.actor_average, actor, cfg.actor_average),
         actor_target=networks.soft_update(state.actor_target, actor, cfg.tau),
         critic_target=networks.soft_update(state.critic_target, state.critic, cfg.tau),
     )

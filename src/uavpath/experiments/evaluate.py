@@ -24,7 +24,7 @@ import jax
 
 from uavpath import baselines, files
 from uavpath.agents import loop
-from uavpath.experiments import checkpoint, rundir, validation
+from uavpath.experiments import checkpoint, validation
 
 # The rollout machinery, used from here by most callers.
 from uavpath.experiments.rollout import (  # noqa: F401
@@ -39,36 +39,36 @@ from uavpath.experiments.rollout import (  # noqa: F401
     summarize,
     summarize_q_bias,
 )
-from uavpath.experiments.train import RunConfig, make_env
+from uavpath.experiments.train import make_env, manifest_config
 from uavpath.world import env as core
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
 
 
-CHECKPOINTS = ("auto", "best", "last")
+CHECKPOINTS = ("auto", "selected", "last")
 
 
 def load_run(run_dir: str | Path, which: str = "auto"):
     """``(RunConfig, agent config, agent, metadata)`` of a run folder.
 
-    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"best"`` the
-    one a validating run kept in ``best.npz`` (:mod:`uavpath.experiments.validation`),
-    ``"auto"`` best where the run has one, else last. The metadata's ``env_step`` is the
-    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (best only) its row.
+    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"selected"`` the
+    one a validating run kept in ``selected.npz`` (:mod:`uavpath.experiments.validation`),
+    ``"auto"`` selected where the run has one, else last. The metadata's ``env_step`` is the
+    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (selected only) its row.
     """
     if which not in CHECKPOINTS:
         raise ValueError(f"unknown checkpoint {which!r}: use one of {', '.join(CHECKPOINTS)}")
     run_dir = Path(run_dir)
-    cfg = RunConfig(**rundir.read_manifest(run_dir)["config"])
+    cfg = manifest_config(run_dir)
     agent_cfg = cfg.agent_config()
     # Only shapes and dtypes: a concrete carry would allocate the replay buffer and reset envs.
     template = jax.eval_shape(lambda: loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs))
-    if which == "best" or (which == "auto" and validation.has_best(run_dir)):
-        if not validation.has_best(run_dir):
+    if which == "selected" or (which == "auto" and validation.has_selected(run_dir)):
+        if not validation.has_selected(run_dir):
             raise checkpoint.CheckpointError(
-                f"{run_dir}: no {validation.BEST_FILE} (the run does not validate, or has not yet)")
-        agent, meta = validation.load_best(run_dir, like=template.agent, config=cfg.to_dict())
-        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "best",
+                f"{run_dir}: no {validation.SELECTED_FILE} (the run does not validate, or has not yet)")
+        agent, meta = validation.load_selected(run_dir, like=template.agent, config=cfg.to_dict())
+        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "selected",
                                        "validation": meta["validation"]}
     path = checkpoint.latest(run_dir)
     if path is None:
@@ -86,7 +86,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     ``results["scenarios"][name]`` holds :func:`summarize`'s figures; with ``q_bias``,
     ``results["q_bias"][name]`` those of :func:`summarize_q_bias`. With ``progress``, a bar
     per scenario on stderr. With ``shield``, the policy flies behind the safety layer
-    :func:`uavpath.world.baselines.shield` (``results["shield"]`` says so) and no Q-value bias
+    :func:`uavpath.baselines.shield` (``results["shield"]`` says so) and no Q-value bias
     is measured (the critic did not choose the shield's actions).
     """
     q_bias = q_bias and not shield
@@ -113,7 +113,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
 
 def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, seed: int = 0,
                     progress: bool = False, env: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Evaluate the baseline ``policy`` (:data:`uavpath.world.baselines.NAMES`) on each
+    """Evaluate the baseline ``policy`` (:data:`uavpath.baselines.NAMES`) on each
     scenario, on the worlds :func:`evaluate_run` draws for a run of seed ``seed`` (with the
     EnvConfig overrides ``env``, as a run's ``env`` table).
 

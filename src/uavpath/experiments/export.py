@@ -33,6 +33,7 @@ from uavpath.agents import loop
 from uavpath.experiments import checkpoint, evaluate, rundir, train
 from uavpath.validate import UserError
 from uavpath.world import env as core
+from uavpath.world.observation import ObsLayout
 
 OPSET = 17  # every operator used (Gemm, Add, Max, Split, Tanh) is older; ONNX Runtime >= 1.13 runs it
 INPUT_NAME, OUTPUT_NAME = "observation", "action"
@@ -116,40 +117,6 @@ def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray) -> float:
     return diff
 
 
-def observation_layout(obs_frame: str, lidar_rate: bool = False, obs_position: bool = False,
-                       lidar_rear: bool = False, obs_obstacles: int = 0) -> list[dict[str, Any]]:
-    """The observation values (:func:`uavpath.world.env.observe`) as index ranges."""
-    axes = "(right, forward, up)" if obs_frame == "body" else "(x, y, z)"
-    rates = [{"index": [36, 50], "what": "LIDAR change over the last control period, (d_i - d_i before) "
-              "/ lidar_range, in [-1, 1]"}] if lidar_rate else []
-    start = 50 if lidar_rate else 36
-    position = [{"index": [start, start + 3], "what": f"position minus the world's centre / half the "
-                 f"world size, along {axes}"}] if obs_position else []
-    start += 3 * obs_position
-    rear = [{"index": [start, start + 5], "what": "rear LIDAR distances at 120, 150, 180, 210, 240 degrees "
-             "from the heading / lidar_range, in [0, 1]"}] if lidar_rear else []
-    if lidar_rear and lidar_rate:
-        rear.append({"index": [start + 5, start + 10], "what": "their change over the last control "
-                     "period / lidar_range, in [-1, 1]"})
-    start += 5 * (1 + lidar_rate) * lidar_rear
-    obstacles = [{"index": [start, start + 6 * obs_obstacles], "what": f"the {obs_obstacles} nearest "
-                  "obstacles (privileged, not sensed), 6 each: present (0/1), offset to the nearest surface "
-                  f"point / world size and horizontal velocity / max_speed, along {axes}"}]
-    obstacles = obstacles if obs_obstacles else []
-    return [
-        {"index": [0, 14], "what": "LIDAR hit flags xi_1..xi_14: 1 if ray i hits within range, else 0"},
-        {"index": [14, 28], "what": "LIDAR distances d_1..d_14 / lidar_range, in [0, 1]"},
-        {"index": [28, 31], "what": f"goal minus position / world size, along {axes}"},
-        {"index": [31, 34], "what": f"velocity / max_speed, along {axes}"},
-        {"index": [34, 35], "what": "beta / pi: horizontal angle between heading and goal, in [0, 1]"},
-        {"index": [35, 36], "what": "distance to the goal / world diagonal, in [0, 1]"},
-        *rates,
-        *position,
-        *rear,
-        *obstacles,
-    ]
-
-
 def manifest_path(onnx_path: str | Path) -> Path:
     """``policy.onnx`` → ``policy.onnx.json``."""
     p = Path(onnx_path)
@@ -174,8 +141,7 @@ def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
         "policy": "greedy: algo.act(agent, obs, key, explore=False)",
         "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
                   "obs_frame": params.obs_frame,
-                  "layout": observation_layout(params.obs_frame, params.lidar_rate, params.obs_position,
-                                               params.lidar_rear, params.obs_obstacles)},
+                  "layout": ObsLayout.of(params).describe(params.obs_frame)},
         "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
                    "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
         "opset": OPSET,
@@ -190,7 +156,7 @@ def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
 
 
 def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
-    """Write the greedy policy of ``run_dir`` (its best weights where it validated, else its
+    """Write the greedy policy of ``run_dir`` (its model-selected weights where it validated, else its
     last: :func:`evaluate.load_run`) to ``onnx_path`` and its manifest to
     ``onnx_path + ".json"``; returns the manifest.
 

@@ -4,6 +4,10 @@ A checkpoint must have been written by this run (its stored config equals ``run.
 for the :data:`RESUMABLE` keys), its metadata must agree with its state, and the logs must hold
 every row the checkpoint counts, intact. A folder without a checkpoint restarts from scratch
 only if it never had one.
+
+Run folders of older versions (``run.json``'s ``schema``, :data:`uavpath.experiments.rundir.SCHEMA`)
+load through one function, :func:`migrate`, which turns any config they hold (in ``run.json`` or
+in a checkpoint) into the config of this version.
 """
 
 from __future__ import annotations
@@ -16,16 +20,41 @@ from typing import Any
 
 from uavpath.experiments import checkpoint, rundir
 from uavpath.experiments.episodes import EPISODE_FIELDS, OUTCOMES
-from uavpath.validate import short_repr
+from uavpath.validate import ConfigError, short_repr
 
 # Run settings a resume may change: the budget, the checkpoint and snapshot cadence, the bar.
 RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
-# Run settings added after checkpoints existed, each with the value that gives the behaviour
-# of the versions before it: a checkpoint whose config lacks one was written with that value.
-# Append a key here whenever RunConfig gains a field.
-ADDED_LATER = {"validate_every": 0, "validate_episodes": 200, "speed_ramp": 0, "demo_episodes": 0,
-               "demo_scenarios": "", "demo_ratio": 0.0}
+# Schema 1 (before run.json had a "schema"): run settings added after the first checkpoints,
+# each with the value the versions before them ran with; a config that lacks one ran with it.
+ADDED = {"validate_every": 0, "validate_episodes": 200}
+# Schema 2 removed these settings (dotted keys), each with the value that turned it off: a
+# config holding one at that value ran as this version runs; at any other value it needs the
+# code that had the setting, the commit REMOVED_AFTER (its record: CHANGELOG.md).
+REMOVED = {"speed_ramp": 0, "demo_episodes": 0, "demo_scenarios": "", "demo_ratio": 0.0,
+           "agent.reset_every": 0, "agent.noise_color": 0.0, "agent.actor_average": 0.0,
+           "env.lidar_rear": False}
+REMOVED_AFTER = "a4bd09e"
 METRICS_FILE = "metrics.jsonl"
+
+
+def migrate(config: dict[str, Any], source: str | None = None) -> dict[str, Any]:
+    """A run config of any schema (``run.json``'s ``config``, or a checkpoint's) as this version's
+    :class:`~uavpath.experiments.train.RunConfig` reads it; a config of this version is returned
+    unchanged. Keys of :data:`ADDED` it lacks get their older value; keys of :data:`REMOVED` at
+    their "off" value are dropped. A removed setting that was on is a ``ConfigError`` naming
+    ``source``, the setting and the commit that still runs it."""
+    out = {**ADDED, **config}
+    for dotted, off in REMOVED.items():
+        table, _, key = dotted.rpartition(".")
+        holder = out.get(table) if table else out
+        if not isinstance(holder, dict) or key not in holder:
+            continue
+        if holder[key] != off:
+            raise ConfigError(dotted, f"is {short_repr(holder[key])}: the setting was removed in uavpath "
+                              f"0.2 (CHANGELOG.md); run this folder with commit {REMOVED_AFTER}", source)
+        holder = {k: v for k, v in holder.items() if k != key}
+        out = {**out, table: holder} if table else holder
+    return out
 
 
 def check_checkpoint(
@@ -87,8 +116,8 @@ def check_checkpoint_belongs(run_dir: str | Path) -> None:
 def refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], then: str = "") -> None:
     """Raise ``checkpoint.CheckpointError`` if the checkpoint config ``stored`` differs from the
     run's ``config`` in any key but the :data:`RESUMABLE` ones, naming the first differences.
-    A key of :data:`ADDED_LATER` that either config lacks counts as its older value."""
-    stored, config = ({**ADDED_LATER, **c} for c in (stored, config))  # compared and shown so
+    Both are compared as :func:`migrate` gives them."""
+    stored, config = migrate(stored, str(path)), migrate(config)  # compared and shown so
     diffs = rundir.differences(stored, config, RESUMABLE)
     if diffs:
         shown = "; ".join(

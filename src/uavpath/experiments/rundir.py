@@ -23,12 +23,12 @@ import re
 import socket
 import subprocess
 import sys
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 from uavpath.files import atomic_write_text
-from uavpath.validate import UserError
+from uavpath.validate import UserError, short_repr
 
 try:
     import fcntl
@@ -36,6 +36,10 @@ except ImportError:  # pragma: no cover - not on POSIX: no locking
     fcntl = None
 
 MANIFEST = "run.json"
+# The layout of a run folder, run.json's "schema" (none: 1). 2: the settings pruned in 0.2 are
+# gone and the model-selected weights are selected.npz (best.npz before); older folders load
+# through uavpath.experiments.resume_checks.migrate.
+SCHEMA = 2
 LOCK_FILE = ".lock"
 _VERSIONED = ("uavpath", "jax", "jaxlib", "numpy", "optax", "gymnasium")
 
@@ -246,6 +250,7 @@ def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, comma
     import jax  # here, not at import time: reading manifests needs no JAX
 
     manifest = {
+        "schema": SCHEMA,
         "config": _canonical(config),
         "seed": int(seed),
         "command": [str(a) for a in command],
@@ -307,6 +312,10 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
         raise RunDirError(f"{path} has no 'config' table; it was not written by uavpath")
     if isinstance(manifest.get("seed"), bool) or not isinstance(manifest.get("seed"), int):
         raise RunDirError(f"{path} has no integer 'seed'; it was not written by uavpath")
+    schema = manifest.get("schema", 1)
+    if isinstance(schema, bool) or not isinstance(schema, int) or not 1 <= schema <= SCHEMA:
+        raise RunDirError(f"{path} has schema {short_repr(schema)}; this uavpath reads schemas 1 to {SCHEMA} "
+                          "(a newer uavpath wrote it?)")
     return manifest
 
 
@@ -346,17 +355,11 @@ def lookup(config: Any, dotted: str) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def differences(
-    stored: Any, requested: Any, may_change: Iterable[str] = (), added_later: Mapping[str, Any] | None = None
-) -> list[str]:
+def differences(stored: Any, requested: Any, may_change: Iterable[str] = ()) -> list[str]:
     """Dotted keys where ``requested`` (canonicalised as JSON) differs from the ``stored`` JSON
-    config, leaving out ``may_change`` keys and everything below them. A top-level key of
-    ``added_later`` that either side lacks counts as the value given there (a setting that a
-    later version added, with the value that reproduces the versions before it)."""
+    config, leaving out ``may_change`` keys and everything below them."""
     allowed = tuple(may_change)
     requested = _canonical(requested)
-    if added_later and isinstance(stored, dict) and isinstance(requested, dict):
-        stored, requested = ({**added_later, **c} for c in (stored, requested))
     return [
         d
         for d in _differences(stored, requested)
@@ -366,7 +369,7 @@ def differences(
 
 def check_resume(
     run_dir: str | Path, config: dict[str, Any], may_change: Iterable[str] = (),
-    added_later: Mapping[str, Any] | None = None,
+    migrate: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Check that resuming ``run_dir`` with ``config`` continues the same run.
 
@@ -375,8 +378,8 @@ def check_resume(
       config: the resolved config of the resumed invocation.
       may_change: dotted keys (``"total_steps"``, ``"agent.eval_every"``) allowed to differ,
         and everything below them.
-      added_later: top-level keys a run folder of an older version may lack, each with the
-        value that version ran with (:func:`differences`).
+      migrate: turns the stored config of an older schema into this version's
+        (:func:`uavpath.experiments.resume_checks.migrate`) before comparing.
 
     Returns:
       The stored manifest.
@@ -385,11 +388,12 @@ def check_resume(
       RunDirError: naming every other key whose value differs, with both values (one line).
     """
     manifest = read_manifest(run_dir)
-    diffs = differences(manifest["config"], config, may_change, added_later)
+    stored = migrate(manifest["config"]) if migrate else manifest["config"]
+    diffs = differences(stored, config, may_change)
     if diffs:
         requested = _canonical(config)
         keys = "; ".join(
-            f"{d}: stored {lookup(manifest['config'], d)}, requested {lookup(requested, d)}" for d in diffs
+            f"{d}: stored {lookup(stored, d)}, requested {lookup(requested, d)}" for d in diffs
         )
         raise RunDirError(
             f"cannot resume {run_dir}: the requested config differs from the one in its "

@@ -29,7 +29,7 @@ import jax
 import numpy as np
 
 from uavpath import baselines, files
-from uavpath.agents import loop, networks
+from uavpath.agents import networks
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
@@ -110,7 +110,7 @@ def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path) -> lis
 
 def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: str | Path = DIR,
          note: str = "") -> dict[str, Any]:
-    """Write the actor of ``run_dir`` (its best weights where it validated, else its last:
+    """Write the actor of ``run_dir`` (its model-selected weights where it validated, else its last:
     :func:`uavpath.experiments.evaluate.load_run`) and its manifest into ``out_dir``.
 
     ``evaluation`` is the ``uavpath evaluate --json`` result of that run's policy (its table
@@ -124,7 +124,7 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
                            f"{meta.get('env_step')}")
     run = rundir.read_manifest(run_dir)
-    data = _weights_bytes(loop.algorithm(agent_cfg).greedy_actor(agent))
+    data = _weights_bytes(agent.actor)
     params = core.make_params(cfg.scenarios[0], **cfg.env)
     manifest = {
         "format": FORMAT,
@@ -192,7 +192,7 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
                      progress: bool = False, shield: bool = False) -> dict[str, Any]:
     """:func:`uavpath.experiments.evaluate.evaluate_policy` for the shipped policy: the same
     worlds (those of a run of seed ``seed``), metrics and layout, with ``algo`` ``"best"``; with
-    ``shield``, behind :func:`uavpath.world.baselines.shield`."""
+    ``shield``, behind :func:`uavpath.baselines.shield`."""
     base = seed + evaluate.EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": "best", "trained_on": best.manifest["config"]["scenario"],

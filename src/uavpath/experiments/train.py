@@ -42,7 +42,7 @@ import numpy as np
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, sac, td3
 from uavpath.agents.replay import ReplayConfig
-from uavpath.experiments import checkpoint, demos, resume_checks, rundir, validation
+from uavpath.experiments import checkpoint, resume_checks, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
@@ -50,14 +50,14 @@ from uavpath.validate import (
     check_bool,
     check_int,
     check_memory,
-    check_number,
     check_table,
     format_bytes,
     read_toml,
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, EnvParams, make_params, obs_length, obs_size
+from uavpath.world.env import ACTION_SIZE, make_params
+from uavpath.world.observation import ObsLayout
 
 # May differ between the first run and a resume: how long to train, how often to write.
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
@@ -76,11 +76,7 @@ class RunConfig:
     Ranges: ``seed`` [0, 2^31 - 1]; ``episodes`` and ``steps`` [1, 2^31 - 1] or ``None``;
     ``n_envs`` [1, 2^16]; ``chunk`` [1, 10^7] vectorised steps; ``checkpoint_every`` [1, 10^6]
     chunks; ``snapshot_every`` [0, 2^31 - 1] episodes; ``validate_every`` [0, 10^6] chunks;
-    ``validate_episodes`` [1, 10^5] per training scenario; ``speed_ramp`` [0, 2^31 - 1] env
-    steps (:func:`ramped`); ``demo_episodes`` [0, 10^5] per demonstration scenario, with
-    ``demo_ratio`` in (0, 1) (and 0 without demonstrations) leaving at least one transition of
-    each minibatch to each source, ``demo_scenarios`` scenario names (empty: the training
-    ones), and one-step returns. The replay buffer, networks, batches, demonstrations and
+    ``validate_episodes`` [1, 10^5] per training scenario. The replay buffer, networks, batches and
     chunk records together must fit in this machine's memory (:func:`memory_estimate`).
     """
 
@@ -94,18 +90,9 @@ class RunConfig:
     checkpoint_every: int = 10  # chunks
     snapshot_every: int = 0  # episodes; 0: none
     # Every K chunks (and at the end) fly the greedy policy on held-out validation worlds and
-    # keep the best actor in best.npz (uavpath.experiments.validation); 0: none.
+    # keep the best actor in selected.npz (uavpath.experiments.validation); 0: none.
     validate_every: int = 0
     validate_episodes: int = 200  # per training scenario
-    # A curriculum: episodes that start at env step t meet moving obstacles at min(1, t /
-    # speed_ramp) of their scenario's speed (validation and evaluation at full speed); 0: none.
-    speed_ramp: int = 0
-    # Oracle demonstrations (uavpath.experiments.demos): this many episodes of each of
-    # demo_scenarios ("E6,E8"; empty: the training scenarios), planned before the first chunk;
-    # demo_ratio of every minibatch is drawn from them. 0: none.
-    demo_episodes: int = 0
-    demo_scenarios: str = ""
-    demo_ratio: float = 0.0
     progress: bool = True
     agent: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
@@ -129,8 +116,6 @@ class RunConfig:
         check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
         check_int(self.validate_every, "validate_every", 0, 10**6)
         check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
-        check_int(self.speed_ramp, "speed_ramp", 0, MAX_COUNT)
-        self._check_demos()
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
@@ -146,47 +131,6 @@ class RunConfig:
         field = max(parts, key=lambda name: parts[name][1])
         detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
-
-    def _check_demos(self) -> None:
-        check_int(self.demo_episodes, "demo_episodes", 0, 10**5)
-        if not isinstance(self.demo_scenarios, str):
-            raise ConfigError("demo_scenarios", f"must be a comma-separated list of scenarios, got "
-                              f"{short_repr(self.demo_scenarios)}")
-        check_number(self.demo_ratio, "demo_ratio", 0.0, 1.0)
-        if not self.demo_episodes:
-            if self.demo_ratio or self.demo_scenarios:
-                raise ConfigError("demo_episodes", "demo_ratio and demo_scenarios need demo_episodes > 0")
-            return
-        batch = self.agent_config().batch_size
-        if not 1 <= self.demo_batch <= batch - 1:
-            raise ConfigError("demo_ratio", f"must leave at least one of the {batch} transitions of a "
-                              f"minibatch to the demonstrations and one to the replay buffer, got "
-                              f"{self.demo_ratio} ({self.demo_batch} demonstrations)")
-        if self.agent_config().n_step > 1:
-            raise ConfigError("demo_episodes", "demonstrations are one-step transitions: they need "
-                              "agent.n_step = 1")
-        train_obs = obs_size(make_params(self.scenarios[0], **self.env))
-        for name in self.demo_names:
-            if not name:
-                raise ConfigError("demo_scenarios", f"has an empty name: {short_repr(self.demo_scenarios)}")
-            try:
-                size = obs_size(make_params(name, **self.env))
-            except ValueError as exc:  # ConfigError is one too
-                raise ConfigError("demo_scenarios", getattr(exc, "message", str(exc))) from None
-            if size != train_obs:
-                raise ConfigError("demo_scenarios", f"{name} observes {size} values, the training "
-                                  f"scenarios {train_obs}")
-
-    @property
-    def demo_names(self) -> list[str]:
-        """The scenarios the oracle demonstrates, each once (``demo_scenarios``, else the training ones)."""
-        names = [s.strip() for s in self.demo_scenarios.split(",")] if self.demo_scenarios else self.scenarios
-        return list(dict.fromkeys(names))
-
-    @property
-    def demo_batch(self) -> int:
-        """Demonstrations per minibatch: ``round(demo_ratio · batch_size)``."""
-        return round(self.demo_ratio * self.agent_config().batch_size)
 
     @property
     def scenarios(self) -> list[str]:
@@ -263,14 +207,13 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     The replay buffer (float32 observations, actions and rewards, a bool per transition, the
     priorities and sum tree of prioritised replay, the argsort of rank-based replay), the
     networks (parameters, targets, two Adam moments and the gradients of the actor and every
-    critic, and the averaged actor with ``actor_average``), one batch through them
+    critic), one batch through them
     (activations forward and backward, the target networks' forward), and a chunk's
     per-step records (about 16 float32 values per step and env).
     """
     f32 = 4
     replay = agent.replay
-    obs = obs_length(*(bool(cfg.env.get(k, False)) for k in ("lidar_rate", "obs_position", "lidar_rear")),
-                     obs_obstacles=int(cfg.env.get("obs_obstacles", 0)))
+    obs = ObsLayout.from_env(cfg.env).size
     transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
     buffer = replay.capacity * transition
     if replay.kind != "uniform":
@@ -287,18 +230,14 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
 
     actor_params = params((obs, *agent.hidden, actor_out))
     n_params = actor_params + n_critics * params((obs + ACTION_SIZE, *agent.hidden, 1))
-    networks = (5 * n_params + (actor_params if agent.actor_average else 0)) * f32
+    networks = 5 * n_params * f32
     batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
     records = cfg.chunk * cfg.n_envs * 16 * f32
-    # At most the time limit's steps per episode (the default time limit unless env sets one).
-    longest = int(cfg.env.get("max_steps", 1000))
-    demonstrations = cfg.demo_episodes * len(cfg.demo_names) * longest * transition
     return {
         "agent.replay.capacity": ("the replay buffer", buffer),
         "agent.hidden": ("the networks", networks),
         "agent.batch_size": ("a batch", batch),
         "chunk": ("a chunk's records", records),
-        "demo_episodes": ("the demonstrations", demonstrations),
     }
 
 
@@ -393,27 +332,6 @@ def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
     return functional.mixture(envs, list(counts.values()))
 
 
-def ramped(env: functional.FunctionalEnv, t: int, speed_ramp: int) -> functional.FunctionalEnv:
-    """``env`` (one uavpath environment or a mixture of them) with every obstacle speed scaled by
-    ``min(1, t / speed_ramp)``: the curriculum of ``RunConfig.speed_ramp`` at env step ``t``.
-
-    A speed is drawn into an obstacle's velocity when its episode resets, so an episode keeps
-    the speed it started with. ``obstacle_speed`` is a traced leaf of the params: a new factor
-    does not recompile the training chunk.
-    """
-    if not speed_ramp or t >= speed_ramp:
-        return env
-    factor = t / speed_ramp
-
-    def scale(p):
-        if not isinstance(p, EnvParams):
-            return p
-        return dataclasses.replace(p, obstacle_speed=p.obstacle_speed * factor)
-
-    params = jax.tree.map(scale, env.params, is_leaf=lambda p: isinstance(p, EnvParams))
-    return dataclasses.replace(env, params=params)
-
-
 def first_params(cfg: RunConfig):
     """The env params of the (first) training scenario: for pictures, export and observation bounds."""
     return make_params(cfg.scenarios[0], **cfg.env)
@@ -448,7 +366,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         run_dir = rundir.create(resume, "", resume=True)
         held.enter_context(rundir.lock(run_dir))
         manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE,
-                                       added_later=resume_checks.ADDED_LATER)
+                                       migrate=resume_checks.migrate)
         path = checkpoint.latest(run_dir)
         if path is None:
             resume_checks.check_never_checkpointed(run_dir, manifest)
@@ -475,7 +393,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         else:
             print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
                   "starting it again from scratch", file=sys.stderr)
-            for name in ("episodes.csv", METRICS_FILE, validation.VALIDATION_FILE, validation.BEST_FILE):
+            for name in ("episodes.csv", METRICS_FILE, validation.VALIDATION_FILE, validation.SELECTED_FILE,
+                         validation.SCHEMA1_FILE):
                 (run_dir / name).unlink(missing_ok=True)
             resume_step = 0
         carry, episodes_logged, metrics_logged = None, 0, 0
@@ -503,7 +422,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         )
 
     def validate(final: bool) -> bool:
-        """Validate if due; True if this made a new best (written to best.npz)."""
+        """Validate if due; True if this made a new best (written to selected.npz)."""
         n = int(carry.t) // (cfg.chunk * cfg.n_envs)  # chunks since the start: the same on resume
         if not cfg.validate_every or (n % cfg.validate_every and not final):
             return False
@@ -512,14 +431,13 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         validation.write_log(run_dir, history)
         if validation.best_index(history) != len(history) - 1:
             return False
-        validation.save_best(run_dir, carry.agent, history[-1], cfg.to_dict())
+        validation.save_selected(run_dir, carry.agent, history[-1], cfg.to_dict())
         return True
 
     def done() -> bool:
         by_steps = cfg.steps is not None and int(carry.t) >= cfg.steps
         return by_steps or (cfg.episodes is not None and logs.episodes >= cfg.episodes)
 
-    demo_data = _demonstrations(cfg, run_dir, env) if cfg.demo_episodes else None
     bar = _progress(cfg, logs.episodes, 0 if carry is None else int(carry.t))
     if carry is None:
         carry = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)  # one jitted call
@@ -527,9 +445,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
     try:
         while not done() and not interrupt.requested:
             t0, wall = int(carry.t), time.perf_counter()
-            chunk_env = ramped(env, t0, cfg.speed_ramp)
-            new_carry, records = loop.train_chunk(chunk_env, agent_cfg, carry, cfg.chunk, info_keys,
-                                                  demo_data, cfg.demo_batch if demo_data is not None else 0)
+            new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
             records = jax.device_get(records)
             metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
             # NaN marks "no update this step" in the records; a diverged update shows
@@ -555,7 +471,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
             chunks += 1
             if cfg.snapshot_every:
                 _snapshots(run_dir, cfg, carry, agent_cfg, rows)
-            # A new best is checkpointed at once, so best.npz never holds a later step than
+            # A new best is checkpointed at once, so selected.npz never holds a later step than
             # the checkpoint (but for a crash between the two writes, which the resume redoes).
             if validate(final=done()) or chunks % cfg.checkpoint_every == 0:
                 save()
@@ -569,25 +485,6 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         if bar is not None:
             bar.close()
     return run_dir
-
-
-def _demonstrations(cfg: RunConfig, run_dir: Path, env: functional.FunctionalEnv):
-    """The run's demonstrations as device arrays: read from ``demos.npz`` if an earlier start of
-    this run planned them (checked to be this run's), else planned now and written there."""
-    path = run_dir / demos.DEMOS_FILE
-    expected = {"seed": cfg.seed + demos.DEMO_SEED_OFFSET, "episodes": cfg.demo_episodes,
-                "scenarios": cfg.demo_names}
-    if path.is_file():
-        data, record = demos.load(path, expected, env.obs_size, env.action_size)
-    else:
-        wall = time.perf_counter()
-        data, record = demos.generate(cfg.demo_names, cfg.env, cfg.seed, cfg.demo_episodes)
-        demos.save(path, data, record)
-        rates = ", ".join(f"{name} {r['SR']:.1f} %" for name, r in record["scenarios"].items())
-        print(f"demonstrations: {record['transitions']} transitions from {cfg.demo_episodes} oracle "
-              f"episodes of each of {', '.join(cfg.demo_names)} in {time.perf_counter() - wall:.0f} s "
-              f"(the oracle's SR: {rates})", file=sys.stderr)
-    return jax.device_put(data)
 
 
 def _nanmean(v: np.ndarray) -> float | None:
@@ -683,5 +580,6 @@ def summary(run_dir: str | Path) -> dict[str, Any]:
 def manifest_config(run_dir: str | Path) -> RunConfig:
     """The RunConfig a run folder was started with; a :class:`ConfigError` naming its
     ``run.json`` if that config is not a valid one (an unknown key, a bad value)."""
-    data = rundir.read_manifest(run_dir)["config"]
-    return RunConfig.from_dict(data, source=str(Path(run_dir) / rundir.MANIFEST))
+    source = str(Path(run_dir) / rundir.MANIFEST)
+    data = resume_checks.migrate(rundir.read_manifest(run_dir)["config"], source)
+    return RunConfig.from_dict(data, source=source)

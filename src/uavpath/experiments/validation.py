@@ -2,10 +2,10 @@
 
 A run with ``validate_every = K`` (chunks) flies its greedy policy every K chunks on
 ``validate_episodes`` held-out worlds of each training scenario and keeps the actor with the
-highest mean success rate in ``best.npz`` (:data:`BEST_FILE`), as Stable-Baselines3's
-``EvalCallback`` keeps ``best_model.zip``. Why: the last weights of a run need not be its best
-greedy policy (an exploring policy can succeed where its deterministic mean stalls short of the
-goal), and the paper's test is greedy.
+highest mean success rate in ``selected.npz`` (:data:`SELECTED_FILE`; ``best.npz`` in run
+folders of schema 1), as Stable-Baselines3's ``EvalCallback`` keeps ``best_model.zip``. Why:
+the last weights of a run need not be its best greedy policy (an exploring policy can succeed
+where its deterministic mean stalls short of the goal), and the paper's test is greedy.
 
 The validation worlds are drawn from ``seed + VALIDATION_SEED_OFFSET``: neither training
 (``seed``) nor testing (``seed + EVAL_SEED_OFFSET``, :mod:`uavpath.experiments.evaluate`) ever
@@ -27,7 +27,8 @@ from uavpath.experiments import checkpoint, resume_checks, rollout
 from uavpath.world import env as core
 
 VALIDATION_SEED_OFFSET = 2_000_000  # not training's seed, not the test's seed + 1 000 000
-BEST_FILE = "best.npz"
+SELECTED_FILE = "selected.npz"
+SCHEMA1_FILE = "best.npz"  # its name in run folders of schema 1 (uavpath.experiments.rundir.SCHEMA)
 VALIDATION_FILE = "validation.jsonl"
 
 
@@ -67,16 +68,24 @@ def write_log(run_dir: Path, rows: list[dict[str, Any]]) -> None:
     files.atomic_write_text(run_dir / VALIDATION_FILE, "".join(lines))
 
 
-def save_best(run_dir: Path, agent, row: dict[str, Any], config: dict[str, Any]) -> None:
-    """Write the agent of validation ``row`` to ``best.npz`` (atomically)."""
-    checkpoint.save(run_dir / BEST_FILE, agent, {"validation": row, "config": config})
+def save_selected(run_dir: Path, agent, row: dict[str, Any], config: dict[str, Any]) -> None:
+    """Write the agent of validation ``row`` to ``selected.npz`` (atomically)."""
+    checkpoint.save(run_dir / SELECTED_FILE, agent, {"validation": row, "config": config})
 
 
-def load_best(run_dir: str | Path, like: Any, config: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-    """``(agent, metadata)`` of ``best.npz``, checked against the template ``like`` (the run's
-    agent, shapes only) and the run's ``config``; a ``checkpoint.CheckpointError`` if missing,
-    corrupt or another run's."""
-    path = Path(run_dir) / BEST_FILE
+def selected_path(run_dir: str | Path) -> Path:
+    """The model-selected weights of ``run_dir``: ``selected.npz``, or ``best.npz`` where only
+    that exists (a run folder of schema 1, perhaps resumed since without a new best)."""
+    path = Path(run_dir) / SELECTED_FILE
+    old = Path(run_dir) / SCHEMA1_FILE
+    return old if not path.is_file() and old.is_file() else path
+
+
+def load_selected(run_dir: str | Path, like: Any, config: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """``(agent, metadata)`` of :func:`selected_path`, checked against the template ``like`` (the
+    run's agent, shapes only) and the run's ``config``; a ``checkpoint.CheckpointError`` if
+    missing, corrupt or another run's."""
+    path = selected_path(run_dir)
     agent, meta = checkpoint.load(path, like=like)
     if not isinstance(meta.get("validation"), dict) or not isinstance(meta.get("config"), dict):
         raise checkpoint.CheckpointError(f"{path}: its metadata holds no validation row and config; "
@@ -85,6 +94,6 @@ def load_best(run_dir: str | Path, like: Any, config: dict[str, Any]) -> tuple[A
     return agent, meta
 
 
-def has_best(run_dir: str | Path) -> bool:
-    return (Path(run_dir) / BEST_FILE).is_file()
+def has_selected(run_dir: str | Path) -> bool:
+    return selected_path(run_dir).is_file()
 

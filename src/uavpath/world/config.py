@@ -100,9 +100,6 @@ class EnvConfig:
     # Append the UAV's offset from the world's centre (3 values, after the rates): where the
     # flight band and the walls are, which the paper's state (eq. 20) does not say.
     obs_position: bool = False
-    # Append five horizontal rays behind the paper's fan (120°-240° from the heading; with
-    # lidar_rate their rates too), closing it into a full circle: not the paper's sensor.
-    lidar_rear: bool = False
     # Append the K nearest obstacles as the world knows them (6 values each, last): not a
     # sensor but privileged state, to measure what perfect perception would give. [0, 32]
     obs_obstacles: int = 0
@@ -143,7 +140,6 @@ class EnvConfig:
             check_bool(self.lidar_sees_ground, "lidar_sees_ground")
             check_bool(self.lidar_rate, "lidar_rate")
             check_bool(self.obs_position, "obs_position")
-            check_bool(self.lidar_rear, "lidar_rear")
             check_int(self.obs_obstacles, "obs_obstacles", 0, MAX_OBS_OBSTACLES)
         except ConfigError as exc:
             value = getattr(self, exc.field)

@@ -25,6 +25,7 @@ import numpy as np
 from uavpath.world import catalog, geometry, lidar, rng
 from uavpath.world.collision import collision_times, exit_times, obstacle_track
 from uavpath.world.layout import CANDIDATES, PARK, check_placeable, obstacle_extent, sample_layout
+from uavpath.world.observation import PAPER_SIZE, ObsLayout
 from uavpath.world.params import Array, EnvParams, EnvState, from_scenario
 from uavpath.world.scenario import Scenario
 
@@ -36,10 +37,9 @@ __all__ = [
     "vector_autoreset_step",
 ]
 
-OBS_SIZE = 36  # the paper's state (eq. 20); obs_size(params) adds the optional LIDAR rates
+OBS_SIZE = PAPER_SIZE  # the paper's state (eq. 20); obs_size(params) adds the options' parts
 ACTION_SIZE = 4
 N_RAYS = 14
-OBSTACLE_FEATURES = 6  # per obstacle of obs_obstacles: present, nearest-point offset (3), velocity (2)
 # Finished episodes reset with the first 16 tries of every obstacle's sequence, which is the
 # same layout whenever all obstacles place within them; the rest are redone with all 32.
 # Halves a reset's placement work.
@@ -123,24 +123,14 @@ def _to_frame(v: Array, yaw: Array, frame: str) -> Array:
     return jnp.stack([v[:2] @ right, v[:2] @ fwd, v[2]])  # (right, forward, up) = body (x, y, z)
 
 
-def obs_length(lidar_rate: bool = False, obs_position: bool = False, lidar_rear: bool = False,
-               obs_obstacles: int = 0) -> int:
-    """Length of the observation: 36 (eq. 20), plus 14 LIDAR rates with ``lidar_rate``, plus
-    3 with ``obs_position``, plus 5 rear rays with ``lidar_rear`` (and their 5 rates with
-    ``lidar_rate``), plus 6 per obstacle of ``obs_obstacles``."""
-    rear = len(lidar.REAR_ANGLES) * (1 + bool(lidar_rate)) * bool(lidar_rear)
-    obstacles = OBSTACLE_FEATURES * obs_obstacles
-    return OBS_SIZE + N_RAYS * bool(lidar_rate) + 3 * bool(obs_position) + rear + obstacles
-
-
 def obs_size(params: EnvParams) -> int:
-    """:func:`obs_length` of ``params``' options."""
-    return obs_length(params.lidar_rate, params.obs_position, params.lidar_rear, params.obs_obstacles)
+    """The observation's length with ``params``' options (:class:`~uavpath.world.observation.ObsLayout`)."""
+    return ObsLayout.of(params).size
 
 
 def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
-    """The normalised state of eq. 20 (36 values; :func:`obs_length` with the options) and the raw LIDAR
-    distances (14,) in metres.
+    """The normalised state of eq. 20 (36 values; :func:`obs_size` with the options) and the raw LIDAR
+    distances (14,) in metres, in the order of :class:`~uavpath.world.observation.ObsLayout`.
 
     Layout: ``[ξ_1..ξ_14, d_1..d_14, Δx, Δy, Δz, v_x, v_y, v_z, β, d_0]`` where ``ξ`` are hit
     flags (eq. 17), ``d_i / range`` (eq. 31), ``Δ = (target − position) / extent`` (eq. 27),
@@ -151,11 +141,6 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
     size, in the observation frame: ``[-√2, √2]`` horizontally in the body frame, ``[-1, 1]``
     otherwise. The paper's state only has the goal relative to the UAV, so a policy cannot
     tell how close it flies to the flight band's floor or to a wall.
-
-    ``lidar_rear`` then appends the five rear rays of :func:`lidar.cast_rear` (120° … 240°
-    from the heading) as ``d / range``, and with ``lidar_rate`` their rates, as above. The
-    paper's fan sees nothing behind the UAV's lateral line, where an obstacle moving as fast
-    as the UAV can come from.
 
     ``lidar_rate`` appends ``(d_i − d_i^prev) / range`` in [−1, 1]: the change of each ray
     over the last control period, with ``d^prev`` cast along the current rays from one period
@@ -176,12 +161,6 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
             obstacle_xy=state.obstacle_xy - state.obstacle_vel * params.control_dt,
         )
         rate = [(dist - lidar.cast(before, params)) / params.lidar_range]
-    rear = []
-    if params.lidar_rear:
-        behind = lidar.cast_rear(state, params)
-        rear = [behind / params.lidar_range]
-        if params.lidar_rate:
-            rear.append((behind - lidar.cast_rear(before, params)) / params.lidar_range)
     hit = (dist < params.lidar_range).astype(jnp.float32)
     rel = state.goal - state.pos
     d0 = jnp.linalg.norm(rel)
@@ -199,7 +178,6 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
             (d0 / jnp.linalg.norm(params.world))[None],
             *rate,
             *position,
-            *rear,
             *([nearest_obstacles(state, params).ravel()] if params.obs_obstacles else []),
         ]
     )
@@ -243,15 +221,13 @@ def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
     rel_xy = np.sqrt(2.0) if params.obs_frame == "body" else 1.0  # a rotated vector can be longer
     rates = np.ones(N_RAYS * bool(params.lidar_rate))
     position = np.array([rel_xy, rel_xy, 1.0] if params.obs_position else [])
-    n_rear = len(lidar.REAR_ANGLES) * bool(params.lidar_rear)
-    rear_low = np.concatenate([np.zeros(n_rear), -np.ones(n_rear * bool(params.lidar_rate))])
     paper_low = [-rel_xy, -rel_xy, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0]
     paper_high = [rel_xy, rel_xy, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
     k = params.obs_obstacles
     obstacle_high = np.tile([1.0, rel_xy, rel_xy, 1.0, 1.0, 1.0], k)
     obstacle_low = -obstacle_high * np.tile([0.0, 1, 1, 1, 1, 1], k)
-    low = np.concatenate([np.zeros(28), paper_low, -rates, -position, rear_low, obstacle_low])
-    high = np.concatenate([np.ones(28), paper_high, rates, position, np.ones(len(rear_low)), obstacle_high])
+    low = np.concatenate([np.zeros(28), paper_low, -rates, -position, obstacle_low])
+    high = np.concatenate([np.ones(28), paper_high, rates, position, obstacle_high])
     return low.astype(np.float32), high.astype(np.float32)
 
 

@@ -4,14 +4,9 @@ Seven rays fan out in the horizontal plane over [−90°, 90°] around the headi
 ``d_7``, right to left) and seven in the heading's vertical plane over [−90°, 90°] of
 elevation (``d_8`` … ``d_14``, down to up), 30° apart. The forward ray is shared:
 ``d_4 = d_11`` (Fig. 3–4). A ray that meets nothing within ``lidar_range`` reports the range.
-
-Beyond the paper, :func:`cast_rear` gives the five horizontal rays that close the fan into a
-full circle (120° … 240° from the heading): the option ``lidar_rear``.
 """
 
 from __future__ import annotations
-
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -167,16 +162,6 @@ def _cast_full(
 _cast_batched = {
     g: geometry.batch_last(lambda *a, g=g, **kw: _cast_full(*a, sees_ground=g, **kw)) for g in (False, True)
 }
-
-
-REAR_ANGLES = np.deg2rad(np.arange(120.0, 241.0, 30.0)).astype(np.float32)  # (5,) from the heading
-
-
-def cast_rear(state: EnvState, params: EnvParams) -> jnp.ndarray:
-    """The distances (metres) along the five horizontal rays behind the paper's fan, at
-    120°, 150°, 180°, 210° and 240° counter-clockwise from the heading (:data:`REAR_ANGLES`):
-    (5,). They are the inner five of the horizontal fan of the UAV turned round."""
-    return cast(dataclasses.replace(state, yaw=state.yaw + jnp.pi), params)[1:6]
 
 
 def cast(state: EnvState, params: EnvParams) -> jnp.ndarray:

@@ -75,7 +75,6 @@ class EnvParams:
     band_exit: str = _static("end")
     lidar_rate: bool = _static(False)
     obs_position: bool = _static(False)
-    lidar_rear: bool = _static(False)
     obs_obstacles: int = _static(0)
 
     @property
@@ -163,6 +162,5 @@ def from_scenario(sc: Scenario) -> EnvParams:
         band_exit=cfg.band_exit,
         lidar_rate=cfg.lidar_rate,
         obs_position=cfg.obs_position,
-        lidar_rear=cfg.lidar_rear,
         obs_obstacles=cfg.obs_obstacles,
     )

@@ -1,5 +1,0 @@
-"""Deprecated: moved to :mod:`uavpath.world.env` (see docs/architecture.md)."""
-
-from uavpath._moved import alias
-
-alias(__name__, "uavpath.world.env")
