@@ -295,7 +295,11 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     budget.add_argument("--episodes", type=_positive, help="stop after this many episodes (2000)")
     budget.add_argument("--steps", type=_positive, help="stop after this many environment steps")
     parser.add_argument("--seed", type=_seed, help="seed of networks, exploration and worlds (0)")
-    parser.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
+    recipe = parser.add_mutually_exclusive_group()
+    recipe.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
+    recipe.add_argument("--preset", help="a named recipe shipped in the package (`uavpath presets` "
+                        "lists them): the paper's algorithms at Table 1's settings, or sac-mixture, the "
+                        "recommended one")
     parser.add_argument("--out", help="run folder (default runs/<algo>-<scenario>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
     parser.add_argument("--n-envs", type=_positive, help="environments stepped together (1)")
@@ -312,7 +316,7 @@ def _train(args: argparse.Namespace) -> int:
     from uavpath.experiments import train
 
     if args.resume:
-        for option, value in (("--config", args.config), ("--out", args.out)):
+        for option, value in (("--config", args.config), ("--preset", args.preset), ("--out", args.out)):
             if value is not None:
                 raise UsageError(
                     f"{option} cannot be used with --resume: a resumed run keeps the config of "
@@ -338,8 +342,10 @@ def _train(args: argparse.Namespace) -> int:
         overrides.update(episodes=args.episodes, steps=None)
     if args.resume:
         cfg = train.RunConfig(**{**train.manifest_config(args.resume).to_dict(), **overrides})
-    elif args.config:
-        cfg = train.RunConfig.from_toml(args.config, **overrides)
+    elif args.config or args.preset:
+        from uavpath.experiments import presets
+
+        cfg = train.RunConfig.from_toml(args.config or presets.path(args.preset), **overrides)
     else:
         cfg = train.RunConfig(**overrides)
     if not args.resume:
@@ -367,6 +373,17 @@ def _warn_no_learning(what: str, starts: int) -> None:
     print(f"uavpath train: warning: {what} ends before learning starts (agent.learning_starts = "
           f"{starts}): no update is made and the policy stays untrained; train longer or set a "
           "lower learning_starts in the [agent] table of a --config file", file=sys.stderr)
+
+
+def _presets(args: argparse.Namespace) -> int:
+    """One line per training preset of the package."""
+    from uavpath.experiments import presets
+
+    names = presets.names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {presets.summary(name)}")
+    return 0
 
 
 def _plot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -587,6 +604,8 @@ COMMANDS: dict[str, Command] = {
     "show": Command("draw a picture of a scenario", _show_arguments, _show),
     "render": Command("make a GIF of one episode", _render_arguments, _render),
     "train": Command("train an agent (I-TD3, TD3, DDPG, SAC, ...)", _train_arguments, _train),
+    "presets": Command("list the training presets (uavpath train --preset NAME)", lambda parser: None,
+                       _presets),
     "evaluate": Command("test a trained policy (AR, LR, CR, SR)", _evaluate_arguments, _evaluate),
     "plot": Command("plot the training curves of a run", _plot_arguments, _plot),
     "export": Command("write a run's greedy policy as ONNX", _export_arguments, _export),

@@ -178,13 +178,14 @@ class RunConfig:
 
     @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> RunConfig:
-        """Read ``[run]``, ``[agent]`` and ``[env]`` tables; keyword ``overrides`` win. A ``[run]``
-        table that sets ``steps`` and not ``episodes`` runs for those steps (no episode limit)."""
+        """Read ``[run]``, ``[agent]`` and ``[env]`` tables (and ignore a preset's ``[preset]``,
+        :mod:`uavpath.experiments.presets`); keyword ``overrides`` win. A ``[run]`` table that
+        sets ``steps`` and not ``episodes`` runs for those steps (no episode limit)."""
         source = str(path)
         data = read_toml(path)
-        unknown = set(data) - {"run", "agent", "env"}
+        unknown = set(data) - {"run", "agent", "env", "preset"}
         if unknown:
-            raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env)", source)
+            raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env, preset)", source)
         for table in ("run", "agent", "env"):
             check_table(data.get(table, {}), table, source)
         kwargs = dict(data.get("run", {}), agent=data.get("agent", {}), env=data.get("env", {}))

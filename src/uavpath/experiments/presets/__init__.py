@@ -1,0 +1,44 @@
+"""Named training presets, shipped as package data: ``uavpath train --preset NAME``.
+
+Each preset is a TOML file of this folder in the ``--config`` format (``[run]``, ``[agent]``,
+``[env]``) with a ``[preset]`` table whose ``summary`` is the one line ``uavpath presets``
+prints. Two kinds:
+
+* the paper's algorithms under its protocol (section V-C, Table 1): ``ddpg``, ``td3``, ``sac``,
+  ``itd3`` and the two ablations of I-TD3 (``td3-per``, ``td3-mean``), plus ``itd3-rank`` (eq. 11
+  read literally), each trained on E1 for 2000 episodes with Table 1's constants;
+* ``sac-mixture``, the recommended recipe: the one the agent shipped in the package
+  (``--policy best``) was trained with.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from uavpath.validate import ConfigError, read_toml
+
+DIR = Path(__file__).resolve().parent
+RECOMMENDED = "sac-mixture"
+
+
+def names() -> list[str]:
+    """The presets, the recommended one first, then the paper's in alphabetical order."""
+    found = sorted(p.stem for p in DIR.glob("*.toml"))
+    return [RECOMMENDED, *(n for n in found if n != RECOMMENDED)]
+
+
+def path(name: str) -> Path:
+    """The TOML file of preset ``name``; a ``ConfigError`` naming the presets if there is none."""
+    if name not in names():
+        raise ConfigError("preset", f"unknown preset {name!r} (known: {', '.join(names())})")
+    return DIR / f"{name}.toml"
+
+
+def summary(name: str) -> str:
+    """The one-line description of preset ``name`` (its ``[preset]`` table's ``summary``)."""
+    table = read_toml(path(name)).get("preset", {})
+    text = table.get("summary") if isinstance(table, dict) else None
+    if not isinstance(text, str):
+        raise ConfigError("preset.summary", "missing: every preset says in one line what it trains",
+                          str(path(name)))
+    return text
