@@ -56,8 +56,7 @@ ALLOWED = {
     "agents": {"base", "agents", "world"},
     "experiments": {"base", "world", "baselines", "agents", "experiments"},
     "cli": {"base", "world", "baselines", "agents", "experiments", "root"},
-    "root": {"base", "world"},
-    "shim": {"base"},
+    "root": {"base", "world", "experiments"},  # experiments only inside load_policy
 }
 
 
