@@ -11,9 +11,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
-BASE = {"uavpath.validate", "uavpath.files", "uavpath._moved"}
-# The 0.1 import paths: thin aliases of the moved modules (uavpath._moved), imported by nothing.
-SHIMS = {f"uavpath.{m}" for m in ("env", "scenario", "gym_env", "cpu", "sharding")}
+BASE = {"uavpath.validate", "uavpath.files"}
 
 
 def modules() -> dict[str, Path]:
@@ -45,8 +43,6 @@ def imports(path: Path, known: set[str]) -> set[str]:
 def room(module: str) -> str:
     if module in BASE:
         return "base"
-    if module in SHIMS:
-        return "shim"
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "root"
 
@@ -56,11 +52,11 @@ def room(module: str) -> str:
 ALLOWED = {
     "base": {"base"},
     "world": {"base", "world"},
+    "baselines": {"base", "world"},
     "agents": {"base", "agents", "world"},
-    "experiments": {"base", "world", "agents", "experiments"},
-    "cli": {"base", "world", "agents", "experiments", "root"},
-    "root": {"base", "world"},
-    "shim": {"base"},
+    "experiments": {"base", "world", "baselines", "agents", "experiments"},
+    "cli": {"base", "world", "baselines", "agents", "experiments", "root"},
+    "root": {"base", "world", "experiments"},  # experiments only inside load_policy
 }
 
 
@@ -116,7 +112,7 @@ def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 def test_every_module_lives_in_a_room():
     rooms = {room(m) for m in modules()}
     assert rooms <= set(ALLOWED), rooms - set(ALLOWED)
-    assert {"world", "agents", "experiments", "cli"} <= rooms
+    assert {"world", "baselines", "agents", "experiments", "cli"} <= rooms
 
 
 def test_no_upward_imports():
@@ -133,7 +129,9 @@ def test_no_import_cycles():
         ("uavpath.world.env", "uavpath.experiments.train", "world may not import experiments"),
         ("uavpath.agents.td3", "uavpath.world.env", "only through agents.functional"),
         ("uavpath.agents.loop", "uavpath.experiments.rundir", "agents may not import experiments"),
-        ("uavpath.experiments.plot", "uavpath.env", "may not import shim"),
+        ("uavpath.world.render", "uavpath.baselines", "world may not import baselines"),
+        ("uavpath.baselines", "uavpath.experiments.rollout", "baselines may not import experiments"),
+        ("uavpath.agents.td3", "uavpath.baselines", "agents may not import baselines"),
     ],
 )
 def test_the_check_catches_an_upward_import(mod, extra, expect):

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import jax
 
+from uavpath import baselines
 from uavpath.validate import ConfigError, UserError, check_memory, check_output_file, check_output_folder
 from uavpath.world import compile_cache, env, render
 from uavpath.world.catalog import get
@@ -168,7 +169,7 @@ def _add_common(parser: argparse.ArgumentParser, size: str) -> None:
     parser.add_argument("--scenario", dest="run_scenario",
                         help="with a run folder: the scenario to fly in (default: the training one)")
     parser.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
-    parser.add_argument("--policy", choices=(*render.POLICIES, "best"), default="goal",
+    parser.add_argument("--policy", choices=(*render.POLICIES, *baselines.JITTABLE, "best"), default="goal",
                         help="who flies the UAV without a run folder (default goal: turn toward "
                         "the goal and fly; best: the trained agent shipped in the package)")
     parser.add_argument("--no-lidar", dest="lidar", action="store_false",
@@ -202,7 +203,10 @@ def _run_episode(args: argparse.Namespace, max_steps: int):
             policy = render.jitted(best.actor)
         else:
             params = env.make_params(scenario)
-            policy = render.make_policy(args.policy, params)
+            if args.policy in baselines.JITTABLE:
+                policy = render.jitted(baselines.make(args.policy, params))
+            else:
+                policy = render.make_policy(args.policy, params)
     episode = render.rollout(params, jax.random.PRNGKey(args.seed), policy, max_steps)
     return scenario, params, episode
 
@@ -302,7 +306,11 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     budget.add_argument("--episodes", type=_positive, help="stop after this many episodes (2000)")
     budget.add_argument("--steps", type=_positive, help="stop after this many environment steps")
     parser.add_argument("--seed", type=_seed, help="seed of networks, exploration and worlds (0)")
-    parser.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
+    recipe = parser.add_mutually_exclusive_group()
+    recipe.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
+    recipe.add_argument("--preset", help="a named recipe shipped in the package (`uavpath presets` "
+                        "lists them): the paper's algorithms at Table 1's settings, or sac-mixture, the "
+                        "recommended one")
     parser.add_argument("--out", help="run folder (default runs/<algo>-<scenario>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
     parser.add_argument("--n-envs", type=_positive, help="environments stepped together (1)")
@@ -319,7 +327,7 @@ def _train(args: argparse.Namespace) -> int:
     from uavpath.experiments import train
 
     if args.resume:
-        for option, value in (("--config", args.config), ("--out", args.out)):
+        for option, value in (("--config", args.config), ("--preset", args.preset), ("--out", args.out)):
             if value is not None:
                 raise UsageError(
                     f"{option} cannot be used with --resume: a resumed run keeps the config of "
@@ -345,8 +353,10 @@ def _train(args: argparse.Namespace) -> int:
         overrides.update(episodes=args.episodes, steps=None)
     if args.resume:
         cfg = train.RunConfig(**{**train.manifest_config(args.resume).to_dict(), **overrides})
-    elif args.config:
-        cfg = train.RunConfig.from_toml(args.config, **overrides)
+    elif args.config or args.preset:
+        from uavpath.experiments import presets
+
+        cfg = train.RunConfig.from_toml(args.config or presets.path(args.preset), **overrides)
     else:
         cfg = train.RunConfig(**overrides)
     if not args.resume:
@@ -380,6 +390,17 @@ def _warn_no_learning(what: str, starts: int) -> None:
           "lower learning_starts in the [agent] table of a --config file", file=sys.stderr)
 
 
+def _presets(args: argparse.Namespace) -> int:
+    """One line per training preset of the package."""
+    from uavpath.experiments import presets
+
+    names = presets.names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {presets.summary(name)}")
+    return 0
+
+
 def _plot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", help="a run folder written by `uavpath train`")
     parser.add_argument("--out", help="PNG to write (default RUN_DIR/training.png)")
@@ -402,11 +423,9 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    from uavpath.world.policies import NAMES
-
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("run_dir", nargs="?", help="a run folder written by `uavpath train`")
-    which.add_argument("--policy", choices=(*NAMES, "best"),
+    which.add_argument("--policy", choices=(*baselines.NAMES, "best"),
                        help="a baseline instead of a run: goal (fly straight at it), reactive "
                        "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time); "
                        "or best, the trained agent shipped in the package")
@@ -421,9 +440,10 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shield", action="store_true",
                         help="fly the run's policy behind the safety layer: the reactive policy takes "
                         "over while the LIDAR shows contact ahead within 1.5 s (RUN_DIR or --policy best)")
-    parser.add_argument("--checkpoint", choices=("auto", "best", "last"), default="auto",
-                        help="which weights of RUN_DIR: best (kept by a run trained with validate_every), "
-                        "last (the latest checkpoint), auto (best where the run has it; default)")
+    parser.add_argument("--checkpoint", choices=("auto", "selected", "last"), default="auto",
+                        help="which weights of RUN_DIR: selected (the model selection of a run trained "
+                        "with validate_every), last (the latest checkpoint), auto (selected where the run "
+                        "has it; default)")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -612,6 +632,8 @@ COMMANDS: dict[str, Command] = {
     "show": Command("draw a picture of a scenario", _show_arguments, _show),
     "render": Command("make a GIF of one episode", _render_arguments, _render),
     "train": Command("train an agent (I-TD3, TD3, DDPG, SAC, ...)", _train_arguments, _train),
+    "presets": Command("list the training presets (uavpath train --preset NAME)", lambda parser: None,
+                       _presets),
     "evaluate": Command("test a trained policy (AR, LR, CR, SR)", _evaluate_arguments, _evaluate),
     "plot": Command("plot the training curves of a run", _plot_arguments, _plot),
     "export": Command("write a run's greedy policy as ONNX", _export_arguments, _export),

@@ -3,7 +3,7 @@
 ``uavpath evaluate RUN_DIR --scenarios E1,...,E8 --episodes 2000 [--json out.json]``
 
 ``uavpath evaluate --policy goal|reactive|oracle ... [--seed S]`` tests a baseline of
-:mod:`uavpath.world.policies` the same way, on the worlds of a run of seed ``S``
+:mod:`uavpath.baselines` the same way, on the worlds of a run of seed ``S``
 (:func:`evaluate_policy`): the jittable ones in the same rollout as a learner, the oracle one
 episode at a time on the same reset keys (:func:`oracle_episodes`).
 
@@ -22,9 +22,9 @@ from typing import Any
 
 import jax
 
-from uavpath import files
+from uavpath import baselines, files
 from uavpath.agents import loop
-from uavpath.experiments import checkpoint, rundir, validation
+from uavpath.experiments import checkpoint, validation
 
 # The rollout machinery, used from here by most callers.
 from uavpath.experiments.rollout import (  # noqa: F401
@@ -39,37 +39,36 @@ from uavpath.experiments.rollout import (  # noqa: F401
     summarize,
     summarize_q_bias,
 )
-from uavpath.experiments.train import RunConfig, make_env
+from uavpath.experiments.train import make_env, manifest_config
 from uavpath.world import env as core
-from uavpath.world import policies
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
 
 
-CHECKPOINTS = ("auto", "best", "last")
+CHECKPOINTS = ("auto", "selected", "last")
 
 
 def load_run(run_dir: str | Path, which: str = "auto"):
     """``(RunConfig, agent config, agent, metadata)`` of a run folder.
 
-    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"best"`` the
-    one a validating run kept in ``best.npz`` (:mod:`uavpath.experiments.validation`),
-    ``"auto"`` best where the run has one, else last. The metadata's ``env_step`` is the
-    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (best only) its row.
+    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"selected"`` the
+    one a validating run kept in ``selected.npz`` (:mod:`uavpath.experiments.validation`),
+    ``"auto"`` selected where the run has one, else last. The metadata's ``env_step`` is the
+    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (selected only) its row.
     """
     if which not in CHECKPOINTS:
         raise ValueError(f"unknown checkpoint {which!r}: use one of {', '.join(CHECKPOINTS)}")
     run_dir = Path(run_dir)
-    cfg = RunConfig(**rundir.read_manifest(run_dir)["config"])
+    cfg = manifest_config(run_dir)
     agent_cfg = cfg.agent_config()
     # Only shapes and dtypes: a concrete carry would allocate the replay buffer and reset envs.
     template = jax.eval_shape(lambda: loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs))
-    if which == "best" or (which == "auto" and validation.has_best(run_dir)):
-        if not validation.has_best(run_dir):
+    if which == "selected" or (which == "auto" and validation.has_selected(run_dir)):
+        if not validation.has_selected(run_dir):
             raise checkpoint.CheckpointError(
-                f"{run_dir}: no {validation.BEST_FILE} (the run does not validate, or has not yet)")
-        agent, meta = validation.load_best(run_dir, like=template.agent, config=cfg.to_dict())
-        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "best",
+                f"{run_dir}: no {validation.SELECTED_FILE} (the run does not validate, or has not yet)")
+        agent, meta = validation.load_selected(run_dir, like=template.agent, config=cfg.to_dict())
+        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "selected",
                                        "validation": meta["validation"]}
     path = checkpoint.latest(run_dir)
     if path is None:
@@ -87,7 +86,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     ``results["scenarios"][name]`` holds :func:`summarize`'s figures; with ``q_bias``,
     ``results["q_bias"][name]`` those of :func:`summarize_q_bias`. With ``progress``, a bar
     per scenario on stderr. With ``shield``, the policy flies behind the safety layer
-    :func:`uavpath.world.policies.shield` (``results["shield"]`` says so) and no Q-value bias
+    :func:`uavpath.baselines.shield` (``results["shield"]`` says so) and no Q-value bias
     is measured (the critic did not choose the shield's actions).
     """
     q_bias = q_bias and not shield
@@ -104,7 +103,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
         with progress_bar(name, episodes, progress) as on_batch:
             policy = Greedy(agent_cfg, agent)
             if shield:
-                policy = policies.shield(policy, params)
+                policy = baselines.shield(policy, params)
             acc = rollout_episodes(policy, params, scenario_key(base, name), episodes, q_bias, on_batch)
         results["scenarios"][name] = summarize(acc)
         if q_bias:
@@ -114,7 +113,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
 
 def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, seed: int = 0,
                     progress: bool = False, env: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Evaluate the baseline ``policy`` (:data:`uavpath.world.policies.NAMES`) on each
+    """Evaluate the baseline ``policy`` (:data:`uavpath.baselines.NAMES`) on each
     scenario, on the worlds :func:`evaluate_run` draws for a run of seed ``seed`` (with the
     EnvConfig overrides ``env``, as a run's ``env`` table).
 
@@ -122,8 +121,8 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
     training fields ``None``. ``oracle`` flies its episodes one at a time
     (:func:`oracle_episodes`); the others run batched in :func:`rollout`.
     """
-    if policy not in policies.NAMES:
-        raise ValueError(f"unknown policy {policy!r}: use one of {', '.join(policies.NAMES)}")
+    if policy not in baselines.NAMES:
+        raise ValueError(f"unknown policy {policy!r}: use one of {', '.join(baselines.NAMES)}")
     base = seed + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": policy, "trained_on": None, "env_steps_trained": None, "checkpoint": None,
@@ -136,7 +135,7 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
             if policy == "oracle":
                 acc = oracle_episodes(params, key, episodes, on_batch)
             else:
-                acc = rollout_episodes(policies.make(policy, params), params, key, episodes,
+                acc = rollout_episodes(baselines.make(policy, params), params, key, episodes,
                                        on_batch=on_batch)
         results["scenarios"][name] = summarize(acc)
     return results

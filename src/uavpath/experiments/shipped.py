@@ -31,12 +31,11 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavpath import files
-from uavpath.agents import loop, networks
+from uavpath import baselines, files
+from uavpath.agents import networks
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
-from uavpath.world import policies
 from uavpath.world.config import EnvConfig
 
 DIR = Path(__file__).resolve().parent / "policies" / "best"
@@ -119,7 +118,7 @@ def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path) -> lis
 
 def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: str | Path = DIR,
          note: str = "") -> dict[str, Any]:
-    """Write the actor of ``run_dir`` (its best weights where it validated, else its last:
+    """Write the actor of ``run_dir`` (its model-selected weights where it validated, else its last:
     :func:`uavpath.experiments.evaluate.load_run`) and its manifest into ``out_dir``.
 
     ``evaluation`` is the ``uavpath evaluate --json`` result of that run's policy (its table
@@ -133,7 +132,7 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
                            f"{meta.get('env_step')}")
     run = rundir.read_manifest(run_dir)
-    data = _weights_bytes(loop.algorithm(agent_cfg).greedy_actor(agent))
+    data = _weights_bytes(agent.actor)
     params = core.make_params(cfg.scenarios[0], **cfg.env)
     manifest = {
         "format": FORMAT,
@@ -237,7 +236,7 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
                      progress: bool = False, shield: bool = False) -> dict[str, Any]:
     """:func:`uavpath.experiments.evaluate.evaluate_policy` for the shipped policy: the same
     worlds (those of a run of seed ``seed``), metrics and layout, with ``algo`` ``"best"``; with
-    ``shield``, behind :func:`uavpath.world.policies.shield`."""
+    ``shield``, behind :func:`uavpath.baselines.shield`."""
     base = seed + evaluate.EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": None, "algo": "best", "trained_on": best.manifest["config"].get("scenario"),
@@ -247,7 +246,7 @@ def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, 
     }
     for name in scenarios:
         params = best.make_params(name)
-        policy = policies.shield(best.actor, params) if shield else best.actor
+        policy = baselines.shield(best.actor, params) if shield else best.actor
         with evaluate.progress_bar(name, episodes, progress) as on_batch:
             acc = evaluate.rollout_episodes(policy, params, evaluate.scenario_key(base, name), episodes,
                                             on_batch=on_batch)
