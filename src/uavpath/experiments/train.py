@@ -57,7 +57,7 @@ from uavpath.validate import (
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, make_params
+from uavpath.world.env import ACTION_SIZE, make_params, obs_size
 from uavpath.world.observation import ObsLayout
 
 # May differ between the first run and a resume: how long to train, how often to write.
