@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from uavpath.world import catalog, env
+from uavpath.world.observation import ObsLayout
 from uavpath.world.scenario import Motion, ObstacleGroup, Scenario
 
 KEY = jax.random.PRNGKey(0)
@@ -46,6 +47,30 @@ def _rollout(params, n_envs: int, n_steps: int, key):
     obs0, states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n_envs), params)
     _, out = jax.lax.scan(body, states, jax.random.split(k_run, n_steps))
     return obs0, out
+
+
+def test_the_observation_layout_names_where_observe_writes_each_part():
+    """ObsLayout's slices, read on a hand-placed UAV (world frame):
+    goal offset and velocity over extent and top speed, β / π, d_0 over the diagonal,
+    position over half the world, and K empty obstacle rows (E0 has none)."""
+    params = env.make_params("E0", obs_frame="world", lidar_rate=True, obs_position=True, obs_obstacles=2)
+    layout = ObsLayout.of(params)
+    state = hand_state(params, (100.0, 300.0, 60.0), vel=(4.0, -2.0, 1.0), goal=(340.0, 380.0, 40.0))
+    obs = np.asarray(env.observe(state, params)[0])
+    assert obs.shape == (layout.size,) == (36 + 14 + 3 + 12,)
+    assert [name for name, _ in layout.parts()] == ["hit", "dist", "goal", "vel", "beta", "d0", "rate",
+                                                    "position", "obstacles"]
+    extent = np.array([400.0, 400.0, 100.0])
+    np.testing.assert_allclose(obs[layout.part("goal")], np.array([240.0, 80.0, -20.0]) / extent, atol=1e-6)
+    np.testing.assert_allclose(obs[layout.part("vel")], np.array([4.0, -2.0, 1.0]) / 20.0, atol=1e-6)
+    assert obs[layout.part("beta")][0] == pytest.approx(math.atan2(80.0, 240.0) / math.pi, abs=1e-5)
+    assert obs[layout.part("d0")][0] == pytest.approx(math.dist((100, 300, 60), (340, 380, 40)) /
+                                                      np.linalg.norm(extent), abs=1e-6)
+    np.testing.assert_allclose(obs[layout.part("position")], [-0.5, 0.5, 0.2], atol=1e-6)
+    assert not obs[layout.part("obstacles")].any() and layout.part("obstacles").stop == obs.size
+    plain = ObsLayout()
+    assert plain.size == env.OBS_SIZE == 36 and plain.part("rate") is None
+    assert ObsLayout(obs_position=True).part("position") == slice(36, 39)
 
 
 def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
