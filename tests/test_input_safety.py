@@ -144,6 +144,9 @@ def test_a_run_folder_of_schema_1_still_evaluates_and_resumes(copy, capsys):
     with pytest.raises(checkpoint.CheckpointError, match="validate_every: checkpoint 0, run 3"):
         resume_checks.refuse_foreign(path, old, {**cfg.to_dict(), "validate_every": 3})
     assert train.run(tiny(steps=450), resume=copy) == copy
+    resumed = json.loads((copy / "run.json").read_text())
+    assert resumed["schema"] == 2 and resumed["config"] == tiny(steps=450).to_dict()
+    assert resumed["resumes"][-1]["changed"] == {"steps": [300, 450]}  # not the migrated keys
     capsys.readouterr()
     (copy / "run.json").write_text(json.dumps({**manifest, "config": {**old, "speed_ramp": 100}}))
     assert cli.main(["evaluate", str(copy), "--scenarios", "E0", "--episodes", "2"]) == 2

@@ -269,7 +269,8 @@ def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, comma
 
 
 def record_resume(
-    run_dir: str | Path, config: dict[str, Any], env_step: int, command: Iterable[str]
+    run_dir: str | Path, config: dict[str, Any], env_step: int, command: Iterable[str],
+    migrate: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Rewrite ``run.json`` (atomically) for a resume of ``run_dir`` from ``env_step``; returns it.
 
@@ -279,10 +280,13 @@ def record_resume(
     ``resumes`` gains one entry: ``env_step``, the UTC ``time``, the ``command`` line, the
     dotted keys whose value ``changed`` (``{key: [before, after]}``, ``null`` for absent),
     and the :func:`git_state` and :func:`versions` the resume ran with. What the start
-    recorded (``started``, ``git``, ``versions``, ``command``) stays as it was.
+    recorded (``started``, ``git``, ``versions``, ``command``) stays as it was, but for the
+    ``schema``, which becomes this version's: ``migrate`` (as in :func:`check_resume`) turns the
+    stored config of an older schema into this version's before the keys are compared.
     """
     manifest = read_manifest(run_dir)
     before, after = manifest["config"], _canonical(config)
+    before = migrate(before) if migrate else before
 
     def value(tree: Any, dotted: str) -> Any:
         found = _value(tree, dotted)
@@ -291,7 +295,8 @@ def record_resume(
     changed = {d: [value(before, d), value(after, d)] for d in _differences(before, after)}
     entry = {"env_step": int(env_step), "time": utc_now(), "command": [str(a) for a in command],
              "changed": changed, "git": git_state(), "versions": versions()}
-    manifest = {**manifest, "config": after, "resumes": [*manifest.get("resumes", []), entry]}
+    manifest = {**manifest, "schema": SCHEMA, "config": after,
+                "resumes": [*manifest.get("resumes", []), entry]}
     atomic_write_text(Path(run_dir) / MANIFEST, json.dumps(manifest, indent=2) + "\n")
     return manifest
 

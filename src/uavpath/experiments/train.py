@@ -402,7 +402,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         recent = deque(maxlen=100)
         history = []
     if resume is not None:  # every check has passed: record the resume and its budget in run.json
-        rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [])
+        rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [],
+                             migrate=resume_checks.migrate)
     logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
     if cfg.validate_every:
         validation.write_log(run_dir, history)  # rows made after the checkpoint are made again
