@@ -151,7 +151,14 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
     check_number(config.gamma, "gamma", 0.0, 1.0)
     for name in positive:
         check_number(getattr(config, name), name, 0.0, math.inf, open_low=True)
-    hidden = config.hidden
+    check_hidden(config.hidden)
+    if not isinstance(config.replay, ReplayConfig):
+        raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {short_repr(config.replay)}")
+
+
+def check_hidden(hidden: object) -> None:
+    """Raise :class:`ConfigError` unless ``hidden`` is a tuple of 1 to 16 layer widths, each an
+    integer in [1, 2^16]."""
     if not (isinstance(hidden, tuple) and 1 <= len(hidden) <= MAX_LAYERS and all(
         isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= MAX_WIDTH for h in hidden
     )):
@@ -159,8 +166,6 @@ def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
             "hidden", f"must be 1 to {MAX_LAYERS} layer widths, each an integer in [1, {MAX_WIDTH}], "
             f"got {short_repr(hidden)}",
         )
-    if not isinstance(config.replay, ReplayConfig):
-        raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {short_repr(config.replay)}")
 
 
 def make(config: ReplayConfig) -> Replay:

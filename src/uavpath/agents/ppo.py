@@ -1,0 +1,474 @@
+"""Proximal Policy Optimization (Schulman et al. 2017), continuous actions, jitted end to end.
+
+The layout of CleanRL's ``ppo_continuous_action.py`` and PureJaxRL's
+``ppo_continuous_action.py``: one :func:`update` is a whole PPO iteration, and
+:func:`train_chunk` is a ``lax.scan`` of them, one jitted program with the environment inside:
+
+1. rollout: ``num_steps`` (T) steps of the ``n_envs`` (N) auto-resetting environments
+   (``lax.scan``); at each step the running observation statistics absorb the new
+   observations (:func:`update_stats`), the policy sees them normalised
+   (:func:`normalize`), samples ``u ~ N(μ(x), σ²)`` and the environment flies ``clip(u, −1, 1)``;
+2. generalised advantage estimation (Schulman et al. 2016; :func:`gae`) over the (T, N)
+   batch. A truncated episode is bootstrapped from the value of its true last observation
+   (``info["final_obs"]``), a terminated one is not;
+3. ``update_epochs`` passes over the T·N samples in ``num_minibatches`` shuffled
+   minibatches: Adam (ε = 1e−5) on the clipped surrogate (:func:`policy_loss`, advantages
+   normalised per minibatch) plus ``vf_coef`` × the clipped value loss (:func:`value_loss`)
+   minus ``ent_coef`` × the Gaussian's entropy, gradients clipped to a global norm of
+   ``max_grad_norm``.
+
+The policy is a diagonal Gaussian with a state-independent ``log σ`` (CleanRL), the actor and
+critic separate tanh MLPs, orthogonally initialised (weights ×√2 in hidden layers, ×0.01 on
+the actor's output, ×1 on the critic's; zero biases). The greedy action is ``clip(μ(x), −1, 1)``
+(:func:`act`), ``x`` the observation normalised with the statistics the train state carries,
+so the exported actor needs nothing but the train state.
+
+With several JAX devices (:func:`uavpath.world.cpu.use_cores`) :func:`train_chunk` splits the
+environments evenly over them (``shard_map``): every device collects and learns from its share,
+gradients and observation statistics are averaged across devices (``pmean``), so the
+parameters stay replicated. The result then differs from one device's by the per-device
+advantage normalisation and float rounding; a run resumes bit-identically on the same count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import Mesh, PartitionSpec
+
+from uavpath.agents import networks
+from uavpath.agents.functional import FunctionalEnv
+from uavpath.agents.replay import check_hidden
+from uavpath.validate import check_bool, check_int, check_number
+
+Array = jax.Array
+OBS_CLIP = 10.0  # normalised observations are clipped to [−10, 10] (SB3's VecNormalize)
+NORM_EPS = 1e-8  # x̂ = (x − mean) / √(var + ε)
+AXIS = "envs"  # the device axis of a split chunk
+STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Hyper-parameters; CleanRL's names. A chunk of training is a whole number of
+    iterations, each ``num_steps`` vectorised steps; ``num_steps · n_envs`` must divide into
+    ``num_minibatches`` equal minibatches (checked where ``n_envs`` is known)."""
+
+    num_steps: int = 64  # T: vectorised env steps per rollout
+    num_minibatches: int = 32
+    update_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_coef: float = 0.2  # ε of the surrogate (and of the value clip)
+    clip_vloss: bool = True
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    reward_scale: float = 1.0  # the learner sees reward_scale · r (logs keep r)
+    hidden: tuple[int, ...] = (64, 64)
+
+    def __post_init__(self) -> None:
+        # Ranges: num_steps [1, 2^16]; num_minibatches [1, 2^20]; update_epochs [1, 1000];
+        # learning_rate, max_grad_norm and reward_scale finite and > 0; gamma, gae_lambda [0, 1];
+        # clip_coef (0, 10]; ent_coef, vf_coef [0, 1000]; hidden as the other learners'.
+        if isinstance(self.hidden, list):
+            object.__setattr__(self, "hidden", tuple(self.hidden))
+        check_int(self.num_steps, "num_steps", 1, 2**16)
+        check_int(self.num_minibatches, "num_minibatches", 1, 2**20)
+        check_int(self.update_epochs, "update_epochs", 1, 1000)
+        for name in ("learning_rate", "max_grad_norm", "reward_scale"):
+            check_number(getattr(self, name), name, 0.0, math.inf, open_low=True)
+        check_number(self.gamma, "gamma", 0.0, 1.0)
+        check_number(self.gae_lambda, "gae_lambda", 0.0, 1.0)
+        check_number(self.clip_coef, "clip_coef", 0.0, 10.0, open_low=True)
+        check_number(self.ent_coef, "ent_coef", 0.0, 1000.0)
+        check_number(self.vf_coef, "vf_coef", 0.0, 1000.0)
+        check_bool(self.clip_vloss, "clip_vloss")
+        check_hidden(self.hidden)
+
+
+def batch_error(config: PPOConfig, n_envs: int) -> str | None:
+    """Why ``n_envs`` environments cannot train with ``config`` (None if they can)."""
+    samples = config.num_steps * n_envs
+    if samples % config.num_minibatches:
+        return (f"num_steps · n_envs = {config.num_steps} · {n_envs} = {samples} samples do not split into "
+                f"{config.num_minibatches} equal minibatches")
+    return None
+
+
+# ---------------------------------------------------------------------------------------
+# Running observation statistics
+# ---------------------------------------------------------------------------------------
+class RunningStats(NamedTuple):
+    """Mean and (population) variance of every observation value seen so far, and how many."""
+
+    mean: Array  # (obs_size,)
+    var: Array  # (obs_size,)
+    count: Array  # () float32
+
+
+def init_stats(obs_size: int) -> RunningStats:
+    """No observations yet: the first batch sets mean and variance outright."""
+    return RunningStats(jnp.zeros(obs_size), jnp.ones(obs_size), jnp.zeros(()))
+
+
+def update_stats(stats: RunningStats, batch: Array, axis_name: str | None = None) -> RunningStats:
+    """Fold ``batch (B, obs_size)`` into ``stats``: the parallel form of Welford's update
+    (Chan et al. 1979), ``δ = x̄_B − x̄``, ``n' = n + B``, ``x̄' = x̄ + δ B / n'``,
+    ``M₂' = var·n + var_B·B + δ² n B / n'``, ``var' = M₂' / n'``. With ``axis_name`` the batch
+    is the union of every device's (each the same size)."""
+    n_b = jnp.asarray(batch.shape[0], jnp.float32)
+    mean_b, sq_b = jnp.mean(batch, axis=0), jnp.mean(jnp.square(batch), axis=0)
+    if axis_name is not None:
+        mean_b, sq_b = jax.lax.pmean((mean_b, sq_b), axis_name)
+        n_b = n_b * jax.lax.psum(1, axis_name)
+    var_b = jnp.maximum(sq_b - jnp.square(mean_b), 0.0)
+    total = stats.count + n_b
+    delta = mean_b - stats.mean
+    mean = stats.mean + delta * n_b / total
+    m2 = stats.var * stats.count + var_b * n_b + jnp.square(delta) * stats.count * n_b / total
+    return RunningStats(mean, m2 / total, total)
+
+
+def normalize(stats: RunningStats, obs: Array) -> Array:
+    """``clip((obs − mean) / √(var + 1e−8), −10, 10)``: ``(..., obs_size) → (..., obs_size)``."""
+    return jnp.clip((obs - stats.mean) * jax.lax.rsqrt(stats.var + NORM_EPS), -OBS_CLIP, OBS_CLIP)
+
+
+# ---------------------------------------------------------------------------------------
+# Networks
+# ---------------------------------------------------------------------------------------
+def orthogonal_mlp_init(key: Array, sizes: tuple[int, ...], out_scale: float) -> networks.Params:
+    """Layers ``sizes[0] → … → sizes[-1]`` for :func:`networks.mlp_apply`: orthogonal weights
+    with gain √2 (hidden) and ``out_scale`` (output), zero biases (CleanRL's ``layer_init``)."""
+    keys = jax.random.split(key, len(sizes) - 1)
+    gains = [math.sqrt(2.0)] * (len(sizes) - 2) + [out_scale]
+    return [
+        {"w": jax.nn.initializers.orthogonal(g)(k, (a, b)), "b": jnp.zeros(b)}
+        for k, a, b, g in zip(keys, sizes[:-1], sizes[1:], gains, strict=True)
+    ]
+
+
+def init_params(key: Array, config: PPOConfig, obs_size: int, action_size: int) -> dict[str, Any]:
+    """``{"actor": MLP obs → hidden → action, "critic": MLP obs → hidden → 1, "log_std": (A,) zeros}``."""
+    k_actor, k_critic = jax.random.split(key)
+    return {
+        "actor": orthogonal_mlp_init(k_actor, (obs_size, *config.hidden, action_size), 0.01),
+        "critic": orthogonal_mlp_init(k_critic, (obs_size, *config.hidden, 1), 1.0),
+        "log_std": jnp.zeros(action_size),
+    }
+
+
+def policy_mean(params: dict[str, Any], x: Array) -> Array:
+    """μ(x) of normalised observations: ``(..., obs_size) → (..., action_size)``."""
+    return networks.mlp_apply(params["actor"], x, jnp.tanh)
+
+
+def value(params: dict[str, Any], x: Array) -> Array:
+    """V(x) of normalised observations: ``(..., obs_size) → (...)``."""
+    return networks.mlp_apply(params["critic"], x, jnp.tanh)[..., 0]
+
+
+def log_prob(mean: Array, log_std: Array, u: Array) -> Array:
+    """Diagonal-Gaussian log-density of ``u``: ``(..., A) → (...)``."""
+    z = (u - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
+
+
+def entropy(log_std: Array) -> Array:
+    """Entropy of the diagonal Gaussian, ``Σ (log σ + ½ log 2πe)``: ``(A,) → ()``."""
+    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e))
+
+
+# ---------------------------------------------------------------------------------------
+# Train state and acting
+# ---------------------------------------------------------------------------------------
+def optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    """Global-norm gradient clipping, then Adam with ε = 1e−5 (CleanRL, PureJaxRL)."""
+    return optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
+                       optax.adam(config.learning_rate, eps=1e-5))
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class TrainState:
+    """Everything an update changes; ``config`` is static (part of the tree structure)."""
+
+    params: dict[str, Any]  # init_params' layout
+    opt_state: optax.OptState
+    obs_stats: RunningStats
+    step: Array  # () int32: PPO iterations done
+    config: PPOConfig = field(metadata={"static": True})
+
+
+def init(key: Array, config: PPOConfig, obs_size: int, action_size: int) -> TrainState:
+    """Fresh networks, optimiser state and observation statistics."""
+    params = init_params(key, config, obs_size, action_size)
+    return TrainState(params=params, opt_state=optimizer(config).init(params), obs_stats=init_stats(obs_size),
+                      step=jnp.zeros((), jnp.int32), config=config)
+
+
+def act(state: TrainState, obs: Array, key: Array | None, explore: bool, noise: Array | None = None) -> Array:
+    """``clip(u, −1, 1)`` for ``u ~ N(μ(x), σ²)`` with ``explore`` (a static Python bool), else
+    ``clip(μ(x), −1, 1)``; ``x = normalize(obs)``. ``(..., obs_size) → (..., action_size)``.
+    ``noise`` (the off-policy learners' colored noise) is not used by PPO and must be None."""
+    if noise is not None:
+        raise ValueError("ppo draws its own exploration noise: noise must be None")
+    mean = policy_mean(state.params, normalize(state.obs_stats, obs))
+    if explore:
+        mean = mean + jnp.exp(state.params["log_std"]) * jax.random.normal(key, mean.shape)
+    return jnp.clip(mean, -1.0, 1.0)
+
+
+# ---------------------------------------------------------------------------------------
+# Advantages and losses
+# ---------------------------------------------------------------------------------------
+def gae(reward: Array, value_now: Array, value_next: Array, terminated: Array, done: Array,
+        gamma: float, lam: float) -> tuple[Array, Array]:
+    """Generalised advantage estimates and value targets, each ``(T, N)`` like the inputs.
+
+    ``value_next[t]`` is V of the observation step ``t`` led to (the true last one where an
+    episode ended there); ``done = terminated | truncated``:
+
+        δ_t = r_t + γ (1 − terminated_t) V(s'_t) − V(s_t)
+        A_t = δ_t + γ λ (1 − done_t) A_{t+1},   A_T = 0
+        target_t = A_t + V(s_t)
+    """
+    keep = 1.0 - terminated.astype(jnp.float32)
+    cont = 1.0 - done.astype(jnp.float32)
+    delta = reward + gamma * keep * value_next - value_now
+
+    def back(next_adv, xs):
+        d, c = xs
+        adv = d + gamma * lam * c * next_adv
+        return adv, adv
+
+    _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, cont), reverse=True)
+    return adv, adv + value_now
+
+
+def policy_loss(new_log_prob: Array, old_log_prob: Array, advantage: Array, clip: float) -> Array:
+    """The clipped surrogate ``mean(max(−A r, −A clip(r, 1 − ε, 1 + ε)))``, ``r = exp(log π − log π_old)``
+    (eq. 7 of Schulman et al. 2017, negated): ``(B,) → ()``."""
+    ratio = jnp.exp(new_log_prob - old_log_prob)
+    return jnp.mean(jnp.maximum(-advantage * ratio, -advantage * jnp.clip(ratio, 1.0 - clip, 1.0 + clip)))
+
+
+def value_loss(new_value: Array, old_value: Array, target: Array, clip: float | None) -> Array:
+    """``½ mean((V − target)²)``, with ``clip`` ``½ mean(max((V − target)², (V_clip − target)²))``,
+    ``V_clip = V_old + clip(V − V_old, −ε, ε)`` (CleanRL's ``clip_vloss``): ``(B,) → ()``."""
+    loss = jnp.square(new_value - target)
+    if clip is not None:
+        clipped = old_value + jnp.clip(new_value - old_value, -clip, clip)
+        loss = jnp.maximum(loss, jnp.square(clipped - target))
+    return 0.5 * jnp.mean(loss)
+
+
+class Batch(NamedTuple):
+    """What the epochs learn from, one row per sample (``(T, N, ...)`` before flattening)."""
+
+    x: Array  # normalised observation
+    u: Array  # the unclipped Gaussian sample
+    log_prob: Array
+    value: Array
+    advantage: Array
+    target: Array
+
+
+def loss(params: dict[str, Any], mb: Batch, config: PPOConfig) -> tuple[Array, dict[str, Array]]:
+    """``policy_loss − ent_coef · entropy + vf_coef · value_loss`` on a minibatch, and its parts."""
+    new_log_prob = log_prob(policy_mean(params, mb.x), params["log_std"], mb.u)
+    adv = (mb.advantage - jnp.mean(mb.advantage)) / (jnp.std(mb.advantage) + 1e-8)
+    pg = policy_loss(new_log_prob, mb.log_prob, adv, config.clip_coef)
+    vf = value_loss(value(params, mb.x), mb.value, mb.target, config.clip_coef if config.clip_vloss else None)
+    ent = entropy(params["log_std"])
+    log_ratio = new_log_prob - mb.log_prob
+    metrics = {
+        "policy_loss": pg, "value_loss": vf, "entropy": ent,
+        "approx_kl": jnp.mean(jnp.expm1(log_ratio) - log_ratio),  # k3 of Schulman's "Approximating KL"
+        "clip_fraction": jnp.mean(jnp.abs(jnp.expm1(log_ratio)) > config.clip_coef),
+    }
+    return pg - config.ent_coef * ent + config.vf_coef * vf, metrics
+
+
+# ---------------------------------------------------------------------------------------
+# One PPO iteration
+# ---------------------------------------------------------------------------------------
+class Carry(NamedTuple):
+    """The whole training run, ready to checkpoint; env-axis leaves are ``(n_envs, ...)``."""
+
+    agent: TrainState
+    env_state: Any
+    obs: Array  # (n_envs, obs_size) raw observations
+    key: Array
+    t: Array  # () int32: environment steps taken, summed over environments
+    episode_return: Array  # (n_envs,)
+    episode_length: Array  # (n_envs,) int32
+
+
+class _Step(NamedTuple):
+    x: Array
+    u: Array
+    log_prob: Array
+    value: Array
+    value_next: Array
+    reward: Array  # scaled
+    terminated: Array
+    done: Array
+
+
+def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
+           axis_name: str | None = None) -> tuple[Carry, dict[str, Array]]:
+    """One PPO iteration (rollout, GAE, epochs) of the environments in ``c``.
+
+    ``axis_name``: the devices' axis when run under ``shard_map`` (``c``'s env axis is then
+    the device's share, its agent and key replicated). Returns the new carry and the records
+    of :func:`train_chunk` for these ``num_steps`` steps: step records ``(T, N)`` and the
+    iteration's mean losses ``()``.
+    """
+    cfg = c.agent.config
+    n_envs = c.obs.shape[0]
+    n_total = n_envs if axis_name is None else n_envs * jax.lax.psum(1, axis_name)
+    env_step = env.batched_step()
+    params = c.agent.params
+    key, k_roll, k_epochs = jax.random.split(c.key, 3)
+    if axis_name is not None:  # each device its own environments' noise and shuffles
+        k_roll = jax.random.fold_in(k_roll, jax.lax.axis_index(axis_name))
+        k_epochs = jax.random.fold_in(k_epochs, jax.lax.axis_index(axis_name))
+
+    def env_step_fn(carry, k):
+        stats, obs, env_state, ep_return, ep_length = carry
+        k_act, k_env = jax.random.split(k)
+        stats = update_stats(stats, obs, axis_name)
+        x = normalize(stats, obs)
+        mean = policy_mean(params, x)
+        u = mean + jnp.exp(params["log_std"]) * jax.random.normal(k_act, mean.shape)
+        obs2, env_state, reward, terminated, truncated, info = env_step(
+            jax.random.split(k_env, n_envs), env_state, jnp.clip(u, -1.0, 1.0), env.params)
+        done = terminated | truncated
+        v = value(params, jnp.concatenate([x, normalize(stats, info["final_obs"])]))
+        ep_return, ep_length = ep_return + reward, ep_length + 1
+        step = _Step(x, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
+                     cfg.reward_scale * reward, terminated, done)
+        record = {
+            "reward": reward, "terminated": terminated, "truncated": truncated,
+            "episode_return": jnp.where(done, ep_return, jnp.nan),
+            "episode_length": jnp.where(done, ep_length, 0),
+            **{k: info[k] for k in info_keys},
+        }
+        carry = (stats, obs2, env_state, jnp.where(done, 0.0, ep_return), jnp.where(done, 0, ep_length))
+        return carry, (step, record)
+
+    start = (c.agent.obs_stats, c.obs, c.env_state, c.episode_return, c.episode_length)
+    (stats, obs, env_state, ep_return, ep_length), (traj, records) = jax.lax.scan(
+        env_step_fn, start, jax.random.split(k_roll, cfg.num_steps))
+    advantage, target = gae(traj.reward, traj.value, traj.value_next, traj.terminated, traj.done,
+                            cfg.gamma, cfg.gae_lambda)
+    flat = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]),
+                        Batch(traj.x, traj.u, traj.log_prob, traj.value, advantage, target))
+    samples = cfg.num_steps * n_envs  # this device's; each device splits its own into minibatches
+    mb_size = samples // cfg.num_minibatches
+    tx = optimizer(cfg)
+
+    def minibatch_step(state, mb):
+        params, opt_state = state
+        grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
+        if axis_name is not None:
+            grads, metrics = jax.lax.pmean((grads, metrics), axis_name)
+        params, opt_state = networks.optimizer_step(tx, grads, opt_state, params)
+        return (params, opt_state), metrics
+
+    def epoch(state, k):
+        order = jax.random.permutation(k, samples)
+        mbs = jax.tree.map(lambda a: a[order].reshape(-1, mb_size, *a.shape[1:]), flat)
+        return jax.lax.scan(minibatch_step, state, mbs)
+
+    (params, opt_state), metrics = jax.lax.scan(epoch, (params, c.agent.opt_state),
+                                                jax.random.split(k_epochs, cfg.update_epochs))
+    agent = dataclasses.replace(c.agent, params=params, opt_state=opt_state, obs_stats=stats,
+                                step=c.agent.step + 1)
+    new = Carry(agent=agent, env_state=env_state, obs=obs, key=key, t=c.t + cfg.num_steps * n_total,
+                episode_return=ep_return, episode_length=ep_length)
+    return new, {**records, **jax.tree.map(jnp.mean, metrics)}
+
+
+# ---------------------------------------------------------------------------------------
+# The training driver's interface (that of uavpath.agents.loop)
+# ---------------------------------------------------------------------------------------
+@functools.partial(jax.jit, static_argnames=("config", "n_envs"))
+def init_carry(env: FunctionalEnv, config: PPOConfig, seed: int, n_envs: int = 1) -> Carry:
+    """Fresh agent and ``n_envs`` freshly reset environments, in one jitted call."""
+    k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
+    obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
+    return Carry(
+        agent=init(k_agent, config, env.obs_size, env.action_size),
+        env_state=env_state, obs=obs, key=k_loop, t=jnp.zeros((), jnp.int32),
+        episode_return=jnp.zeros(n_envs, jnp.float32), episode_length=jnp.zeros(n_envs, jnp.int32),
+    )
+
+
+def device_count(n_envs: int) -> int:
+    """How many devices a chunk of ``n_envs`` environments is split over: the most local
+    devices that divide ``n_envs`` evenly."""
+    return max(d for d in range(1, jax.local_device_count() + 1) if n_envs % d == 0)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys", "demo_batch"))
+def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
+                info_keys: tuple[str, ...] = (), demos: Any = None,
+                demo_batch: int = 0) -> tuple[Carry, dict[str, Array]]:
+    """``steps / num_steps`` PPO iterations as one jitted ``lax.scan``, the environments split
+    over the local devices (:func:`device_count`).
+
+    ``config``, ``steps`` and ``info_keys`` are static, ``steps`` a multiple of
+    ``config.num_steps``. Records, leading axis ``steps`` as in
+    :func:`uavpath.agents.loop.train_chunk`: ``reward, terminated, truncated, episode_return
+    (NaN unless an episode ended), episode_length (0 unless it ended)`` and the ``info_keys``
+    entries ``(steps, n_envs)``; the iterations' ``policy_loss``, ``value_loss``, ``entropy``,
+    ``approx_kl`` and ``clip_fraction`` ``(steps / num_steps,)``. Demonstrations
+    (``demos``, ``demo_batch``) are for the off-policy learners and must be absent.
+    """
+    if demos is not None or demo_batch:
+        raise ValueError("ppo learns from its own rollouts: demonstrations are not supported")
+    if steps % config.num_steps:
+        raise ValueError(f"a ppo chunk is whole iterations: steps must be a multiple of num_steps "
+                         f"{config.num_steps}, got {steps}")
+    n_envs = carry.obs.shape[0]
+    if (why := batch_error(config, n_envs)) is not None:
+        raise ValueError(why)
+    devices = device_count(n_envs)
+    if devices > 1 and (n_envs // devices * config.num_steps) % config.num_minibatches:
+        raise ValueError(f"{n_envs} environments split over {devices} devices: each device's "
+                         f"{n_envs // devices * config.num_steps} samples do not split into "
+                         f"{config.num_minibatches} minibatches")
+    one = functools.partial(update, env, info_keys=info_keys)
+    if devices > 1:
+        one = _split(one, env, carry, info_keys, devices)
+    carry, records = jax.lax.scan(lambda c, _: one(c), carry, length=steps // config.num_steps)
+    step_keys = (*STEP_RECORDS, *info_keys)
+    return carry, {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
+
+
+def _split(one, env: FunctionalEnv, carry: Carry, info_keys: tuple[str, ...], devices: int):
+    """``one`` (:func:`update` with the env bound) over ``devices`` devices with ``shard_map``:
+    the carry's env-axis leaves and the step records split, everything else replicated."""
+    env_axis, whole = PartitionSpec(AXIS), PartitionSpec()
+    carry_spec = Carry(agent=jax.tree.map(lambda _: whole, carry.agent),
+                       env_state=jax.tree.map(lambda _: env_axis, carry.env_state), obs=env_axis,
+                       key=whole, t=whole, episode_return=env_axis, episode_length=env_axis)
+    records = jax.eval_shape(one, carry)[1]
+    step_keys = (*STEP_RECORDS, *info_keys)
+    record_spec = {k: PartitionSpec(None, AXIS) if k in step_keys else whole for k in records}
+    mesh = Mesh(np.asarray(jax.local_devices()[:devices]), (AXIS,))
+    # check_vma off: the env's inner scans start from constant carries (see world.sharding).
+    return jax.shard_map(functools.partial(one, axis_name=AXIS), mesh=mesh, in_specs=(carry_spec,),
+                         out_specs=(carry_spec, record_spec), check_vma=False)

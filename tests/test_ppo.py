@@ -1,0 +1,139 @@
+"""PPO: GAE, the clipped losses and the observation statistics against hand-computed values
+and numpy, and learning Gymnasium's Pendulum (an environment written elsewhere)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavpath.agents import functional, ppo
+from uavpath.validate import ConfigError
+
+
+def test_gae_by_hand_with_a_termination_and_a_truncation():
+    # gamma = lambda = 0.5. Env 0 runs on; env 1 terminates at step 0 (its next value must
+    # be ignored) and is truncated at step 1 (bootstrapped from V(final obs) = 4, but its
+    # advantage does not reach back past the episode's end).
+    reward = jnp.array([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0]])
+    value_now = jnp.array([[0.5, 2.0], [1.0, 2.0], [1.5, 2.0]])
+    value_next = jnp.array([[1.0, 9.0], [1.5, 4.0], [2.0, 3.0]])
+    terminated = jnp.array([[False, True], [False, False], [False, False]])
+    done = jnp.array([[False, True], [False, True], [False, False]])
+    adv, target = ppo.gae(reward, value_now, value_next, terminated, done, 0.5, 0.5)
+    # env 0: δ = 1.0, 1.75, 2.5; A2 = 2.5, A1 = 1.75 + .25·2.5, A0 = 1 + .25·A1
+    # env 1: δ = 1 − 2, 1 + .5·4 − 2, 1 + .5·3 − 2; every step's A is its own δ but the last
+    want = np.array([[1.59375, -1.0], [2.375, 1.0], [2.5, 0.5]])
+    np.testing.assert_allclose(adv, want, rtol=1e-6)
+    np.testing.assert_allclose(target, want + np.asarray(value_now), rtol=1e-6)
+
+
+def test_gae_with_lambda_one_is_the_discounted_return_minus_the_value():
+    rng = np.random.default_rng(0)
+    reward, value_now = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
+    value_next = np.concatenate([value_now[1:], rng.normal(size=(1, 3))])
+    no = np.zeros((6, 3), bool)
+    adv, _ = ppo.gae(jnp.asarray(reward), jnp.asarray(value_now), jnp.asarray(value_next), no, no, 0.9, 1.0)
+    ret = value_next[-1]
+    for t in range(5, -1, -1):
+        ret = reward[t] + 0.9 * ret
+        np.testing.assert_allclose(adv[t], ret - value_now[t], rtol=1e-5, atol=1e-5)
+
+
+def test_clipped_surrogate_by_hand():
+    ratio = np.array([1.0, 1.5, 0.5, 1.5, 0.5])
+    adv = jnp.array([1.0, 1.0, -1.0, -1.0, 1.0])
+    got = ppo.policy_loss(jnp.log(jnp.asarray(ratio)), jnp.zeros(5), adv, 0.2)
+    # per sample max(−A r, −A clip(r, .8, 1.2)):
+    # −1, max(−1.5, −1.2), max(.5, .8), max(1.5, 1.2), max(−.5, −.8)
+    np.testing.assert_allclose(got, np.mean([-1.0, -1.2, 0.8, 1.5, -0.5]), rtol=1e-6)
+
+
+def test_clipped_value_loss_by_hand():
+    new, old, target = jnp.array([1.0, 3.0]), jnp.array([0.0, 2.9]), jnp.array([2.0, 0.0])
+    # clipped values 0.2 and 3.0: squared errors max(1, 3.24) and max(9, 9)
+    np.testing.assert_allclose(ppo.value_loss(new, old, target, 0.2), 0.5 * (3.24 + 9.0) / 2, rtol=1e-6)
+    np.testing.assert_allclose(ppo.value_loss(new, old, target, None), 0.5 * (1.0 + 9.0) / 2, rtol=1e-6)
+
+
+def test_running_statistics_equal_numpys_mean_and_variance():
+    rng = np.random.default_rng(1)
+    batches = [rng.normal(3.0, 2.0, size=(n, 4)) * [1, 10, 0.1, 0] for n in (1, 7, 64, 5)]
+    stats = ppo.init_stats(4)
+    for b in batches:
+        stats = ppo.update_stats(stats, jnp.asarray(b, jnp.float32))
+    every = np.concatenate(batches)
+    np.testing.assert_allclose(stats.mean, every.mean(0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(stats.var, every.var(0), rtol=1e-4, atol=1e-5)
+    assert float(stats.count) == len(every)
+    x = jnp.asarray(every[:3], jnp.float32)
+    want = np.clip((every[:3] - every.mean(0)) / np.sqrt(every.var(0) + 1e-8), -10, 10)
+    np.testing.assert_allclose(ppo.normalize(stats, x), want, rtol=1e-4, atol=1e-4)
+
+
+def test_greedy_action_is_the_clipped_mean_of_the_normalised_observation():
+    state = ppo.init(jax.random.PRNGKey(0), ppo.PPOConfig(hidden=(8,)), 3, 2)
+    state = dataclasses.replace(state, obs_stats=ppo.RunningStats(jnp.array([1.0, 2.0, 3.0]),
+                                                                  jnp.array([4.0, 1.0, 0.25]), jnp.ones(())))
+    big = dataclasses.replace(state, params={**state.params, "actor": jax.tree.map(lambda w: 100 * w,
+                                                                                   state.params["actor"])})
+    obs = jnp.array([[3.0, 2.0, 2.0], [-1.0, 0.0, 4.0]])
+    x = (obs - jnp.array([1.0, 2.0, 3.0])) / jnp.sqrt(jnp.array([4.0, 1.0, 0.25]) + 1e-8)
+    for s in (state, big):
+        want = np.clip(ppo.policy_mean(s.params, x), -1, 1)
+        np.testing.assert_allclose(ppo.act(s, obs, None, explore=False), want, rtol=1e-5)
+    assert np.abs(ppo.act(big, obs, None, explore=False)).max() == 1.0  # clipped
+    sample = ppo.act(state, obs, jax.random.PRNGKey(1), explore=True)
+    assert sample.shape == (2, 2) and not np.allclose(sample, ppo.act(state, obs, None, explore=False))
+
+
+def test_orthogonal_init():
+    params = ppo.init_params(jax.random.PRNGKey(0), ppo.PPOConfig(hidden=(16, 16)), 8, 3)
+    w = np.asarray(params["actor"][1]["w"])
+    np.testing.assert_allclose(w.T @ w, 2.0 * np.eye(16), atol=1e-4)  # gain √2
+    np.testing.assert_allclose(np.linalg.norm(params["actor"][2]["w"], axis=0), 0.01, rtol=1e-4)
+    assert all(float(jnp.abs(layer["b"]).max()) == 0.0 for layer in params["critic"])
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"num_steps": 0}, "num_steps"), ({"gamma": 1.5}, "gamma"), ({"clip_coef": 0.0}, "clip_coef"),
+    ({"learning_rate": float("nan")}, "learning_rate"), ({"hidden": [64, 0]}, "hidden"),
+    ({"clip_vloss": 1}, "clip_vloss"),
+])
+def test_config_is_validated(change, field):
+    with pytest.raises(ConfigError, match=field):
+        ppo.PPOConfig(**change)
+
+
+def pendulum_env():
+    pendulum = pytest.importorskip("gymnasium.envs.phys2d.pendulum", reason="needs flax")
+    return functional.from_gymnasium_funcenv(pendulum.PendulumFunctional(), max_episode_steps=200)
+
+
+def test_a_chunk_is_whole_iterations_of_whole_minibatches():
+    env = pendulum_env()
+    config = ppo.PPOConfig(num_steps=8, num_minibatches=3, hidden=(8,))
+    carry = ppo.init_carry(env, dataclasses.replace(config, num_minibatches=4), 0, 2)
+    with pytest.raises(ValueError, match="multiple of num_steps"):
+        ppo.train_chunk(env, config, carry, 12)
+    with pytest.raises(ValueError, match="3 equal minibatches"):
+        ppo.train_chunk(env, config, carry, 16)
+
+
+def test_pendulum_learns():
+    """100k steps (16 envs × 64 steps × 100 iterations, five chunks of 20): a random policy
+    scores about −1200 per episode, a good one above −200."""
+    env = pendulum_env()
+    config = ppo.PPOConfig(num_steps=64, num_minibatches=4, update_epochs=10, gamma=0.95,
+                           learning_rate=1e-3, reward_scale=0.1)
+    carry = ppo.init_carry(env, config, 0, 16)
+    returns = []
+    for _ in range(5):
+        carry, records = ppo.train_chunk(env, config, carry, 20 * 64)
+        ended = np.asarray(records["episode_return"])
+        returns.append(ended[np.isfinite(ended)])
+    assert int(carry.t) == 5 * 20 * 64 * 16 and int(carry.agent.step) == 100
+    assert records["policy_loss"].shape == (20,) and records["reward"].shape == (20 * 64, 16)
+    assert np.mean(returns[0]) < -900
+    assert np.mean(returns[-1]) > -400, [float(np.mean(r)) for r in returns]
