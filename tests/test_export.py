@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from uavpath import cli
-from uavpath.agents import PRESETS, loop
+from uavpath.agents import PRESETS, loop, ppo
 from uavpath.experiments import checkpoint, evaluate, export, rundir, train
 from uavpath.world import env as core
 
@@ -47,6 +47,11 @@ def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36):
         return [{k: (scale / np.sqrt(layer["w"].shape[0]) * rng.uniform(-1, 1, v.shape)).astype(np.float32)
                  for k, v in layer.items()} for layer in params]
 
+    if isinstance(agent, ppo.TrainState):  # with observation statistics the graph must fold in
+        obs_stats = ppo.RunningStats(rng.normal(0, 1, obs_size).astype(np.float32),
+                                     rng.uniform(0.1, 4, obs_size).astype(np.float32), np.float32(100))
+        params = {**agent.params, "actor": draw(agent.params["actor"])}
+        return dataclasses.replace(agent, params=params, obs_stats=obs_stats)
     average = None if agent.actor_average is None else draw(agent.actor_average)
     return dataclasses.replace(agent, actor=draw(agent.actor), actor_average=average)
 
@@ -55,9 +60,9 @@ def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = N
              agent: dict | None = None) -> Path:
     """A run folder of ``algo`` whose checkpoint holds a :func:`random_agent`, without training;
     ``agent`` adds learner options."""
+    learner = {"num_minibatches": 1} if algo == "ppo" else {"replay": {"capacity": 64}}
     cfg = train.RunConfig(algo=algo, scenario="E0", steps=1000, episodes=None, progress=False,
-                          agent={"hidden": HIDDEN, "replay": {"capacity": 64}, **(agent or {})},
-                          env=env or {})
+                          agent={"hidden": HIDDEN, **learner, **(agent or {})}, env=env or {})
     agent_cfg = cfg.agent_config()
     run = rundir.create(folder, "")
     rundir.write_manifest(run, cfg.to_dict(), cfg.seed, ["test_export"])
@@ -72,10 +77,10 @@ def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = N
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """``{algo: (run_dir, onnx path, manifest)}`` for td3 and sac."""
+    """``{algo: (run_dir, onnx path, manifest)}`` for td3, sac and ppo."""
     base = tmp_path_factory.mktemp("export")
     out = {}
-    for algo in ("td3", "sac"):
+    for algo in ("td3", "sac", "ppo"):
         run = make_run(base / f"run-{algo}", algo)
         path = base / f"{algo}.onnx"
         out[algo] = (run, path, export.export_run(run, path))
@@ -91,7 +96,7 @@ def observations(n: int, seed: int) -> np.ndarray:
 
 
 @needs_extra
-@pytest.mark.parametrize("algo", ["td3", "sac"])
+@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
 def test_onnx_actions_equal_jax_on_1000_observations(exported, algo):
     run, path, _ = exported[algo]
     _, agent_cfg, agent, _ = evaluate.load_run(run)

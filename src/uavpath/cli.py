@@ -341,7 +341,8 @@ def _train(args: argparse.Namespace) -> int:
     if not args.resume:
         for name in cfg.scenarios:
             load_scenario(name)
-    starts = cfg.agent_config().learning_starts  # the first update is at env step `starts`
+    # The first update is at env step `starts` (ppo's after its first rollout: 0).
+    starts = getattr(cfg.agent_config(), "learning_starts", 0)
     per_chunk = cfg.chunk * cfg.n_envs
     planned = None if cfg.steps is None else -(-cfg.steps // per_chunk) * per_chunk
     if planned is not None and planned <= starts:

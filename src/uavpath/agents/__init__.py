@@ -1,24 +1,28 @@
-"""Off-policy deep-RL learners in JAX: DDPG / TD3 / I-TD3 (one configurable learner) and SAC.
+"""Deep-RL learners in JAX: DDPG / TD3 / I-TD3 (one configurable learner), SAC and PPO.
 
 CleanRL-style: each algorithm reads top to bottom in one module (:mod:`~uavpath.agents.td3`,
 :mod:`~uavpath.agents.sac`) as pure functions over explicit state pytrees; replay buffers
 (:mod:`~uavpath.agents.replay`), plain-JAX networks (:mod:`~uavpath.agents.networks`),
 functional environments (:mod:`~uavpath.agents.functional`) and the jitted training driver
 (:mod:`~uavpath.agents.loop`) are shared. ``PRESETS`` maps ``ddpg``, ``td3``, ``itd3``,
-``td3-per``, ``td3-mean``, ``itd3-rank`` and ``sac`` to their configs.
+``td3-per``, ``td3-mean``, ``itd3-rank``, ``sac`` and ``ppo`` to their configs. The on-policy
+:mod:`~uavpath.agents.ppo` brings its own jitted iteration (rollout, GAE, epochs), which the
+driver's ``init_carry`` and ``train_chunk`` hand a :class:`PPOConfig` to.
 """
 
-from uavpath.agents import functional, networks, replay, sac, td3
+from uavpath.agents import functional, networks, ppo, replay, sac, td3
 from uavpath.agents.loop import Carry, init_carry, train, train_chunk
+from uavpath.agents.ppo import PPOConfig
 from uavpath.agents.replay import ReplayConfig, Transition
 from uavpath.agents.sac import SACConfig
 from uavpath.agents.td3 import TD3Config
 
-PRESETS = {**td3.PRESETS, "sac": SACConfig()}
+PRESETS = {**td3.PRESETS, "sac": SACConfig(), "ppo": PPOConfig()}
 
 __all__ = [
     "PRESETS",
     "Carry",
+    "PPOConfig",
     "ReplayConfig",
     "SACConfig",
     "TD3Config",
@@ -26,6 +30,7 @@ __all__ = [
     "functional",
     "init_carry",
     "networks",
+    "ppo",
     "replay",
     "sac",
     "td3",

@@ -37,12 +37,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavpath.agents import noise as noise_lib
+from uavpath.agents import ppo, sac, td3
 from uavpath.agents import replay as replay_lib
-from uavpath.agents import sac, td3
 from uavpath.agents.functional import FunctionalEnv
 
 Array = jax.Array
-Config = td3.TD3Config | sac.SACConfig
+Config = td3.TD3Config | sac.SACConfig | ppo.PPOConfig
 STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
 # Length of a colored-noise sequence: an episode longer than this reads it again from the start.
 NOISE_STEPS = 1024
@@ -68,11 +68,13 @@ def colored_noise(key: Array, config: Config, n_envs: int, action_size: int) -> 
 
 
 def algorithm(config: Config):
-    """The learner module (:mod:`td3` or :mod:`sac`) a config belongs to."""
+    """The learner module (:mod:`td3`, :mod:`sac` or :mod:`ppo`) a config belongs to."""
     if isinstance(config, td3.TD3Config):
         return td3
     if isinstance(config, sac.SACConfig):
         return sac
+    if isinstance(config, ppo.PPOConfig):
+        return ppo
     raise TypeError(f"not a learner config: {type(config).__name__}")
 
 
@@ -93,7 +95,10 @@ def reset(agent: Any, config: Config, key: Array, obs_size: int, action_size: in
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
 def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Carry:
     """Fresh agent, empty replay and ``n_envs`` freshly reset environments, in one jitted
-    call (eagerly, the vmapped reset alone dispatched thousands of operations one by one)."""
+    call (eagerly, the vmapped reset alone dispatched thousands of operations one by one).
+    A :class:`~uavpath.agents.ppo.PPOConfig` gets :func:`uavpath.agents.ppo.init_carry`'s carry."""
+    if isinstance(config, ppo.PPOConfig):
+        return ppo.init_carry(env, config, seed, n_envs)
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
@@ -139,7 +144,12 @@ def train_chunk(
     episode ended at that step) and ``episode_length`` (0 unless it ended) ``(steps, n_envs)``;
     the ``info_keys`` entries of the env's info ``(steps, n_envs)``; the learner's metrics
     ``(steps,)`` (NaN before learning starts).
+
+    A :class:`~uavpath.agents.ppo.PPOConfig` runs :func:`uavpath.agents.ppo.train_chunk` instead
+    (whole PPO iterations, the same step records, one metrics row per iteration).
     """
+    if isinstance(config, ppo.PPOConfig):
+        return ppo.train_chunk(env, config, carry, steps, info_keys, demos, demo_batch)
     algo = algorithm(config)
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]

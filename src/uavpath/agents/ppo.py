@@ -62,7 +62,7 @@ class PPOConfig:
     iterations, each ``num_steps`` vectorised steps; ``num_steps · n_envs`` must divide into
     ``num_minibatches`` equal minibatches (checked where ``n_envs`` is known)."""
 
-    num_steps: int = 64  # T: vectorised env steps per rollout
+    num_steps: int = 50  # T: vectorised env steps per rollout (divides the default chunk, 1000)
     num_minibatches: int = 32
     update_epochs: int = 4
     learning_rate: float = 3e-4

@@ -90,8 +90,9 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     :func:`uavpath.world.policies.shield` (``results["shield"]`` says so) and no Q-value bias
     is measured (the critic did not choose the shield's actions).
     """
-    q_bias = q_bias and not shield
     cfg, agent_cfg, agent, meta = load_run(run_dir, which)
+    # ppo's critic is V(s), not Q(s, a): it has no value bias of this kind to measure.
+    q_bias = q_bias and not shield and hasattr(loop.algorithm(agent_cfg), "q_value")
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": str(run_dir), "algo": cfg.algo, "trained_on": cfg.scenario,

@@ -40,7 +40,7 @@ import jax
 import numpy as np
 
 from uavpath import files
-from uavpath.agents import PRESETS, functional, loop, sac, td3
+from uavpath.agents import PRESETS, functional, loop, ppo, td3
 from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, demos, resume_checks, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
@@ -130,6 +130,7 @@ class RunConfig:
         check_int(self.validate_every, "validate_every", 0, 10**6)
         check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
         check_int(self.speed_ramp, "speed_ramp", 0, MAX_COUNT)
+        self._check_ppo()
         self._check_demos()
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
@@ -146,6 +147,20 @@ class RunConfig:
         field = max(parts, key=lambda name: parts[name][1])
         detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
+
+    def _check_ppo(self) -> None:
+        """A ppo chunk is whole iterations of whole minibatches, without demonstrations."""
+        agent = self.agent_config()
+        if not isinstance(agent, ppo.PPOConfig):
+            return
+        if self.demo_episodes:
+            raise ConfigError("demo_episodes", "ppo learns from its own rollouts: demonstrations are "
+                              "for the off-policy learners")
+        if self.chunk % agent.num_steps:
+            raise ConfigError("chunk", f"a ppo chunk is whole iterations: it must be a multiple of "
+                              f"agent.num_steps = {agent.num_steps}, got {self.chunk}")
+        if (why := ppo.batch_error(agent, self.n_envs)) is not None:
+            raise ConfigError("n_envs", why)
 
     def _check_demos(self) -> None:
         check_int(self.demo_episodes, "demo_episodes", 0, 10**5)
@@ -193,7 +208,7 @@ class RunConfig:
         """The training scenarios: one, or a comma-separated mixture (``"E1,E4,E8"``)."""
         return [s.strip() for s in self.scenario.split(",")]
 
-    def agent_config(self) -> td3.TD3Config | sac.SACConfig:
+    def agent_config(self) -> loop.Config:
         base = PRESETS[self.algo]
         known = {f.name for f in dataclasses.fields(base)}
         for key in self.agent:
@@ -257,7 +272,7 @@ class RunConfig:
             raise ConfigError(exc.field, exc.message, source) from None
 
 
-def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dict[str, tuple[str, int]]:
+def memory_estimate(cfg: RunConfig, agent: loop.Config) -> dict[str, tuple[str, int]]:
     """Rough bytes a run allocates, by part: ``{field to blame: (what, bytes)}``.
 
     The replay buffer (float32 observations, actions and rewards, a bool per transition, the
@@ -268,9 +283,11 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     per-step records (about 16 float32 values per step and env).
     """
     f32 = 4
-    replay = agent.replay
     obs = obs_length(*(bool(cfg.env.get(k, False)) for k in ("lidar_rate", "obs_position", "lidar_rear")),
                      obs_obstacles=int(cfg.env.get("obs_obstacles", 0)))
+    if isinstance(agent, ppo.PPOConfig):
+        return _ppo_memory(cfg, agent, obs)
+    replay = agent.replay
     transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
     buffer = replay.capacity * transition
     if replay.kind != "uniform":
@@ -301,6 +318,25 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
         "demo_episodes": ("the demonstrations", demonstrations),
     }
 
+
+def _ppo_memory(cfg: RunConfig, agent: ppo.PPOConfig, obs: int) -> dict[str, tuple[str, int]]:
+    """:func:`memory_estimate` of a ppo run: one iteration's rollout (per sample the normalised
+    observation, the action, seven scalars and, shuffled, a copy; activations of both networks
+    forward and backward for a minibatch), the networks (parameters, two Adam moments,
+    gradients) and a chunk's records."""
+    f32 = 4
+    samples = agent.num_steps * cfg.n_envs
+    rollout = 2 * samples * (obs + ACTION_SIZE + 7) * f32
+    batch = 3 * samples // agent.num_minibatches * 2 * sum(agent.hidden) * f32
+    sizes = (obs, *agent.hidden)
+    layers = sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+    networks = 4 * (2 * layers + agent.hidden[-1] * (ACTION_SIZE + 1)) * f32
+    return {
+        "agent.num_steps": ("a rollout", rollout),
+        "agent.hidden": ("the networks", networks),
+        "agent.num_minibatches": ("a minibatch", batch),
+        "chunk": ("a chunk's records", cfg.chunk * cfg.n_envs * 16 * f32),
+    }
 
 
 # ---------------------------------------------------------------------------------------
