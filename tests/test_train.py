@@ -129,7 +129,7 @@ def test_divergence_stops_with_the_step(tmp_path):
 
 def test_run_config_validation(tmp_path):
     with pytest.raises(ConfigError, match="'algo'"):
-        tiny(algo="ppo")
+        tiny(algo="a2c")
     with pytest.raises(ConfigError, match="'agent.tua'"):
         tiny(agent={"tua": 0.1})
     with pytest.raises(ConfigError, match="'env.lidar_rnage'"):
