@@ -137,3 +137,36 @@ def test_pendulum_learns():
     assert records["policy_loss"].shape == (20,) and records["reward"].shape == (20 * 64, 16)
     assert np.mean(returns[0]) < -900
     assert np.mean(returns[-1]) > -400, [float(np.mean(r)) for r in returns]
+
+
+def two_step_env(end: str) -> functional.FunctionalEnv:
+    """Episodes of two steps with reward 0, ended by ``end`` ("truncated" or "terminated")."""
+
+    def reset(key, params):
+        return jnp.zeros(1), jnp.zeros((), jnp.int32)
+
+    def step(key, t, action, params):
+        t = t + 1
+        ended = t >= 2
+        flags = (ended, jnp.zeros((), bool)) if end == "terminated" else (jnp.zeros((), bool), ended)
+        return (jnp.zeros(1), jnp.where(ended, 0, t), jnp.zeros(()), *flags,
+                {"final_obs": jnp.zeros(1)})
+
+    return functional.FunctionalEnv(params=None, reset=reset, step=step, obs_size=1, action_size=1)
+
+
+@pytest.mark.parametrize("end, want", [("truncated", 0.5 * (0.75**2 + 0.5**2) / 2),
+                                       ("terminated", 0.5 * (1.0 + 1.0) / 2)])
+def test_a_truncated_episode_is_bootstrapped_and_a_terminated_one_is_not(end, want):
+    # V ≡ 1, γ = 0.5, λ = 1, rewards 0, one two-step episode per rollout. Truncated:
+    # δ = .5·1 − 1 at both steps, A = (−.75, −.5); terminated: δ₁ = −1, A = (−1, −1). With a
+    # learning rate too small to move V, the value loss is ½ mean(A²).
+    config = ppo.PPOConfig(num_steps=2, num_minibatches=1, update_epochs=1, gamma=0.5, gae_lambda=1.0,
+                           learning_rate=1e-12, hidden=(4,))
+    env = two_step_env(end)
+    carry = ppo.init_carry(env, config, 0, 3)
+    critic = [*carry.agent.params["critic"][:-1], {"w": jnp.zeros((4, 1)), "b": jnp.ones(1)}]
+    agent = dataclasses.replace(carry.agent, params={**carry.agent.params, "critic": critic})
+    _, records = ppo.train_chunk(env, config, carry._replace(agent=agent), 2)
+    np.testing.assert_allclose(records["value_loss"], [want], rtol=1e-5)
+    assert np.asarray(records[end]).tolist() == [[False] * 3, [True] * 3]
