@@ -156,7 +156,7 @@ def test_plot_and_cli(straight, tmp_path, capsys):
     assert out.stat().st_size > 10_000
     assert cli.main(["plot", str(straight), "--out", str(tmp_path / "c2.png")]) == 0
     with pytest.raises(SystemExit) as exit_:
-        cli.main(["train", "--algo", "ppo"])
+        cli.main(["train", "--algo", "a2c"])
     assert exit_.value.code == 2
     assert cli.main(["train", "--config", str(tmp_path / "missing.toml")]) == 2
     assert "no such file" in capsys.readouterr().err
