@@ -129,7 +129,7 @@ def test_divergence_stops_with_the_step(tmp_path):
 
 def test_run_config_validation(tmp_path):
     with pytest.raises(ConfigError, match="'algo'"):
-        tiny(algo="ppo")
+        tiny(algo="a2c")
     with pytest.raises(ConfigError, match="'agent.tua'"):
         tiny(agent={"tua": 0.1})
     with pytest.raises(ConfigError, match="'env.lidar_rnage'"):
@@ -156,7 +156,7 @@ def test_plot_and_cli(straight, tmp_path, capsys):
     assert out.stat().st_size > 10_000
     assert cli.main(["plot", str(straight), "--out", str(tmp_path / "c2.png")]) == 0
     with pytest.raises(SystemExit) as exit_:
-        cli.main(["train", "--algo", "ppo"])
+        cli.main(["train", "--algo", "a2c"])
     assert exit_.value.code == 2
     assert cli.main(["train", "--config", str(tmp_path / "missing.toml")]) == 2
     assert "no such file" in capsys.readouterr().err

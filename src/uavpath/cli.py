@@ -368,7 +368,8 @@ def _train(args: argparse.Namespace) -> int:
     if planned != cfg.steps and (not args.resume or args.steps is not None):
         print(f"uavpath train: note: training stops between chunks of {cfg.chunk * cfg.n_envs} env steps "
               f"(chunk x n_envs): the budget of {cfg.steps} runs to {planned}", file=sys.stderr)
-    starts = cfg.agent_config().learning_starts  # the first update is at env step `starts`
+    # The first update is at env step `starts` (ppo's after its first rollout: 0).
+    starts = getattr(cfg.agent_config(), "learning_starts", 0)
     if planned is not None and planned <= starts:
         _warn_no_learning(f"the budget of {cfg.steps} env steps", starts)
     try:

@@ -41,7 +41,7 @@ import jax
 import numpy as np
 
 from uavpath import files
-from uavpath.agents import PRESETS, functional, loop, sac, td3
+from uavpath.agents import PRESETS, functional, loop, ppo, td3
 from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, resume_checks, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
@@ -120,6 +120,7 @@ class RunConfig:
         check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
         check_int(self.validate_every, "validate_every", 0, 10**6)
         check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
+        self._check_ppo()
         if self.episodes is None and self.steps is None:
             raise ConfigError("episodes", "set episodes or steps")
         if self.episodes is not None:
@@ -137,6 +138,17 @@ class RunConfig:
         field = max(parts, key=lambda name: parts[name][1])
         detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
+
+    def _check_ppo(self) -> None:
+        """A ppo chunk is whole iterations of whole minibatches."""
+        agent = self.agent_config()
+        if not isinstance(agent, ppo.PPOConfig):
+            return
+        if self.chunk % agent.num_steps:
+            raise ConfigError("chunk", f"a ppo chunk is whole iterations: it must be a multiple of "
+                              f"agent.num_steps = {agent.num_steps}, got {self.chunk}")
+        if (why := ppo.batch_error(agent, self.n_envs)) is not None:
+            raise ConfigError("n_envs", why)
 
     def _check_mixture(self) -> None:
         """The scenarios of a mixture must give observations of one size (one network sees them all)."""
@@ -156,7 +168,7 @@ class RunConfig:
         """The training scenarios: one, or a comma-separated mixture (``"E1,E4,E8"``)."""
         return [s.strip() for s in self.scenario.split(",")]
 
-    def agent_config(self) -> td3.TD3Config | sac.SACConfig:
+    def agent_config(self) -> loop.Config:
         base = PRESETS[self.algo]
         known = {f.name for f in dataclasses.fields(base)}
         for key in self.agent:
@@ -258,7 +270,7 @@ def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None =
         )
 
 
-def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dict[str, tuple[str, int]]:
+def memory_estimate(cfg: RunConfig, agent: loop.Config) -> dict[str, tuple[str, int]]:
     """Rough bytes a run allocates, by part: ``{field to blame: (what, bytes)}``.
 
     The replay buffer (float32 observations, actions and rewards, a bool per transition, the
@@ -269,8 +281,10 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
     per-step records (about 16 float32 values per step and env).
     """
     f32 = 4
-    replay = agent.replay
     obs = ObsLayout.from_env(cfg.env).size
+    if isinstance(agent, ppo.PPOConfig):
+        return _ppo_memory(cfg, agent, obs)
+    replay = agent.replay
     transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
     buffer = replay.capacity * transition
     if replay.kind != "uniform":
@@ -297,6 +311,25 @@ def memory_estimate(cfg: RunConfig, agent: td3.TD3Config | sac.SACConfig) -> dic
         "chunk": ("a chunk's records", records),
     }
 
+
+def _ppo_memory(cfg: RunConfig, agent: ppo.PPOConfig, obs: int) -> dict[str, tuple[str, int]]:
+    """:func:`memory_estimate` of a ppo run: one iteration's rollout (per sample the normalised
+    observation, the action, seven scalars and, shuffled, a copy; activations of both networks
+    forward and backward for a minibatch), the networks (parameters, two Adam moments,
+    gradients) and a chunk's records."""
+    f32 = 4
+    samples = agent.num_steps * cfg.n_envs
+    rollout = 2 * samples * (obs + ACTION_SIZE + 7) * f32
+    batch = 3 * samples // agent.num_minibatches * 2 * sum(agent.hidden) * f32
+    sizes = (obs, *agent.hidden)
+    layers = sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+    networks = 4 * (2 * layers + agent.hidden[-1] * (ACTION_SIZE + 1)) * f32
+    return {
+        "agent.num_steps": ("a rollout", rollout),
+        "agent.hidden": ("the networks", networks),
+        "agent.num_minibatches": ("a minibatch", batch),
+        "chunk": ("a chunk's records", cfg.chunk * cfg.n_envs * 16 * f32),
+    }
 
 
 # ---------------------------------------------------------------------------------------
