@@ -39,7 +39,7 @@ def leaves(path):
     return [np.asarray(x) for x in jax.tree.leaves(tree)], meta
 
 
-def test_the_run_folder_holds_ppo_logs_checkpoint_and_best(straight):
+def test_the_run_folder_holds_ppo_logs_checkpoint_and_selected(straight):
     metrics = [json.loads(line) for line in (straight / "metrics.jsonl").read_text().splitlines()]
     assert [m["env_step"] for m in metrics] == [160, 320, 480]
     assert all(np.isfinite(m[k]) for m in metrics for k in ("policy_loss", "value_loss", "approx_kl"))
@@ -49,7 +49,7 @@ def test_the_run_folder_holds_ppo_logs_checkpoint_and_best(straight):
     rows = [json.loads(line) for line in (straight / validation.VALIDATION_FILE).read_text().splitlines()]
     assert [r["env_step"] for r in rows] == [320, 480]  # every 2 chunks and at the end
     _, _, agent, meta = evaluate.load_run(straight)
-    assert meta["checkpoint"] == "best" and isinstance(agent, ppo.TrainState)
+    assert meta["checkpoint"] == "selected" and isinstance(agent, ppo.TrainState)
     assert int(agent.obs_stats.count) > 0  # the normaliser travels with the greedy actor
 
 
