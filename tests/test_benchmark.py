@@ -222,7 +222,7 @@ def test_shipped_benchmark_files_are_valid():
     assert set(paper.algos) == {"ddpg", "td3", "sac", "itd3", "td3-per", "td3-mean"}
     assert paper.seeds == tuple(range(10)) and paper.episodes == 2000 and paper.eval_episodes == 2000
     assert len(paper.trials()) == 60 and paper.eval_scenarios == tuple(f"E{i}" for i in range(1, 9))
-    for path in (ROOT / "benchmarks").glob("*.toml"):
+    for path in [*(ROOT / "benchmarks").glob("*.toml"), *(ROOT / "research/benchmarks").glob("*.toml")]:
         benchmark.BenchmarkConfig.from_toml(path)
 
 

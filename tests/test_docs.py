@@ -35,11 +35,12 @@ def _git(*args: str) -> list[str]:
 
 
 def _doc_files() -> list[str]:
-    """README.md and docs/**/*.md, tracked or new (not ignored)."""
+    """README.md, docs/**/*.md and research/**/*.md, tracked or new (not ignored)."""
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         return ["README.md"]
     names = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "--", "README.md", "docs"],
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "--",
+         "README.md", "docs", "research"],
         cwd=ROOT, capture_output=True, text=True, check=True,
     ).stdout.splitlines()
     return sorted({n for n in names if n == "README.md" or n.endswith(".md")})

@@ -30,7 +30,7 @@ def fake_evaluation(algo: str = "td3", env_steps: int = 1234) -> dict:
 def shipped_dir(tmp_path_factory):
     base = tmp_path_factory.mktemp("ship")
     run = make_run(base / "run", "td3", env={"lidar_rate": True})
-    manifest = shipped.ship(run, fake_evaluation(), "benchmarks/best/best.toml", out_dir=base / "best")
+    manifest = shipped.ship(run, fake_evaluation(), "research/presets/best.toml", out_dir=base / "best")
     return run, base / "best", manifest
 
 
@@ -131,6 +131,7 @@ def test_load_refuses_damaged_or_mismatched_files(shipped_dir, tmp_path):
 def test_the_package_ships_its_best_agent_with_its_evaluation():
     best = shipped.load()
     m = best.manifest
+    # The manifest records the preset's path at the commit that trained it (now research/presets/).
     assert m["name"] == "best" and m["algo"] == "sac" and m["preset"] == "benchmarks/best/sac-small.toml"
     assert m["config"]["scenario"] == "E1,E2,E3,E4,E5,E6,E6,E7,E8,E8,E8"
     assert best.env == {"lidar_rate": True, "obs_position": True} and m["obs_size"] == 53

@@ -39,7 +39,8 @@ def _bases() -> list[tuple[str, str, dict]]:
     e5 = scenario_lib.to_dict(scenario_lib.PRESETS["E5"])
     bases.append(("scenario", "E5-custom", {**e5, "env": custom}))
     bases.append(("run", "agents-md", RUN_TOML))
-    for path in sorted((ROOT / "benchmarks").glob("*.toml")):
+    benchmark_files = [*(ROOT / "benchmarks").glob("*.toml"), *(ROOT / "research/benchmarks").glob("*.toml")]
+    for path in sorted(benchmark_files):
         bases.append(("benchmark", path.stem, read_toml(path)))
     return bases
 

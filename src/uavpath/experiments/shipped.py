@@ -12,7 +12,7 @@ it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
   was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``.
 
 :func:`ship` writes both from a run folder and its ``uavpath evaluate --json`` file
-(``benchmarks/best/ship.py``); :func:`load` reads them back and refuses files that do not match
+(``research/presets/ship.py``); :func:`load` reads them back and refuses files that do not match
 their manifest (hash, layer shapes, observation size) with a :class:`ShippedError`.
 """
 

@@ -1,6 +1,6 @@
 """How the report writes an algorithm's name and an interval: the same words in every section.
 
-``benchmarks/compare_results.py`` writes its intervals with :func:`ci_text` too.
+``research/benchmarks/compare_results.py`` writes its intervals with :func:`ci_text` too.
 """
 
 from __future__ import annotations

@@ -1,0 +1,235 @@
+"""Tables of the best-agent runs: SR per scenario over seeds, and the ablations.
+
+    python research/presets/summary.py [results/best]      # per preset, and the ablations
+    python research/presets/summary.py --readme             # the README's comparison table
+
+Reads ``<preset>-s<seed>/eval.json`` (``uavpath evaluate RUN --episodes 2000``: each run on
+the held-out worlds of its own seed) and prints Markdown:
+
+1. per preset, SR per scenario: mean over seeds, Student-t 95 % interval of that mean
+   (clipped to [0, 100]), median, worst seed; CR mean;
+2. the ablations, each preset against the one it changes (:data:`REFERENCE`, else ``best``)
+   on the seeds both have: mean SR over the eight scenarios per preset, and the difference
+   with a bootstrap 95 % interval over seeds (:func:`uavpath.experiments.stats.difference`,
+   scenarios as tasks);
+3. seed by seed, what model selection chose (``selected`` against ``best``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from scipy import stats as scipy_stats
+
+from uavpath.experiments import paper, stats
+
+SCENARIOS = [f"E{i}" for i in range(1, 9)]
+GOALS = {**{s: 95.0 for s in SCENARIOS[:4]}, **{s: 90.0 for s in SCENARIOS[4:]}}
+
+
+def load(folder: Path) -> dict[str, dict[int, dict]]:
+    runs: dict[str, dict[int, dict]] = defaultdict(dict)
+    for path in sorted(folder.glob("*-s*/eval.json")):
+        preset, seed = re.fullmatch(r"(.+)-s(\d+)", path.parent.name).groups()
+        runs[preset][int(seed)] = json.loads(path.read_text())["scenarios"]
+    return runs
+
+
+def t_interval(x: np.ndarray) -> tuple[float, float]:
+    if len(x) < 2:
+        return float("nan"), float("nan")
+    half = scipy_stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    return max(0.0, x.mean() - half), min(100.0, x.mean() + half)
+
+
+def matrix(seeds: dict[int, dict], which: list[int], key: str = "SR") -> np.ndarray:
+    """``(seeds, scenarios)`` of ``key``."""
+    return np.array([[seeds[s][e][key] for e in SCENARIOS] for s in which])
+
+
+def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
+    which = sorted(seeds)
+    sr, cr = matrix(seeds, which), matrix(seeds, which, "CR")
+    lines = [f"**{preset}**, seeds {', '.join(map(str, which))} (2000 episodes per scenario and seed)", "",
+             "| | " + " | ".join(SCENARIOS) + " | mean |", "|---|" + "---:|" * 9]
+    mean = sr.mean(0)
+    lo_hi = [t_interval(sr[:, j]) for j in range(len(SCENARIOS))]
+    lines.append("| SR mean | " + " | ".join(f"{m:.1f}" for m in mean) + f" | {mean.mean():.1f} |")
+    if len(which) > 1:
+        lines.append("| SR 95 % CI | " + " | ".join(f"[{lo:.1f}, {hi:.1f}]" for lo, hi in lo_hi)
+                     + " | [{:.1f}, {:.1f}] |".format(*t_interval(sr.mean(1))))
+    median = np.median(sr, 0)
+    lines.append("| SR median | " + " | ".join(f"{m:.1f}" for m in median)
+                 + f" | {np.median(sr.mean(1)):.1f} |")
+    lines.append("| SR worst seed | " + " | ".join(f"{v:.1f}" for v in sr.min(0))
+                 + f" | {sr.mean(1).min():.1f} |")
+    lines.append("| CR mean | " + " | ".join(f"{m:.1f}" for m in cr.mean(0)) + f" | {cr.mean():.1f} |")
+    met = [e for j, e in enumerate(SCENARIOS) if mean[j] >= GOALS[e]]
+    lines += ["", f"Mean SR meets the goal (≥ 95 % on E1–E4, ≥ 90 % on E5–E8) on: "
+              f"{', '.join(met) if met else 'none'}.", ""]
+    return lines
+
+
+# What each preset is measured against: the preset it changes in one ingredient (or several).
+REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "layernorm": "selected",
+             "utd2": "selected", "range100": "selected", "crash25": "selected", "nstep3": "selected",
+             "utd2-layernorm": ("utd2", "selected"), "privileged": "selected", "ramp": "selected",
+             "reset": "utd2-layernorm", "buffer1m": "utd2-layernorm", "sac": "utd2-layernorm",
+             "sac-weighted": "sac", "sac-pink": "sac", "sac-e8": "sac-weighted",
+             "sac-utd3": "sac-weighted", "sac-batch256": "sac-weighted",
+             "sac-e8-privileged": "sac-e8", "sac-demos": "sac-weighted", "sac-small": "sac-weighted",
+             "sac-gamma995": "sac-weighted", "sac-small-lr3e4": "sac-small", "sac-tiny": "sac-small",
+             "sac-average": "sac-small", "sac-per": "sac-small"}
+
+
+def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
+    """Each preset against its reference (:data:`REFERENCE`, else ``best``) on the seeds both have."""
+    lines = ["Ablations: each preset against the preset it changes (in one ingredient, or in two for "
+             "`utd2-layernorm` against `selected`), on the seeds both "
+             "have. SR per scenario (mean over those seeds), the mean over E1–E8, and that mean minus the "
+             "reference's on the same seeds (bootstrap 95 % interval over seeds, scenarios as tasks; the "
+             "point alone with one seed).", "",
+             "| preset | against | seeds | " + " | ".join(SCENARIOS) + " | mean | difference |",
+             "|---|---|---|" + "---:|" * 10]
+    pairs = []
+    for preset in sorted(p for p in runs if p != "best"):
+        references = REFERENCE.get(preset, "best")
+        pairs += [(preset, r) for r in ((references,) if isinstance(references, str) else references)]
+    for preset, reference in pairs:
+        common = sorted(set(runs[preset]) & set(runs.get(reference, {})))
+        if not common:
+            continue
+        sr, base = matrix(runs[preset], common), matrix(runs[reference], common)
+        if len(common) > 1:
+            diff = stats.difference(sr, base)
+            d = f"{diff.point:+.1f} [{diff.low:+.1f}, {diff.high:+.1f}]"
+        else:
+            d = f"{sr.mean() - base.mean():+.1f}"
+        seeds = ", ".join(map(str, common))
+        lines.append(f"| {preset} | {reference} | {seeds} | " + " | ".join(f"{m:.1f}" for m in sr.mean(0))
+                     + f" | {sr.mean():.1f} | {d} |")
+    return lines
+
+
+def selection(folder: Path) -> list[str]:
+    """Seed by seed, ``best`` (the last weights) against ``selected`` (the same training, the
+    weights with the best validation score): the env step chosen and SR."""
+    lines = ["Seed by seed: `best` (the last weights) and `selected` (the same training; the weights "
+             "whose validation was best). SR in %.", "",
+             "| seed | chosen at env step | validation mean SR there / at the end | E1 best → selected | "
+             "E8 best → selected | mean best → selected |", "|---:|---:|---:|---:|---:|---:|"]
+    for path in sorted(folder.glob("selected-s*/eval.json")):
+        seed = path.parent.name.removeprefix("selected-s")
+        last_path = folder / f"best-s{seed}" / "eval.json"
+        if not last_path.exists():
+            continue
+        chosen, last = json.loads(path.read_text()), json.loads(last_path.read_text())
+        rows = [json.loads(x) for x in (path.parent / "validation.jsonl").read_text().splitlines()]
+        at = {r["env_step"]: r["score"][0] for r in rows}
+        a, b = last["scenarios"], chosen["scenarios"]
+        mean = lambda ev: np.mean([ev[e]["SR"] for e in SCENARIOS])  # noqa: E731
+        lines.append(f"| {seed} | {chosen['env_steps_trained']:,} | {at[chosen['env_steps_trained']]:.1f} / "
+                     f"{at[max(at)]:.1f} | {a['E1']['SR']:.1f} → {b['E1']['SR']:.1f} | "
+                     f"{a['E8']['SR']:.1f} → {b['E8']['SR']:.1f} | {mean(a):.1f} → {mean(b):.1f} |")
+    return lines
+
+
+def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-average"),
+               after: int = 2_000_000) -> list[str]:
+    """Seed by seed, how much the mean validation SR moves after ``after`` env steps: its low
+    and high, the largest change between two successive validations, and the last one (the
+    last weights)."""
+    lines = [f"Validation after {after:,} env steps, seed by seed: mean SR over E1–E8 on the "
+             "validation worlds (200 per scenario), in %.", "",
+             "| preset | seed | low | high | largest change between two validations | last |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for preset in presets:
+        for path in sorted(folder.glob(f"{preset}-s*/validation.jsonl")):
+            if not re.fullmatch(rf"{re.escape(preset)}-s\d+", path.parent.name):
+                continue
+            rows = [json.loads(x) for x in path.read_text().splitlines()]
+            score = np.array([r["score"][0] for r in rows if r["env_step"] >= after])
+            if len(score) < 2:
+                continue
+            seed = path.parent.name.removeprefix(f"{preset}-s")
+            lines.append(f"| {preset} | {seed} | {score.min():.1f} | {score.max():.1f} | "
+                         f"{np.abs(np.diff(score)).max():.1f} | {score[-1]:.1f} |")
+    return lines
+
+
+def readme_table(root: Path = Path(".")) -> list[str]:
+    """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
+    our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
+    on the baselines' worlds (results/best/shipped-eval.json), the seeds of ``selected``, of
+    ``utd2-layernorm``, of ``sac``, of ``sac-weighted`` and of ``sac-small``, the preset we recommend."""
+    rows = []
+    for name, what in (("goal", "`goal`"), ("reactive", "`reactive`"), ("oracle", "`oracle` (400 episodes)")):
+        ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
+        rows.append((what, [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
+    rows.append(("I-TD3, the paper (Tables 2–3)",
+                 [(paper.PUBLISHED["itd3"][e]["SR"], paper.PUBLISHED["itd3"][e]["CR"]) for e in SCENARIOS]))
+    trials = sorted((root / "results/paper/trials").glob("itd3-E1-s*/result.json"))
+    evals = [json.loads(t.read_text())["eval"] for t in trials]
+    evals = [ev for ev in evals if ev]
+    if evals:
+        rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seed{'s' * (len(evals) > 1)}, mean)",
+                     [(np.mean([ev[e]["SR"] for ev in evals]), np.mean([ev[e]["CR"] for ev in evals]))
+                      for e in SCENARIOS]))
+    presets = load(root / "results/best")
+
+    def preset_rows(preset: str, what: str) -> None:
+        runs = presets.get(preset, {})
+        if not runs:
+            return
+        which = sorted(runs)
+        sr, cr = matrix(runs, which), matrix(runs, which, "CR")
+        seeds = f"{len(which)} seed{'s' * (len(which) > 1)}"
+        rows.append((f"{what} ({seeds}, mean; each on its own seed's worlds)",
+                     list(zip(sr.mean(0), cr.mean(0), strict=True))))
+        if len(which) > 2:
+            medians = list(zip(np.median(sr, 0), np.median(cr, 0), strict=True))
+            rows.append((f"{what} ({seeds}, median)", medians))
+
+    preset_rows("e1-only", "the `best.toml` recipe trained on E1 only, the paper's protocol")
+    shipped = root / "results/best/shipped-eval.json"
+    if shipped.exists():
+        ev = json.loads(shipped.read_text())["scenarios"]
+        rows.append(("**`best`**, the shipped agent", [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
+    preset_rows("selected", "the `selected` preset (`best.toml` + model selection)")
+    preset_rows("utd2-layernorm", "the `utd2-layernorm` preset (`selected` + 2 updates per step + "
+                "layer-normalised critics)")
+    preset_rows("sac", "the `sac` preset (the `utd2-layernorm` recipe learnt by SAC)")
+    preset_rows("sac-weighted", "the `sac-weighted` preset (`sac` with E6 twice and E8 three times "
+                "in the mixture)")
+    preset_rows("sac-small", "**the `sac-small` preset** (`sac-weighted` with 128-128 networks for "
+                "6 500 000 env steps), recommended")
+    lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
+    for what, cells in rows:
+        lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
+    return lines
+
+
+def main() -> None:
+    if sys.argv[1:] == ["--readme"]:
+        print("\n".join(readme_table()))
+        return
+    folder = Path(sys.argv[1] if len(sys.argv) > 1 else "results/best")
+    runs = load(folder)
+    lines: list[str] = []
+    first = ["sac-small", "sac-weighted", "sac", "utd2-layernorm", "selected", "best", "rear"]
+    for preset in [*first, *sorted(p for p in runs if p not in first)]:
+        if preset in runs:
+            lines += per_preset(preset, runs[preset])
+    lines += ablations(runs)
+    lines += ["", *selection(folder)]
+    lines += ["", *steadiness(folder)]
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
