@@ -3,6 +3,7 @@ README's Python snippets run as written."""
 
 from __future__ import annotations
 
+import dataclasses
 import posixpath
 import re
 import shutil
@@ -117,3 +118,42 @@ def test_readme_snippet_runs(code, tmp_path):
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, f"README snippet failed:\n{code}\n--- stderr ---\n{done.stderr[-3000:]}"
+
+
+# ---------------------------------------------------------------------------------------
+# The generated settings reference and the documentation site
+# ---------------------------------------------------------------------------------------
+def _settings_reference():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("settings_reference", ROOT / "tools" / "settings_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_settings_reference_is_up_to_date():
+    module = _settings_reference()
+    written = (ROOT / "docs" / "settings.md").read_text(encoding="utf-8")
+    assert written == module.render(), "docs/settings.md is out of date: run python tools/settings_reference.py"
+
+
+def test_settings_reference_reads_comments_and_refuses_an_undescribed_field():
+    module = _settings_reference()
+
+    @dataclasses.dataclass
+    class Example:
+        # Two sizes, in m:
+        width: float = 1.0
+        depth: float = 2.0  # behind
+        kind: str = "a"
+
+    @dataclasses.dataclass
+    class Bare:
+        lonely: int = 0
+
+    assert module.field_comments(Example) == {"width": "Two sizes, in m:", "depth": "behind",
+                                              "kind": "see `width`"}
+    assert module.table(Example)[2] == "| `width` | `float` | `1.0` | Two sizes, in m: |"
+    with pytest.raises(ValueError, match="Bare.lonely has no description"):
+        module.table(Bare)

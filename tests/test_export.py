@@ -1,5 +1,5 @@
 """`uavpath export`: the greedy policy as ONNX equals JAX's, its manifest, the CLI's errors, and
-the flying loop of docs/agents.md.
+the flying loop of docs/evaluation.md.
 
 Run folders are made without training (:func:`random_agent` in a checkpoint), which costs a
 checkpoint write instead of a compile; jax2onnx's first export in a process takes seconds
@@ -223,8 +223,8 @@ def test_missing_extra_is_one_line_naming_the_install(tmp_path, capsys, monkeypa
 
 
 def docs_loop() -> str:
-    """The Python block of docs/agents.md's "Exporting a policy" section."""
-    text = (ROOT / "docs" / "agents.md").read_text()
+    """The Python block of docs/evaluation.md's "Exporting a policy" section."""
+    text = (ROOT / "docs" / "evaluation.md").read_text()
     section = text.split("## Exporting a policy", 1)[1].split("\n## ", 1)[0]
     (code,) = re.findall(r"```python\n(.*?)```", section, re.S)
     return code
@@ -253,7 +253,7 @@ def test_docs_loop_flies_e1_with_the_exported_policy(exported, tmp_path, monkeyp
         return env
 
     monkeypatch.setattr(gymnasium, "make", short_make)
-    exec(compile(code, "docs/agents.md", "exec"), {"__name__": "docs_loop"})
+    exec(compile(code, "docs/evaluation.md", "exec"), {"__name__": "docs_loop"})
     assert 1 <= len(steps) <= 5
     assert all(a.shape == (4,) and a.dtype == np.float32 and np.all(np.abs(a) <= 1) for a in steps)
     assert "'success':" in capsys.readouterr().out

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SEED = 15
 CASES_PER_FILE = 30
 
-RUN_TOML = {  # docs/agents.md's example of a --config file
+RUN_TOML = {  # docs/training.md's example of a --config file
     "run": {"chunk": 1000},
     "agent": {"hidden": [64, 64], "learning_starts": 5000, "replay": {"alpha": 0.7}},
     "env": {"reward": "progress"},
@@ -38,7 +38,7 @@ def _bases() -> list[tuple[str, str, dict]]:
     custom = {"lidar_range": 80.0, "world_size": [400.0, 400.0, 100.0]}
     e5 = scenario_lib.to_dict(scenario_lib.PRESETS["E5"])
     bases.append(("scenario", "E5-custom", {**e5, "env": custom}))
-    bases.append(("run", "agents-md", RUN_TOML))
+    bases.append(("run", "training-md", RUN_TOML))
     benchmark_files = [*(ROOT / "benchmarks").glob("*.toml"), *(ROOT / "research/benchmarks").glob("*.toml")]
     for path in sorted(benchmark_files):
         bases.append(("benchmark", path.stem, read_toml(path)))

@@ -1,7 +1,7 @@
 """Tables of the best-agent runs: SR per scenario over seeds, and the ablations.
 
     python research/presets/summary.py [results/best]      # per preset, and the ablations
-    python research/presets/summary.py --readme             # the README's comparison table
+    python research/presets/summary.py --readme             # the README's results table
 
 Reads ``<preset>-s<seed>/eval.json`` (``uavpath evaluate RUN --episodes 2000``: each run on
 the held-out worlds of its own seed) and prints Markdown:
@@ -163,54 +163,31 @@ def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-avera
 
 
 def readme_table(root: Path = Path(".")) -> list[str]:
-    """SR / CR per scenario: the baselines (docs/results/baselines/*.json), the paper's I-TD3,
-    our itd3 under the paper's protocol (results/paper, every finished seed), the shipped agent
-    on the baselines' worlds (results/best/shipped-eval.json), the seeds of ``selected``, of
-    ``utd2-layernorm``, of ``sac``, of ``sac-weighted`` and of ``sac-small``, the preset we recommend."""
+    """The README's table: greedy SR per scenario and its mean over E1-E8, means over seeds only.
+
+    Rows: the baselines (docs/results/baselines/*.json), the paper's I-TD3 (Tables 2-3), our
+    itd3 under the paper's protocol (results/paper, every finished seed) and the recommended
+    recipe ``sac-small`` (results/best, every seed, each on its own seed's worlds)."""
     rows = []
-    for name, what in (("goal", "`goal`"), ("reactive", "`reactive`"), ("oracle", "`oracle` (400 episodes)")):
+    for name, what in (("goal", "`goal`, straight at the goal"),
+                       ("reactive", "`reactive`, a LIDAR rule policy"),
+                       ("oracle", "`oracle`, space-time A* knowing every obstacle's motion")):
         ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
-        rows.append((what, [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
-    rows.append(("I-TD3, the paper (Tables 2–3)",
-                 [(paper.PUBLISHED["itd3"][e]["SR"], paper.PUBLISHED["itd3"][e]["CR"]) for e in SCENARIOS]))
+        rows.append((what, [ev[e]["SR"] for e in SCENARIOS]))
+    rows.append(("I-TD3, the paper's Tables 2–3", [paper.PUBLISHED["itd3"][e]["SR"] for e in SCENARIOS]))
     trials = sorted((root / "results/paper/trials").glob("itd3-E1-s*/result.json"))
-    evals = [json.loads(t.read_text())["eval"] for t in trials]
-    evals = [ev for ev in evals if ev]
+    evals = [ev for ev in (json.loads(t.read_text())["eval"] for t in trials) if ev]
     if evals:
-        rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seed{'s' * (len(evals) > 1)}, mean)",
-                     [(np.mean([ev[e]["SR"] for ev in evals]), np.mean([ev[e]["CR"] for ev in evals]))
-                      for e in SCENARIOS]))
-    presets = load(root / "results/best")
-
-    def preset_rows(preset: str, what: str) -> None:
-        runs = presets.get(preset, {})
-        if not runs:
-            return
-        which = sorted(runs)
-        sr, cr = matrix(runs, which), matrix(runs, which, "CR")
-        seeds = f"{len(which)} seed{'s' * (len(which) > 1)}"
-        rows.append((f"{what} ({seeds}, mean; each on its own seed's worlds)",
-                     list(zip(sr.mean(0), cr.mean(0), strict=True))))
-        if len(which) > 2:
-            medians = list(zip(np.median(sr, 0), np.median(cr, 0), strict=True))
-            rows.append((f"{what} ({seeds}, median)", medians))
-
-    preset_rows("e1-only", "the `best.toml` recipe trained on E1 only, the paper's protocol")
-    shipped = root / "results/best/shipped-eval.json"
-    if shipped.exists():
-        ev = json.loads(shipped.read_text())["scenarios"]
-        rows.append(("**`best`**, the shipped agent", [(ev[e]["SR"], ev[e]["CR"]) for e in SCENARIOS]))
-    preset_rows("selected", "the `selected` preset (`best.toml` + model selection)")
-    preset_rows("utd2-layernorm", "the `utd2-layernorm` preset (`selected` + 2 updates per step + "
-                "layer-normalised critics)")
-    preset_rows("sac", "the `sac` preset (the `utd2-layernorm` recipe learnt by SAC)")
-    preset_rows("sac-weighted", "the `sac-weighted` preset (`sac` with E6 twice and E8 three times "
-                "in the mixture)")
-    preset_rows("sac-small", "**the `sac-small` preset** (`sac-weighted` with 128-128 networks for "
-                "6 500 000 env steps), recommended")
-    lines = ["| SR / CR (%) | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
+        rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seeds)",
+                     [np.mean([ev[e]["SR"] for ev in evals]) for e in SCENARIOS]))
+    runs = load(root / "results/best").get("sac-small", {})
+    if runs:
+        sr = matrix(runs, sorted(runs)).mean(0)
+        rows.append((f"**the recommended recipe** ({len(runs)} seeds)", list(sr)))
+    lines = ["| SR (%), mean over seeds | " + " | ".join(SCENARIOS) + " | mean |",
+             "|---|" + "---:|" * (len(SCENARIOS) + 1)]
     for what, cells in rows:
-        lines.append(f"| {what} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in cells) + " |")
+        lines.append(f"| {what} | " + " | ".join(f"{a:.1f}" for a in cells) + f" | {np.mean(cells):.1f} |")
     return lines
 
 
