@@ -4,6 +4,7 @@ README's Python snippets run as written."""
 from __future__ import annotations
 
 import dataclasses
+import os
 import posixpath
 import re
 import shutil
@@ -157,3 +158,13 @@ def test_settings_reference_reads_comments_and_refuses_an_undescribed_field():
     assert module.table(Example)[2] == "| `width` | `float` | `1.0` | Two sizes, in m: |"
     with pytest.raises(ValueError, match="Bare.lonely has no description"):
         module.table(Bare)
+
+
+def test_the_documentation_site_builds_strictly(tmp_path):
+    """``mkdocs build --strict``: every page in the nav, every API entry found in the package."""
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "PYTHONPATH": str(ROOT / "src")}
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-f",
+                           str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, f"mkdocs build --strict failed:\n{done.stdout[-2000:]}{done.stderr[-3000:]}"
+    assert (tmp_path / "site" / "api" / "index.html").read_text(encoding="utf-8").count("doc-heading") > 50
