@@ -127,7 +127,8 @@ def test_readme_snippet_runs(code, tmp_path):
 def _settings_reference():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("settings_reference", ROOT / "tools" / "settings_reference.py")
+    path = ROOT / "tools" / "settings_reference.py"
+    spec = importlib.util.spec_from_file_location("settings_reference", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -136,7 +137,7 @@ def _settings_reference():
 def test_settings_reference_is_up_to_date():
     module = _settings_reference()
     written = (ROOT / "docs" / "settings.md").read_text(encoding="utf-8")
-    assert written == module.render(), "docs/settings.md is out of date: run python tools/settings_reference.py"
+    assert written == module.render(), "out of date: run python tools/settings_reference.py"
 
 
 def test_settings_reference_reads_comments_and_refuses_an_undescribed_field():
