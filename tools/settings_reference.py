@@ -18,6 +18,7 @@ import ast
 import dataclasses
 import inspect
 import io
+import json
 import re
 import sys
 import textwrap
@@ -93,7 +94,20 @@ def _default(f: dataclasses.Field) -> str:
         return "required"
     if dataclasses.is_dataclass(value):
         return f"`{type(value).__name__}()`"
-    return f"`{value!r}`"
+    return f"`{_toml(value)}`"
+
+
+def _toml(value: object) -> str:
+    """``value`` as a TOML file writes it (``None``: unset)."""
+    if value is None:
+        return "unset"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return repr(value)
 
 
 def _cell(text: str) -> str:
