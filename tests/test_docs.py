@@ -140,6 +140,10 @@ def test_settings_reference_is_up_to_date():
     assert written == module.render(), "out of date: run python tools/settings_reference.py"
 
 
+def test_settings_reference_has_no_notes_for_fields_that_are_gone():
+    assert _settings_reference().stale_notes() == []
+
+
 def test_settings_reference_reads_comments_and_refuses_an_undescribed_field():
     module = _settings_reference()
 

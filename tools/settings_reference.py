@@ -133,6 +133,24 @@ def _doc(cls: type) -> str:
     return _cell(" ".join(inspect.cleandoc(cls.__doc__ or "").split()))
 
 
+def documented() -> list[type]:
+    """The config dataclasses the reference documents, in its order."""
+    from uavpath.agents import loop
+    from uavpath.agents.replay import ReplayConfig
+    from uavpath.experiments.train import RunConfig
+    from uavpath.world.config import EnvConfig
+
+    return [RunConfig, *typing.get_args(loop.Config), ReplayConfig, EnvConfig]
+
+
+def stale_notes() -> list[str]:
+    """Keys of :data:`NOTES` that name no field of a documented class (delete them)."""
+    fields = {(cls.__name__, f.name) for cls in documented() for f in dataclasses.fields(cls)}
+    names = {name for _, name in fields}
+    return sorted(key for key in NOTES
+                  if (tuple(key.split(".", 1)) not in fields if "." in key else key not in names))
+
+
 def render() -> str:
     """The text of docs/settings.md."""
     from uavpath.agents import PRESETS, loop
@@ -192,15 +210,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="exit 1 if docs/settings.md is out of date")
     args = parser.parse_args(argv)
     text = render()
-    if args.check:
-        if OUT.read_text(encoding="utf-8") != text:
-            print(f"{OUT.relative_to(ROOT)} is out of date: run python tools/settings_reference.py",
-                  file=sys.stderr)
-            return 1
-        return 0
-    OUT.write_text(text, encoding="utf-8")
-    print(f"wrote {OUT.relative_to(ROOT)}")
-    return 0
+    status = 0
+    if args.check and OUT.read_text(encoding="utf-8") != text:
+        print(f"{OUT.relative_to(ROOT)} is out of date: run python tools/settings_reference.py",
+              file=sys.stderr)
+        status = 1
+    elif not args.check:
+        OUT.write_text(text, encoding="utf-8")
+        print(f"wrote {OUT.relative_to(ROOT)}")
+    if stale_notes():
+        print(f"NOTES in {Path(__file__).name} names fields that are gone, delete them: "
+              f"{', '.join(stale_notes())}", file=sys.stderr)
+        status = 1
+    return status
 
 
 if __name__ == "__main__":
