@@ -3,6 +3,8 @@
     python tools/settings_reference.py            # rewrite docs/settings.md
     python tools/settings_reference.py --check    # exit 1 if it is out of date
 
+Run it from any folder with uavpath importable (``.venv/bin/python`` of an editable install).
+
 Each table lists a dataclass's fields in source order: its name, type and default (read with
 :func:`dataclasses.fields`) and its description: the comment on the field's line and the block
 of comments right above it; a field with neither, right after one with a block, belongs to that
