@@ -3,6 +3,8 @@ README's Python snippets run as written."""
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import posixpath
 import re
 import shutil
@@ -35,11 +37,12 @@ def _git(*args: str) -> list[str]:
 
 
 def _doc_files() -> list[str]:
-    """README.md and docs/**/*.md, tracked or new (not ignored)."""
+    """README.md, docs/**/*.md and research/**/*.md, tracked or new (not ignored)."""
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         return ["README.md"]
     names = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "--", "README.md", "docs"],
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "--",
+         "README.md", "docs", "research"],
         cwd=ROOT, capture_output=True, text=True, check=True,
     ).stdout.splitlines()
     return sorted({n for n in names if n == "README.md" or n.endswith(".md")})
@@ -116,3 +119,57 @@ def test_readme_snippet_runs(code, tmp_path):
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, f"README snippet failed:\n{code}\n--- stderr ---\n{done.stderr[-3000:]}"
+
+
+# ---------------------------------------------------------------------------------------
+# The generated settings reference and the documentation site
+# ---------------------------------------------------------------------------------------
+def _settings_reference():
+    import importlib.util
+
+    path = ROOT / "tools" / "settings_reference.py"
+    spec = importlib.util.spec_from_file_location("settings_reference", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_settings_reference_is_up_to_date():
+    module = _settings_reference()
+    written = (ROOT / "docs" / "settings.md").read_text(encoding="utf-8")
+    assert written == module.render(), "out of date: run python tools/settings_reference.py"
+
+
+def test_settings_reference_has_no_notes_for_fields_that_are_gone():
+    assert _settings_reference().stale_notes() == []
+
+
+def test_settings_reference_reads_comments_and_refuses_an_undescribed_field():
+    module = _settings_reference()
+
+    @dataclasses.dataclass
+    class Example:
+        # Two sizes, in m:
+        width: float = 1.0
+        depth: float = 2.0  # behind
+        kind: str = "a"
+
+    @dataclasses.dataclass
+    class Bare:
+        lonely: int = 0
+
+    assert module.field_comments(Example) == {"width": "Two sizes, in m:", "depth": "behind",
+                                              "kind": "see `width`"}
+    assert module.table(Example)[2] == "| `width` | `float` | `1.0` | Two sizes, in m: |"
+    with pytest.raises(ValueError, match="Bare.lonely has no description"):
+        module.table(Bare)
+
+
+def test_the_documentation_site_builds_strictly(tmp_path):
+    """``mkdocs build --strict``: every page in the nav, every API entry found in the package."""
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "PYTHONPATH": str(ROOT / "src")}
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-f",
+                           str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, f"mkdocs build --strict failed:\n{done.stdout[-2000:]}{done.stderr[-3000:]}"
+    assert (tmp_path / "site" / "api" / "index.html").read_text(encoding="utf-8").count("doc-heading") > 50

@@ -63,18 +63,18 @@ class PPOConfig:
     ``num_minibatches`` equal minibatches (checked where ``n_envs`` is known)."""
 
     num_steps: int = 50  # T: vectorised env steps per rollout (divides the default chunk, 1000)
-    num_minibatches: int = 32
-    update_epochs: int = 4
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
+    num_minibatches: int = 32  # equal minibatches each epoch splits the T · N samples into
+    update_epochs: int = 4  # passes over each rollout's samples
+    learning_rate: float = 3e-4  # Adam's, for the actor and the critic
+    gamma: float = 0.99  # discount factor
+    gae_lambda: float = 0.95  # λ of GAE (Schulman et al. 2016)
     clip_coef: float = 0.2  # ε of the surrogate (and of the value clip)
-    clip_vloss: bool = True
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
+    clip_vloss: bool = True  # clip the value loss around the rollout's values, as the surrogate
+    ent_coef: float = 0.0  # weight of the entropy bonus
+    vf_coef: float = 0.5  # weight of the value loss
+    max_grad_norm: float = 0.5  # global norm the gradients are clipped to
     reward_scale: float = 1.0  # the learner sees reward_scale · r (logs keep r)
-    hidden: tuple[int, ...] = (64, 64)
+    hidden: tuple[int, ...] = (64, 64)  # widths of the actor's and the critic's tanh layers
 
     def __post_init__(self) -> None:
         # Ranges: num_steps [1, 2^16]; num_minibatches [1, 2^20]; update_epochs [1, 1000];

@@ -14,7 +14,7 @@ it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
   no field (say ``env.lidar_range``, which changes what the actor sees) changes unnoticed.
 
 :func:`ship` writes both from a run folder and its ``uavpath evaluate --json`` file
-(``benchmarks/best/ship.py``); :func:`load` reads them back and refuses files that do not match
+(``research/presets/ship.py``); :func:`load` reads them back and refuses files that do not match
 their manifest (hash, layer shapes, observation size), a manifest whose hash does not match,
 of another :data:`VERSION`, or lacking a field, with a one-line :class:`ShippedError`.
 """

@@ -103,7 +103,7 @@ class EnvConfig:
     # Append the K nearest obstacles as the world knows them (6 values each, last): not a
     # sensor but privileged state, to measure what perfect perception would give. [0, 32]
     obs_obstacles: int = 0
-    # Reward: "progress" (default, chosen by measurement: docs/results/reward_default.md) or
+    # Reward: "progress" (default, chosen by measurement: research/reward_default.md) or
     # "paper" (eq. 22–26), and their coefficients (each [0, 1000], d_safe in m (0, 1000]).
     reward: str = "progress"
     d_safe: float = 10.0
