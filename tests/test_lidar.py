@@ -196,3 +196,48 @@ def test_ground_seen_only_by_downward_rays(sees_ground):
 def test_inside_an_obstacle_every_ray_reports_zero():
     got = np.asarray(cast(*make_world([(0, 0, 5, 50)], [], [1.0, 1.0, 10.0], 0.0)))
     np.testing.assert_array_equal(got, 0.0)
+
+
+hit_obstacle = jax.jit(lidar.hit_obstacle)
+
+
+def alone(cyl, box, j):
+    """The obstacle lists with every obstacle but number ``j`` (cylinders first) parked."""
+    far_cyl, far_box = (FAR, FAR, 1.0, 1.0), ((FAR, FAR, 0.0), (FAR + 1, FAR + 1, 1.0))
+    cyl = [c if i == j else far_cyl for i, c in enumerate(cyl)]
+    box = [b if N_CYL + i == j else far_box for i, b in enumerate(box)]
+    return cyl, box
+
+
+@settings(max_examples=60, deadline=None)
+@given(worlds())
+def test_hit_obstacle_matches_one_obstacle_casts(world):
+    # Brute force: cast the world with one obstacle at a time (the others parked) and with
+    # none (the ground alone); each ray's obstacle is the nearest of those within range that
+    # is nearer than the ground.
+    cyl, box, pos, yaw, sees_ground = world
+    got = np.asarray(hit_obstacle(*make_world(cyl, box, pos, yaw, sees_ground)))
+    ground = np.asarray(cast(*make_world([], [], pos, yaw, sees_ground)))
+    each = np.array([cast(*make_world(*alone(cyl, box, j), pos, yaw, sees_ground))
+                     for j in range(N_CYL + N_BOX)])  # (N, 14)
+    nearest = each.min(axis=0)
+    want = np.where((nearest < RANGE) & (nearest < ground), each.argmin(axis=0), -1)
+    # Rays where an obstacle and the ground (or range) are within a float's rounding of each
+    # other may go either way; none of the drawn worlds is built to produce them.
+    clear = np.abs(nearest - np.minimum(ground, RANGE)) > 1e-4
+    np.testing.assert_array_equal(got[clear], want[clear])
+    full = np.asarray(cast(*make_world(cyl, box, pos, yaw, sees_ground)))
+    hit = got >= 0
+    np.testing.assert_allclose(each[got[hit], np.flatnonzero(hit)], full[hit], rtol=1e-6)
+
+
+def test_hit_obstacle_names_each_obstacle_of_a_hand_built_scene():
+    # A cylinder 20 m ahead, a box 30 m to the left, the ground 10 m below; facing +x.
+    state, params = make_world([(20.0, 0.0, 2.0, 40.0)], [((-5.0, 28.0, 0.0), (5.0, 32.0, 40.0))],
+                               [0.0, 0.0, 10.0], 0.0)
+    got = np.asarray(hit_obstacle(state, params))
+    assert got[3] == got[10] == 0  # d_4 = d_11 straight ahead: the cylinder
+    assert got[6] == N_CYL  # d_7 to the left (+y): the box, after the 4 cylinders
+    assert got[7] == -1  # d_8 straight down: the ground
+    assert got[13] == -1  # d_14 straight up: nothing
+    assert got[0] == -1  # d_1 to the right: nothing

@@ -393,7 +393,8 @@ def _evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     which.add_argument("run_dir", nargs="?", help="a run folder written by `uavpath train`")
     which.add_argument("--policy", choices=(*NAMES, "best"),
                        help="a baseline instead of a run: goal (fly straight at it), reactive "
-                       "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time); "
+                       "(LIDAR rules), oracle (A* knowing the whole map; slow, one episode at a time), "
+                       "seen (the oracle's planner knowing only the obstacles its LIDAR has hit; slower); "
                        "or best, the trained agent shipped in the package")
     parser.add_argument("--scenarios", default="E1,E2,E3,E4,E5,E6,E7,E8",
                         help="comma-separated presets or TOML files (default E1..E8)")

@@ -2,10 +2,11 @@
 
 ``uavpath evaluate RUN_DIR --scenarios E1,...,E8 --episodes 2000 [--json out.json]``
 
-``uavpath evaluate --policy goal|reactive|oracle ... [--seed S]`` tests a baseline of
+``uavpath evaluate --policy goal|reactive|oracle|seen ... [--seed S]`` tests a baseline of
 :mod:`uavpath.world.policies` the same way, on the worlds of a run of seed ``S``
-(:func:`evaluate_policy`): the jittable ones in the same rollout as a learner, the oracle one
-episode at a time on the same reset keys (:func:`oracle_episodes`).
+(:func:`evaluate_policy`): the jittable ones in the same rollout as a learner, the planners
+(``oracle``, and ``seen`` of :mod:`uavpath.world.seen`) one episode at a time on the same
+reset keys (:func:`oracle_episodes`).
 
 The episodes are flown by :mod:`uavpath.experiments.rollout` on held-out seeds: layouts,
 starts and goals are drawn from ``seed + EVAL_SEED_OFFSET``, which neither training nor
@@ -30,6 +31,7 @@ from uavpath.experiments import checkpoint, rundir, validation
 from uavpath.experiments.rollout import (  # noqa: F401
     BATCH,
     CHUNK,
+    PLANNERS,
     Greedy,
     episode_keys,
     oracle_episodes,
@@ -119,8 +121,8 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
     EnvConfig overrides ``env``, as a run's ``env`` table).
 
     The results have :func:`evaluate_run`'s layout, with ``algo`` the policy's name and the
-    training fields ``None``. ``oracle`` flies its episodes one at a time
-    (:func:`oracle_episodes`); the others run batched in :func:`rollout`.
+    training fields ``None``. The planners ``oracle`` and ``seen`` fly their episodes one at a
+    time (:func:`oracle_episodes`); the others run batched in :func:`rollout`.
     """
     if policy not in policies.NAMES:
         raise ValueError(f"unknown policy {policy!r}: use one of {', '.join(policies.NAMES)}")
@@ -133,8 +135,8 @@ def evaluate_policy(policy: str, scenarios: list[str], episodes: int = 2000, see
         params = core.make_params(name, **(env or {}))
         key = scenario_key(base, name)
         with progress_bar(name, episodes, progress) as on_batch:
-            if policy == "oracle":
-                acc = oracle_episodes(params, key, episodes, on_batch)
+            if policy in PLANNERS:
+                acc = oracle_episodes(params, key, episodes, on_batch, policy)
             else:
                 acc = rollout_episodes(policies.make(policy, params), params, key, episodes,
                                        on_batch=on_batch)

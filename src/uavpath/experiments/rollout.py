@@ -4,8 +4,9 @@
 (:func:`rollout_episodes`), in one jitted loop (finished episodes are frozen, not reset) that
 stops as soon as every episode has ended. Episode ``i`` of a key has the same reset key however
 many episodes run and however they are batched. :func:`oracle_episodes` flies the same episodes
-with the planning oracle, one at a time (:func:`oracle_flight`, which also gives each step's
-transition: the demonstrations of :mod:`uavpath.experiments.demos`). :func:`summarize` turns
+with the planning oracle, or with the ``seen`` planner that knows only what its LIDAR has hit
+(:mod:`uavpath.world.seen`), one at a time (:func:`oracle_flight`, which also gives each
+step's transition: the demonstrations of :mod:`uavpath.experiments.demos`). :func:`summarize` turns
 per-episode totals into the paper's AR (mean episode return), LR (% of episodes that neither
 reached the goal nor crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
 has no separate outcome for the latter) and SR (% reached the goal), and beside them the
@@ -37,7 +38,7 @@ import numpy as np
 
 from uavpath.agents import loop
 from uavpath.world import env as core
-from uavpath.world import policies
+from uavpath.world import policies, seen
 
 BATCH = 2048  # episodes per jitted rollout: bounds memory for any episode count
 CHUNK = 25  # steps between checks whether every episode has ended
@@ -169,34 +170,50 @@ def _step_one(state: core.EnvState, action: jax.Array, acc: dict[str, jax.Array]
 
 
 _reset_one = jax.jit(core.reset)
+_hits_one = jax.jit(seen.hits)
+PLANNERS = ("oracle", "seen")  # the baselines that plan, flown one episode at a time
 
 
-def oracle_flight(params: core.EnvParams, host: core.EnvParams, reset_key: jax.Array, k_act: jax.Array):
-    """One episode flown by the oracle of :mod:`uavpath.world.policies`: plan from the reset
-    state, then track the plan step by step. ``host`` is ``params`` as numpy (the planner and
-    controller read it often). Yields, per step, ``(obs, action, reward, next_obs,
-    terminated, acc)``, ``acc`` the episode's totals so far (each (1,)) as :func:`rollout`
-    gives them; the last step is the one that ends the episode."""
+def oracle_flight(params: core.EnvParams, host: core.EnvParams, reset_key: jax.Array, k_act: jax.Array,
+                  planner: str = "oracle"):
+    """One episode flown by a planner of :data:`PLANNERS`, tracking its plan step by step
+    (:func:`uavpath.world.policies.track`). ``oracle`` plans once, from the reset state,
+    knowing every obstacle (:func:`uavpath.world.policies.plan`); ``seen`` plans around the
+    obstacles its LIDAR has hit, at the reset and again after each step that adds one
+    (:mod:`uavpath.world.seen`). ``host`` is ``params`` as numpy (the planner and controller
+    read it often). Yields, per step, ``(obs, action, reward, next_obs, terminated, acc)``,
+    ``acc`` the episode's totals so far (each (1,)) as :func:`rollout` gives them; the last
+    step is the one that ends the episode."""
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
     obs, state = _reset_one(reset_key, params)
-    plan = policies.plan(host, jax.device_get(state))
+    now = jax.device_get(state)
+    if planner == "seen":
+        memory = seen.start(host, now, jax.device_get(_hits_one(state, params)))
+        plan = memory.plan
+    else:
+        plan = policies.plan(host, now)
     acc = _totals(1, False)
     while not bool(acc["done"][0]):
-        action = policies.track(plan, jax.device_get(state), host)
+        action = policies.track(plan, now, host, face=planner == "seen")
         next_obs, state, reward, term, acc = _step_one(state, action, acc, k_act, params)
         yield obs, action, reward, next_obs, term, acc
-        obs = next_obs
+        obs, now = next_obs, jax.device_get(state)
+        if planner == "seen" and not bool(acc["done"][0]):
+            memory = seen.remember(memory, host, now, jax.device_get(_hits_one(state, params)))
+            plan = memory.plan
 
 
 def oracle_episodes(params: core.EnvParams, key: jax.Array, n_episodes: int,
-                    on_batch=None) -> dict[str, np.ndarray]:
-    """The episodes of :func:`rollout_episodes` (the same reset keys) flown by the oracle
+                    on_batch=None, planner: str = "oracle") -> dict[str, np.ndarray]:
+    """The episodes of :func:`rollout_episodes` (the same reset keys) flown by ``planner``
     (:func:`oracle_flight`), one at a time. Per-episode totals as :func:`rollout` gives them;
     ``on_batch(done)`` after each episode."""
     reset_keys, k_act = episode_keys(key, n_episodes)
     host = jax.device_get(params)
     parts = []
     for i in range(n_episodes):
-        *_, last_step = oracle_flight(params, host, reset_keys[i], k_act)
+        *_, last_step = oracle_flight(params, host, reset_keys[i], k_act, planner)
         parts.append(jax.device_get(last_step[-1]))  # the episode's totals after its last step
         if on_batch is not None:
             on_batch(i + 1)

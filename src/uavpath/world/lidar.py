@@ -48,11 +48,15 @@ _UPRIGHT = np.array([True, False, False, False, False, True])
 _CSC_V = (1 / _SIN_H[list(_V_UNIQUE)]).astype(np.float32)
 
 
-def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched):
+def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched,
+                 per_obstacle=False):
     """The 13 distinct distances, written to broadcast over trailing batch axes (see
     :func:`uavpath.world.geometry.batch_last`): ``pos (3, *B)``, ``yaw (*B)``, ``xy (N, 2, *B)``,
     ``box_base (Nb, *B)``, ``cyl_radius, cyl_height (Nc, *B)``, ``box_half (Nb, 3, *B)``,
     ``max_range (*B)`` → ``(h (7, *B), v (6, *B))`` (ground not included).
+
+    With ``per_obstacle`` (one environment only) each obstacle's own distances instead,
+    unclipped (inf where the ray misses it): ``(h (7, N), v (6, N))``, cylinders first.
 
     Exact analytic casting, organised so that most work is shared between rays:
 
@@ -85,6 +89,8 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     )
     if batched:
         fold = jnp.minimum
+    elif per_obstacle:
+        fold = lambda b, t: t  # noqa: E731 (every obstacle's distances, folded by nobody)
     else:
         fold = lambda b, t: jnp.minimum(b, jnp.min(t, axis=1, initial=jnp.inf))  # noqa: E731
 
@@ -143,6 +149,10 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     best = (jnp.full((7,) + b, jnp.inf), jnp.full((6,) + b, jnp.inf))
     cyl_args = (xy[:nc, 0], xy[:nc, 1], cyl_radius, cyl_height)
     box_args = (xy[nc:, 0], xy[nc:, 1], box_base, box_half[:, 0], box_half[:, 1], box_half[:, 2])
+    if per_obstacle:
+        (ch, cv), _ = cyl(best, cyl_args)
+        (bh, bv), _ = box(best, box_args)
+        return jnp.concatenate([ch, bh], axis=1), jnp.concatenate([cv, bv], axis=1)
     if batched:
         best, _ = jax.lax.scan(cyl, best, cyl_args)
         best, _ = jax.lax.scan(box, best, box_args)
@@ -153,15 +163,25 @@ def _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_r
     return jnp.minimum(best[0], rng), jnp.minimum(best[1], rng)
 
 
+def _ground(pos, yaw):
+    """Distances (m) along the three downward rays of the vertical fan to the ground z <= 0."""
+    csc_down = jnp.asarray(_CSC_V[:3]).reshape((3,) + (1,) * yaw.ndim)
+    return jnp.maximum(-pos[2][None] * csc_down, 0.0)
+
+
+def _fourteen(h, v):
+    """The 14 rays in order (d_1 … d_14) from the horizontal fan ``h`` and the six other
+    vertical-plane rays ``v`` (the forward ray d_4 is d_11)."""
+    return jnp.concatenate([h, v[:3], h[3:4], v[3:]])
+
+
 def _cast_full(
     pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, sees_ground, batched=False
 ):
     dh, dv = _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched)
     if sees_ground:  # the ground z <= 0, below the three downward rays
-        csc_down = jnp.asarray(_CSC_V[:3]).reshape((3,) + (1,) * yaw.ndim)
-        t_ground = jnp.maximum(-pos[2][None] * csc_down, 0.0)
-        dv = jnp.concatenate([jnp.minimum(dv[:3], t_ground), dv[3:]])
-    return jnp.concatenate([dh, dv[:3], dh[3:4], dv[3:]])
+        dv = jnp.concatenate([jnp.minimum(dv[:3], _ground(pos, yaw)), dv[3:]])
+    return _fourteen(dh, dv)
 
 
 _cast_batched = {
@@ -177,6 +197,27 @@ def cast_rear(state: EnvState, params: EnvParams) -> jnp.ndarray:
     120°, 150°, 180°, 210° and 240° counter-clockwise from the heading (:data:`REAR_ANGLES`):
     (5,). They are the inner five of the horizontal fan of the UAV turned round."""
     return cast(dataclasses.replace(state, yaw=state.yaw + jnp.pi), params)[1:6]
+
+
+def hit_obstacle(state: EnvState, params: EnvParams) -> jnp.ndarray:
+    """Which obstacle each of the 14 rays of :func:`cast` returns from: its index in
+    ``state.obstacle_xy`` (cylinders first, then boxes), ``-1`` where the ray reports the range
+    (it hits nothing nearer) or meets the ground first: (14,) int32.
+
+    Where two obstacles are equally near (a ray starting inside both), the lower index. The
+    same casting as :func:`cast`, kept per obstacle instead of folded, so a ray's obstacle
+    is at exactly its distance.
+    """
+    rng = jnp.asarray(params.lidar_range, jnp.float32)
+    dh, dv = _cast_kernel(state.pos, state.yaw, state.obstacle_xy, state.box_base, params.cyl_radius,
+                          params.cyl_height, params.box_half, rng, False, per_obstacle=True)
+    per_ray = _fourteen(dh, dv)  # (14, N)
+    nearest = jnp.min(per_ray, axis=1, initial=jnp.inf)
+    limit = jnp.full(N_RAYS, rng)  # nothing at or beyond the range is a return
+    if params.lidar_sees_ground:  # rays d_8 … d_10 point down
+        limit = limit.at[7:10].set(jnp.minimum(rng, _ground(state.pos, state.yaw)))
+    index = jnp.argmin(per_ray, axis=1) if per_ray.shape[1] else jnp.zeros(N_RAYS, jnp.int32)
+    return jnp.where(nearest < limit, index, -1).astype(jnp.int32)
 
 
 def cast(state: EnvState, params: EnvParams) -> jnp.ndarray:

@@ -13,7 +13,9 @@ The third, the **oracle** (:func:`plan` and :func:`track`), is numpy and per epi
 reads the whole state (every obstacle, its motion, the goal), plans with A* on a grid of the
 horizontal plane around inflated obstacles (in space-time when obstacles move) and follows the
 plan through the same dynamics with a feedforward PD controller. Its success rate estimates
-what is possible at all in a world.
+what is possible at all in a world. Given which obstacles it knows (``plan(..., known=)``)
+and a state later in the episode, the same planner plans from there around those alone: the
+``seen`` baseline (:mod:`uavpath.world.seen`) knows only what its LIDAR has hit.
 
 ``make(name, params)`` builds a jittable policy by name (:data:`JITTABLE`).
 
@@ -43,7 +45,7 @@ __all__ = ["JITTABLE", "NAMES", "REACTIVE", "SHIELD_HORIZON", "Goal", "Plan", "R
            "make", "plan", "shield", "track"]
 
 JITTABLE = ("goal", "reactive")
-NAMES = (*JITTABLE, "oracle")
+NAMES = (*JITTABLE, "oracle", "seen")
 
 # Observation slices (env.observe): hit flags ξ_1..ξ_14, distances d_i / range, the goal
 # offset Δ (eq. 27), the velocity v / v_max (eq. 28), β / π (eq. 29).
@@ -318,14 +320,17 @@ class Plan(NamedTuple):
 
 class _Obstacles:
     """The obstacles that matter to a flight between two heights, as numpy, with the
-    horizontal clearance of points to them at the times of the environment's substeps."""
+    horizontal clearance of points to them at the times of the environment's substeps (from
+    ``state``'s on). Only the ``known`` ones (N,) count (default: every obstacle)."""
 
-    def __init__(self, params: EnvParams, state: EnvState, z_lo: float, z_hi: float, steps: int):
+    def __init__(self, params: EnvParams, state: EnvState, z_lo: float, z_hi: float, steps: int,
+                 known: np.ndarray | None = None):
         nc = params.n_cylinders
         self.dt = float(params.control_dt) / params.substeps  # one substep: a fine time step
         self.sub = params.substeps
         xy0, vel = np.asarray(state.obstacle_xy), np.asarray(state.obstacle_vel)
-        self.moving = bool(np.any(vel != 0.0))
+        known = np.ones(len(xy0), bool) if known is None else np.asarray(known, bool)
+        self.moving = bool(np.any(vel[known] != 0.0))
         times = self.dt * np.arange(steps * self.sub + 1) if self.moving else np.zeros(1)
         # The environment's own closed-form motion (bounces included): (T, N, 2).
         track = obstacle_track(state.obstacle_xy, state.obstacle_vel, jnp.asarray(times), params)
@@ -334,7 +339,7 @@ class _Obstacles:
         bottom = np.concatenate([np.zeros(nc), base])
         top = np.concatenate([np.asarray(params.cyl_height), base + 2 * np.asarray(params.box_half)[:, 2]])
         placed = xy0[:, 0] > PARK / 2
-        self.relevant = placed & (bottom < z_hi + MARGIN) & (top > z_lo - MARGIN)
+        self.relevant = known & placed & (bottom < z_hi + MARGIN) & (top > z_lo - MARGIN)
         self.radius = np.concatenate([np.asarray(params.cyl_radius), np.zeros(params.n_boxes)])
         self.half = np.concatenate([np.zeros((nc, 2)), np.asarray(params.box_half)[:, :2]])
         self.world = np.asarray(params.world)[:2]
@@ -453,8 +458,12 @@ def _shortcut(obstacles: _Obstacles, xy: np.ndarray, times: np.ndarray) -> list[
     return keep
 
 
-def plan(params: EnvParams, state: EnvState) -> Plan:
+def plan(params: EnvParams, state: EnvState, known: np.ndarray | None = None) -> Plan:
     """The oracle's plan from a reset ``state``: it knows every obstacle and its motion.
+
+    From a later ``state`` the plan starts at its position and time (its ``times`` count from
+    the reset, as :func:`track` reads them); with ``known`` (N,) bool it avoids only those
+    obstacles, as if the others were not there.
 
     Flies from the start height to the goal's linearly in time, so only obstacles that
     reach into that height range (plus :data:`MARGIN`) matter; plans on a :data:`CELL`-metre
@@ -465,12 +474,13 @@ def plan(params: EnvParams, state: EnvState) -> Plan:
     then timed at :data:`CRUISE`; a space-time one keeps its times.
     """
     start, goal = np.asarray(state.pos, np.float64), np.asarray(state.goal, np.float64)
-    obstacles = _Obstacles(params, state, min(start[2], goal[2]), max(start[2], goal[2]), HORIZON)
+    obstacles = _Obstacles(params, state, min(start[2], goal[2]), max(start[2], goal[2]), HORIZON, known)
+    now = float(state.time) * float(params.control_dt)
     shape = tuple(int(n) for n in np.ceil(np.asarray(params.world)[:2] / CELL))
     cell = lambda p: tuple(int(v) for v in np.clip(p[:2] // CELL, 0, np.array(shape) - 1))  # noqa: E731
     path = _astar(obstacles, shape, cell(start), cell(goal))
     if path is None:
-        return Plan(np.zeros(1), start[None], False)
+        return Plan(np.full(1, now), start[None], False)
     steps = np.array([s for s, _, _ in path], float)
     xy = (np.array([(x, y) for _, x, y in path], float) + 0.5) * CELL
     xy[0], xy[-1] = start[:2], goal[:2]
@@ -481,7 +491,7 @@ def plan(params: EnvParams, state: EnvState) -> Plan:
     if not obstacles.moving:
         times = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]) / CRUISE
     z = start[2] + (goal[2] - start[2]) * times / max(times[-1], 1e-9)
-    return Plan(times, np.column_stack([xy, z]), True)
+    return Plan(now + times, np.column_stack([xy, z]), True)
 
 
 def _reference(p: Plan, t: float) -> np.ndarray:
@@ -489,10 +499,14 @@ def _reference(p: Plan, t: float) -> np.ndarray:
     return np.array([np.interp(t, p.times, p.points[:, k]) for k in range(3)])
 
 
-def track(p: Plan, state: EnvState, params: EnvParams) -> np.ndarray:
+def track(p: Plan, state: EnvState, params: EnvParams, face: bool = False) -> np.ndarray:
     """The action (4,) that follows plan ``p`` from ``state``: a critically damped PD force on
     the position error plus the drag of the plan's velocity (feedforward), turned into the
-    body-frame thrusts of eq. 21 with the heading held (no rotation)."""
+    body-frame thrusts of eq. 21 with the heading held (no rotation).
+
+    With ``face``, the heading instead turns toward the plan's horizontal velocity (as far as
+    one step's rotation reaches: eq. 21), so that the LIDAR's forward ray looks where the UAV
+    flies, and the thrusts are those of the step's mean heading; below 1 m/s it is held."""
     dt = float(params.control_dt)
     t = float(state.time) * dt
     ref = _reference(p, t)
@@ -500,7 +514,12 @@ def track(p: Plan, state: EnvState, params: EnvParams) -> np.ndarray:
     pos, vel = np.asarray(state.pos, np.float64), np.asarray(state.vel, np.float64)
     force = float(params.drag) * v_ref + float(params.mass) * (
         _OMEGA**2 * (ref - pos) + 2 * _OMEGA * (v_ref - vel))
-    yaw = float(state.yaw)
+    yaw, turn = float(state.yaw), 0.0
+    if face and math.hypot(v_ref[0], v_ref[1]) > 1.0:
+        off = math.remainder(math.atan2(v_ref[1], v_ref[0]) - yaw, 2 * math.pi)
+        turn = float(np.clip(-off / float(params.yaw_gain), -1.0, 1.0))  # α ← α − gain · turn
+        # The substeps turn evenly, the k-th of K to −gain·turn·k/K: their mean heading.
+        yaw -= float(params.yaw_gain) * turn * (params.substeps + 1) / (2 * params.substeps)
     fwd, right = np.array([np.cos(yaw), np.sin(yaw)]), np.array([np.sin(yaw), -np.cos(yaw)])
     body = np.array([force[:2] @ fwd, force[:2] @ right, force[2]]) / np.asarray(params.force_scale)
-    return np.append(np.clip(body, -1.0, 1.0), 0.0).astype(np.float32)
+    return np.append(np.clip(body, -1.0, 1.0), turn).astype(np.float32)
