@@ -52,7 +52,7 @@ def room(module: str) -> str:
 ALLOWED = {
     "base": {"base"},
     "world": {"base", "world"},
-    "baselines": {"base", "world"},
+    "baselines": {"base", "world", "baselines"},
     "agents": {"base", "agents", "world"},
     "experiments": {"base", "world", "baselines", "agents", "experiments"},
     "cli": {"base", "world", "baselines", "agents", "experiments", "root"},
