@@ -180,7 +180,8 @@ def _cast_full(
 ):
     dh, dv = _cast_kernel(pos, yaw, xy, box_base, cyl_radius, cyl_height, box_half, max_range, batched)
     if sees_ground:  # the ground z <= 0, below the three downward rays
-        dv = jnp.concatenate([jnp.minimum(dv[:3], _ground(pos, yaw)), dv[3:]])
+        t_ground = _ground(pos, yaw)
+        dv = jnp.concatenate([jnp.minimum(dv[:3], t_ground), dv[3:]])
     return _fourteen(dh, dv)
 
 
