@@ -165,13 +165,14 @@ def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-avera
 def readme_table(root: Path = Path(".")) -> list[str]:
     """The README's table: greedy SR per scenario and its mean over E1-E8, means over seeds only.
 
-    Rows: the baselines (docs/results/baselines/*.json), the paper's I-TD3 (Tables 2-3), our
+    Rows: the baselines (docs/results/baselines/*.json, ``seen`` among them), the paper's I-TD3 (Tables 2-3), our
     itd3 under the paper's protocol (results/paper, every finished seed) and the recommended
     recipe ``sac-small`` (results/best, every seed, each on its own seed's worlds)."""
     rows = []
     for name, what in (("goal", "`goal`, straight at the goal"),
                        ("reactive", "`reactive`, a LIDAR rule policy"),
-                       ("oracle", "`oracle`, space-time A* knowing every obstacle's motion")):
+                       ("oracle", "`oracle`, space-time A* knowing every obstacle's motion"),
+                       ("seen", "`seen`, the oracle's planner around the obstacles its LIDAR has hit")):
         ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
         rows.append((what, [ev[e]["SR"] for e in SCENARIOS]))
     rows.append(("I-TD3, the paper's Tables 2–3", [paper.PUBLISHED["itd3"][e]["SR"] for e in SCENARIOS]))
