@@ -2,12 +2,12 @@
 
     nice python benchmarks/ppo_throughput.py [--envs 256,1024,4096] [--devices 1,2] [--chunks 5]
 
-* ``sac-small``: ``benchmarks/best/preset_rate.py``'s measurement, a ``uavpath train`` process on
-  ``benchmarks/best/sac-small.toml`` (validation off) for ``--sac-steps`` env steps, the rates
+* ``sac-small``: ``research/presets/preset_rate.py``'s measurement, a ``uavpath train`` process on
+  ``research/presets/sac-small.toml`` (validation off) for ``--sac-steps`` env steps, the rates
   of its chunks from ``metrics.jsonl`` (the compiling first chunk left out).
 * ``ppo``: per (envs, devices) a fresh child process that asks for ``devices`` CPU devices
   (:func:`uavpath.world.cpu.use_cores`; 2 splits the environments over both cores, see
-  :mod:`uavpath.agents.ppo`), builds ``benchmarks/best/ppo.toml``'s learner and observation on
+  :mod:`uavpath.agents.ppo`), builds ``research/presets/ppo.toml``'s learner and observation on
   ``--scenario`` (one scenario: a mixture's groups do not split over devices) and times
   ``--chunks`` calls of ``ppo.train_chunk`` (the function ``uavpath train`` runs) of
   ``4096 / envs`` iterations each (131 072 env steps at the preset's 32-step rollouts) after two
@@ -32,7 +32,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PPO, SAC = HERE / "best" / "ppo.toml", HERE / "best" / "sac-small.toml"
+PRESETS = HERE.parent / "research" / "presets"
+PPO, SAC = PRESETS / "ppo.toml", PRESETS / "sac-small.toml"
 CHUNK_ENV_STEPS = 4096 * 32
 
 
@@ -84,7 +85,7 @@ def main() -> None:
     if args.worker:
         worker(*args.worker, args.chunks, args.scenario)
         return
-    sys.path.insert(0, str(HERE / "best"))
+    sys.path.insert(0, str(PRESETS))
     from preset_rate import rates  # noqa: PLC0415 (a sibling script, not a package)
 
     print(f"{os.cpu_count()} cores; python {sys.version.split()[0]}", flush=True)

@@ -88,5 +88,5 @@ def test_configs_ppo_cannot_run_are_refused(change, field):
 
 
 def test_the_ppo_preset_is_a_valid_run_config():
-    cfg = train.RunConfig.from_toml(ROOT / "benchmarks" / "best" / "ppo.toml")
+    cfg = train.RunConfig.from_toml(ROOT / "research" / "presets" / "ppo.toml")
     assert isinstance(cfg.agent_config(), ppo.PPOConfig)

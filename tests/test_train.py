@@ -311,7 +311,7 @@ def test_the_best_agent_presets_are_valid_run_configs():
 
     from uavpath.experiments import resume_checks
 
-    presets = sorted((Path(__file__).parents[1] / "benchmarks" / "best").glob("*.toml"))
+    presets = sorted((Path(__file__).parents[1] / "research" / "presets").glob("*.toml"))
     assert len(presets) >= 10
     for path in presets:
         tables = tomllib.loads(path.read_text())

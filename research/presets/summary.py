@@ -165,8 +165,8 @@ def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-avera
 def readme_table(root: Path = Path(".")) -> list[str]:
     """The README's table: greedy SR per scenario and its mean over E1-E8, means over seeds only.
 
-    Rows: the baselines (docs/results/baselines/*.json, ``seen`` among them), the paper's I-TD3 (Tables 2-3), our
-    itd3 under the paper's protocol (results/paper, every finished seed) and the recommended
+    Rows: the baselines (docs/results/baselines/*.json, ``seen`` among them), the paper's I-TD3
+    (Tables 2-3), our itd3 under the paper's protocol (results/paper, every finished seed) and the recommended
     recipe ``sac-small`` (results/best, every seed, each on its own seed's worlds)."""
     rows = []
     for name, what in (("goal", "`goal`, straight at the goal"),
