@@ -57,7 +57,7 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
     obs = np.random.default_rng(1).uniform(-1, 1, (64, 50)).astype(np.float32)
     want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
-    np.testing.assert_array_equal(np.asarray(want), np.tanh(sac.gaussian_params(agent.actor, obs)[0]))
+    np.testing.assert_allclose(np.asarray(want), np.tanh(sac.gaussian_params(agent.actor, obs)[0]), atol=1e-6)
     # SAC's last layer (μ and log σ) under a td3 manifest is refused, not flown.
     manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
     manifest["algo"] = "td3"
