@@ -104,7 +104,8 @@ DISPATCH = {
 
 @pytest.mark.parametrize("case", sorted(DISPATCH))
 def test_adapters_prefer_synchronous_dispatch(case):
-    script = "import jax, pytest\nfrom uavpath import cpu\n" + textwrap.dedent(DISPATCH[case]) + "print('OK')"
+    head = "import jax, pytest\nfrom uavpath.world import cpu\n"
+    script = head + textwrap.dedent(DISPATCH[case]) + "print('OK')"
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), proc.stderr[-3000:]
 
