@@ -1,6 +1,6 @@
 """Ship a run's actor as the package's best agent (``uavpath.experiments.shipped``).
 
-    python research/presets/ship.py results/best/best-s0 [--preset research/presets/best.toml]
+    python research/presets/ship.py results/best/best-s0 [--preset research/presets/td3-mixture.toml]
 
 Reads the run's ``eval.json`` (``uavpath evaluate RUN --episodes 2000 --json RUN/eval.json``)
 into the manifest and writes ``src/uavpath/experiments/policies/best/{actor.npz,manifest.json}``.
@@ -18,7 +18,7 @@ from uavpath.experiments import shipped
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir")
-    parser.add_argument("--preset", default="research/presets/best.toml")
+    parser.add_argument("--preset", default="research/presets/td3-mixture.toml")
     parser.add_argument("--note", default="")
     args = parser.parse_args()
     evaluation = json.loads((Path(args.run_dir) / "eval.json").read_text())
