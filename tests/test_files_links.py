@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from uavpath import cli, files
-from uavpath.experiments import benchmark, checkpoint, demos, export, rundir, train, validation
+from uavpath.experiments import benchmark, checkpoint, export, rundir, train, validation
 from uavpath.experiments.episodes import EPISODES_FILE
 from uavpath.experiments.report.figures import FIGURES_DIR
 from uavpath.experiments.resume_checks import METRICS_FILE
@@ -63,7 +63,8 @@ def one_line_error(capsys, code: int) -> str:
 
 def test_the_owned_names_are_those_the_modules_write():
     assert {checkpoint.CHECKPOINT_FILE, EPISODES_FILE, METRICS_FILE, validation.VALIDATION_FILE,
-            validation.BEST_FILE, demos.DEMOS_FILE, rundir.MANIFEST, rundir.LOCK_FILE} <= rundir.RUN_FILES
+            validation.SELECTED_FILE, validation.SCHEMA1_FILE, rundir.MANIFEST,
+            rundir.LOCK_FILE} <= rundir.RUN_FILES
     assert {benchmark.BENCHMARK_FILE, benchmark.TRIALS_DIR, benchmark.BASELINES_DIR, FIGURES_DIR,
             rundir.LOCK_FILE} <= rundir.RESULTS_FILES
 

@@ -30,7 +30,8 @@ def fake_evaluation(algo: str = "td3", env_steps: int = 1234) -> dict:
 def shipped_dir(tmp_path_factory):
     base = tmp_path_factory.mktemp("ship")
     run = make_run(base / "run", "td3", env={"lidar_rate": True})
-    manifest = shipped.ship(run, fake_evaluation(), "research/presets/td3-mixture.toml", out_dir=base / "best")
+    manifest = shipped.ship(run, fake_evaluation(), "research/presets/td3-mixture.toml",
+                            out_dir=base / "best")
     return run, base / "best", manifest
 
 
