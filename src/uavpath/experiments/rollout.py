@@ -6,7 +6,7 @@ stops as soon as every episode has ended. Episode ``i`` of a key has the same re
 many episodes run and however they are batched. :func:`oracle_episodes` flies the same episodes
 with the planning oracle, or with the ``seen`` planner that knows only what its LIDAR has hit
 (:mod:`uavpath.baselines.seen`), one at a time (:func:`oracle_flight`, which also gives each
-step's transition: the demonstrations of :mod:`uavpath.experiments.demos`). :func:`summarize` turns
+step's transition). :func:`summarize` turns
 per-episode totals into the paper's AR (mean episode return), LR (% of episodes that neither
 reached the goal nor crashed: timeouts), CR (% crashed: collisions plus leaving the flight band, as the paper
 has no separate outcome for the latter) and SR (% reached the goal), and beside them the

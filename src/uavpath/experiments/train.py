@@ -244,7 +244,7 @@ def planned_steps(cfg: RunConfig) -> int | None:
 
     Training stops only between jitted chunks. A shorter last chunk is not run instead: it
     would compile a second loop (most of a minute, cold) and move the chunk boundaries, where
-    checkpoints, validation and the speed ramp happen, so that N steps, stop, N more would no
+    checkpoints and validation happen, so that N steps, stop, N more would no
     longer equal 2N straight.
     """
     if cfg.steps is None:
