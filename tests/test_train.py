@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from uavpath import cli
-from uavpath.experiments import checkpoint, evaluate, plot, train
-from uavpath.experiments.episodes import OUTCOMES, read_episodes
+from uavpath.experiments import checkpoint, episodes, evaluate, plot, train
+from uavpath.experiments.episodes import COMPRESSED_FILE, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.validate import ConfigError
 
 # Small and fast: E0 (no obstacles), short episodes, tiny networks and buffer.
@@ -67,9 +67,16 @@ def tensorboard_events(path):
 
 def test_resume_equals_uninterrupted(straight, tmp_path):
     first = train.run(tiny(steps=600), out=tmp_path / "split")
-    # A crash after more logging than the checkpoint knows: resume must drop those rows.
-    with open(first / "episodes.csv", "a") as f:
+    # A finished run keeps its log compressed, and nothing else
+    assert (first / COMPRESSED_FILE).is_file() and not (first / EPISODES_FILE).exists()
+    half = read_episodes(first)
+    assert len(half["episode"]) and half["env_step"][-1] <= 600
+    # A log with rows the checkpoint does not know (a crash after more logging): the resume
+    # drops them, from the compressed form too.
+    episodes.decompress_log(first)
+    with open(first / EPISODES_FILE, "a") as f:
         f.write("999,99999,1.0,1,success\n")
+    episodes.compress_log(first)
     command = ["uavpath", "train", "--resume", "RUN", "--steps", "900"]
     train.run(tiny(steps=900), resume=first, command=command)
     # run.json now holds the budget the run was trained to, and the resume's own record
@@ -88,7 +95,10 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
     a, meta_a = leaves(first)
     b, meta_b = leaves(straight)
     assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert (first / "episodes.csv").read_text() == (straight / "episodes.csv").read_text()
+    # the same episodes as 2N straight, compressed to the same bytes (folder names differ)
+    assert not (first / EPISODES_FILE).exists()
+    assert (first / COMPRESSED_FILE).read_bytes() == (straight / COMPRESSED_FILE).read_bytes()
+    assert episodes.read_log(first) == episodes.read_log(straight)
     assert meta_a["episodes_logged"] == meta_b["episodes_logged"]
 
 
@@ -247,9 +257,9 @@ def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     assert done.returncode == 0, done.stderr
     _, meta = checkpoint.load(run / checkpoint.CHECKPOINT_FILE)
     assert meta["env_step"] == target
-    episodes = read_episodes(run)
-    assert len(episodes["episode"]) == meta["episodes_logged"]
-    np.testing.assert_array_equal(episodes["episode"], np.arange(len(episodes["episode"])))
+    logged = read_episodes(run)
+    assert len(logged["episode"]) == meta["episodes_logged"]
+    np.testing.assert_array_equal(logged["episode"], np.arange(len(logged["episode"])))
     steps = [json.loads(x)["env_step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert steps == list(range(200, target + 1, 200))  # no duplicated or missing chunk
 

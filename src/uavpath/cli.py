@@ -409,16 +409,19 @@ def _plot_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _plot(args: argparse.Namespace) -> int:
     """Reward curve and success rate per 100 episodes of a run."""
-    from uavpath.experiments import plot
+    from uavpath.experiments import episodes, plot
 
-    _run_dir(args.run_dir, check_checkpoint=False)  # the plot reads episodes.csv only
+    _run_dir(args.run_dir, check_checkpoint=False)  # the plot reads the episode log only
     _output_file(args.out or str(Path(args.run_dir) / "training.png"), "--out", ["training.png"])
     try:
         out = plot.plot_run(args.run_dir, args.out)
     except FileNotFoundError as exc:
         raise UsageError(f"{args.run_dir}: {exc.filename or exc}: no such file") from None
+    except episodes.DamagedLog:  # a .gz that does not decompress: its message names the file
+        raise
     except (ValueError, KeyError, UnicodeDecodeError) as exc:  # a damaged episodes.csv
-        raise UsageError(f"{args.run_dir}: the episode log episodes.csv is not readable: {exc}") from None
+        name = episodes.log_file(args.run_dir).name
+        raise UsageError(f"{args.run_dir}: the episode log {name} is not readable: {exc}") from None
     print(f"wrote {out}")
     return 0
 

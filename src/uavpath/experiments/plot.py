@@ -1,5 +1,6 @@
 """Training curves of a run folder: the paper's Fig. 9 (average reward) and Fig. 10 (success
-rate per 100 episodes), from ``episodes.csv``. Matplotlib, numpy side only."""
+rate per 100 episodes), from the episode log (``episodes.csv`` or ``episodes.csv.gz``).
+Matplotlib, numpy side only."""
 
 from __future__ import annotations
 

@@ -15,10 +15,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from uavpath.experiments import checkpoint, rundir
+from uavpath.experiments import checkpoint, episodes, rundir
 from uavpath.experiments.episodes import EPISODE_FIELDS, OUTCOMES
 from uavpath.validate import ConfigError, short_repr
 
@@ -132,7 +133,13 @@ def refuse_foreign(path: Path, stored: dict[str, Any], config: dict[str, Any], t
 def check_never_checkpointed(run_dir: Path, manifest: dict[str, Any]) -> None:
     """Refuse to restart a run folder without a checkpoint unless it never had one: a run
     saves after its first ``checkpoint_every`` chunks, so more chunks in its metrics log mean
-    that a checkpoint was written and has been lost since (restarting would discard them)."""
+    that a checkpoint was written and has been lost since (restarting would discard them), and
+    so does a compressed episode log, which only a finished run writes."""
+    if (run_dir / episodes.COMPRESSED_FILE).exists():  # written after a run's final checkpoint
+        raise checkpoint.CheckpointError(
+            f"{run_dir}: no checkpoint to resume from, yet it holds {episodes.COMPRESSED_FILE}, the "
+            "log of a finished run, so its final checkpoint is lost; restore it, or start a new run"
+        )
     every = manifest["config"].get("checkpoint_every", 10)
     chunks = sum(line.endswith(b"\n") for line in read_lines(run_dir / METRICS_FILE))
     if not isinstance(every, int) or chunks > every:
@@ -143,12 +150,16 @@ def check_never_checkpointed(run_dir: Path, manifest: dict[str, Any]) -> None:
         )
 
 
-def read_lines(path: Path) -> list[bytes]:
-    """The complete lines of ``path`` (ending in a newline), as bytes; none if it is missing."""
+def read_lines(path: Path, read: Callable[[Path], bytes] = Path.read_bytes) -> list[bytes]:
+    """The complete lines of ``path`` (ending in a newline), as bytes, as ``read`` gives its
+    content (:func:`uavpath.experiments.episodes.read_log_file` decompresses a log); none if it
+    is missing."""
     try:
-        data = path.read_bytes()
+        data = read(path)
     except FileNotFoundError:
         return []
+    except episodes.DamagedLog as e:
+        raise rundir.RunDirError(str(e)) from None
     except OSError as e:
         raise rundir.RunDirError(f"cannot read {path}: {e.strerror or e}") from None
     return data.splitlines(keepends=True)
@@ -168,9 +179,10 @@ def _episode_row_ok(line: bytes, number: int) -> bool:
 
 def check_logs(run_dir: Path, episodes_logged: int, metrics_logged: int) -> None:
     """Refuse a resume, before anything is written, whose logs lack the rows the checkpoint
-    counts or whose counted rows are not rows of these logs."""
-    path = run_dir / "episodes.csv"
-    lines = read_lines(path)
+    counts or whose counted rows are not rows of these logs. The episode log is read in
+    either form, plain or compressed (:func:`uavpath.experiments.episodes.log_file`)."""
+    path = episodes.log_file(run_dir)
+    lines = read_lines(path, episodes.read_log_file)
     header = ",".join(EPISODE_FIELDS)
     if lines and lines[0].rstrip(b"\r\n") != header.encode():
         raise rundir.RunDirError(

@@ -44,8 +44,9 @@ LOCK_FILE = ".lock"
 # What uavpath itself writes in a run folder (train, plot) and in a results folder (benchmark,
 # report): no output option may name one of these (check_not_owned). Kept in step with the
 # modules' constants by tests/test_files_links.py.
-RUN_FILES = frozenset({MANIFEST, LOCK_FILE, "checkpoint.npz", "episodes.csv", "metrics.jsonl",
-                       "validation.jsonl", "selected.npz", "best.npz", "training.png", "tb", "snapshots"})
+RUN_FILES = frozenset({MANIFEST, LOCK_FILE, "checkpoint.npz", "episodes.csv", "episodes.csv.gz",
+                       "metrics.jsonl", "validation.jsonl", "selected.npz", "best.npz", "training.png", "tb",
+                       "snapshots"})
 RESULTS_FILES = frozenset({"benchmark.json", LOCK_FILE, "trials", "baselines", "report.md", "report.html",
                            "figures", ".jax-cache"})
 _VERSIONED = ("uavpath", "jax", "jaxlib", "numpy", "optax", "gymnasium")

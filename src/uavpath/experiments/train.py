@@ -43,7 +43,7 @@ import numpy as np
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, ppo, td3
 from uavpath.agents.replay import ReplayConfig
-from uavpath.experiments import checkpoint, resume_checks, rundir, validation
+from uavpath.experiments import checkpoint, episodes, resume_checks, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
@@ -501,6 +501,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         recent = deque(maxlen=100)
         history = []
     if resume is not None:  # every check has passed: record the resume and its budget in run.json
+        episodes.decompress_log(run_dir)  # a finished run's log is appended to as plain CSV again
         rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [],
                              migrate=resume_checks.migrate)
     logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
@@ -583,6 +584,7 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
                   f"continue with: uavpath train --resume {run_dir}")
             raise checkpoint.Interrupted(f"{interrupt.signal_name}: checkpoint written at env step "
                                          f"{int(carry.t)} in {run_dir}", interrupt.signum)
+        episodes.compress_log(run_dir)  # finished: the log is kept as episodes.csv.gz (a resume unpacks it)
     finally:
         logs.close()
         if bar is not None:

@@ -2,8 +2,8 @@
 
 ``uavpath report RESULTS_DIR`` runs :func:`write`. It reads what ``uavpath benchmark`` wrote
 (``benchmark.json`` and one ``trials/<algo>-<scenario>-s<seed>/`` folder per trial, holding
-``result.json`` or ``error.json`` and the training log ``run/episodes.csv``) and writes, with the
-same content in both files:
+``result.json`` or ``error.json`` and the training log ``run/episodes.csv.gz``, or ``run/episodes.csv``
+for a trial stopped before its end) and writes, with the same content in both files:
 
 * what was run (algorithms, seeds, budget, machine, versions), which trials finished or failed,
   and the commands that reproduce the folder and the report;

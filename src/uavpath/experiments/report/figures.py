@@ -27,7 +27,7 @@ _PALETTE = {"ddpg": "#1f77b4", "td3": "#ff7f0e", "sac": "#2ca02c", "itd3": "#d62
             "td3-per": "#9467bd", "td3-mean": "#8c564b", "itd3-rank": "#e377c2"}
 _SPARE_COLOURS = ("#17becf", "#bcbd22", "#7f7f7f", "#000000")
 
-Log = dict[str, np.ndarray]  # the columns of one run's episodes.csv (episodes.read_episodes)
+Log = dict[str, np.ndarray]  # the columns of one run's episode log (episodes.read_episodes)
 
 
 def colours(algos: Sequence[str]) -> dict[str, str]:

@@ -228,7 +228,7 @@ def section_aggregate(doc: Doc, ctx: Context) -> None:
 
 
 def _episodes(ctx: Context) -> tuple[dict[str, list[dict[str, np.ndarray]]], list[str]]:
-    """Training logs (``run/episodes.csv``) per algorithm, and notes on trials without one."""
+    """Training logs (``run/episodes.csv`` or ``.csv.gz``) per algorithm, and notes on trials without one."""
     logs: dict[str, list[dict[str, np.ndarray]]] = {}
     missing = []
     for a in ctx.results.algos_done:
@@ -252,7 +252,7 @@ def section_training(doc: Doc, ctx: Context) -> None:
     if missing:
         doc.para("No training log for " + ", ".join(missing) + ".")
     if not logs:
-        doc.para("No finished trial has a training log (`run/episodes.csv`): Figs. 9 and 10 skipped.")
+        doc.para("No finished trial has a training log (`run/episodes.csv.gz`): Figs. 9 and 10 skipped.")
         return
     counts = [len(ep["episode"]) for group in logs.values() for ep in group]
     by_steps = len(set(counts)) > 1
