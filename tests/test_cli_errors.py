@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 
 from uavpath import cli
-from uavpath.experiments import checkpoint, train
+from uavpath.experiments import checkpoint, episodes, train
+from uavpath.experiments.episodes import COMPRESSED_FILE, EPISODES_FILE
 
 TINY = dict(
     algo="td3", scenario="E0", steps=300, episodes=None, chunk=150, checkpoint_every=1,
@@ -52,10 +53,16 @@ def world(tmp_path_factory):
     copy("bad-value", lambda d: _edit_manifest(d, lambda m: m["config"].update(chunk="many")))
     copy("no-checkpoint", lambda d: (d / checkpoint.CHECKPOINT_FILE).unlink())
     copy("garbage-checkpoint", lambda d: (d / checkpoint.CHECKPOINT_FILE).write_bytes(b"PK\x03\x04junk"))
-    copy("garbage-episodes", lambda d: (d / "episodes.csv").write_bytes(b"\xff\xfe garbage\n1,2\n"))
-    for name, file in (("manifest-folder", "run.json"), ("episodes-folder", "episodes.csv"),
+
+    def plain(d):  # the log of a run stopped before its end (a finished one keeps episodes.csv.gz)
+        episodes.decompress_log(d)
+        return d / EPISODES_FILE
+
+    copy("garbage-episodes", lambda d: plain(d).write_bytes(b"\xff\xfe garbage\n1,2\n"))
+    copy("garbage-episodes-gz", lambda d: (d / COMPRESSED_FILE).write_bytes(b"\x1f\x8b\x08 garbage"))
+    for name, file in (("manifest-folder", "run.json"), ("episodes-folder", EPISODES_FILE),
                        ("metrics-folder", "metrics.jsonl")):
-        copy(name, lambda d, file=file: ((d / file).unlink(), (d / file).mkdir()))
+        copy(name, lambda d, file=file: ((d / file).unlink(missing_ok=True), (d / file).mkdir()))
     results = base / "results"
     results.mkdir()
     (results / "benchmark.json").write_text("{garbage")
@@ -133,7 +140,12 @@ CASES = [
     ("plot-missing", lambda b: ["plot", f"{b}/nonexistent"], 2, "no such folder"),
     ("plot-no-manifest", lambda b: ["plot", f"{b}/empty"], 2, "no run.json"),
     ("plot-garbage-episodes", lambda b: ["plot", f"{b}/garbage-episodes", "--out", f"{b}/p.png"], 2,
-     "episodes.csv"),
+     "episodes.csv is not readable"),
+    ("plot-garbage-episodes-gz", lambda b: ["plot", f"{b}/garbage-episodes-gz", "--out", f"{b}/p.png"], 2,
+     "episodes.csv.gz: not a complete gzip file"),
+    ("train-resume-garbage-episodes-gz",
+     lambda b: ["train", "--resume", f"{b}/garbage-episodes-gz", "--steps", "450"], 2,
+     "episodes.csv.gz: not a complete gzip file"),
     ("plot-out-missing-folder", lambda b: ["plot", f"{b}/run", "--out", f"{b}/nodir/p.png"], 2, "--out"),
     ("show-folder-without-manifest", lambda b: ["show", f"{b}/empty"], 2, "no run.json"),
     ("show-garbage-manifest", lambda b: ["show", f"{b}/garbage-manifest"], 2, "run.json"),
@@ -360,7 +372,8 @@ UNREADABLE = [  # (file made unreadable, argv)
     ("run.json", lambda b: ["evaluate", f"{b}/run", "--scenarios", "E0"]),
     ("run.json", lambda b: ["train", "--resume", f"{b}/run"]),
     ("checkpoint.npz", lambda b: ["evaluate", f"{b}/run", "--scenarios", "E0"]),
-    ("episodes.csv", lambda b: ["plot", f"{b}/run", "--out", f"{b}/u.png"]),
+    ("episodes.csv.gz", lambda b: ["plot", f"{b}/run", "--out", f"{b}/u.png"]),
+    ("episodes.csv", lambda b: ["plot", f"{b}/garbage-episodes", "--out", f"{b}/u.png"]),
 ]
 
 

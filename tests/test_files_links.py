@@ -17,7 +17,7 @@ import pytest
 
 from uavpath import cli, files
 from uavpath.experiments import benchmark, checkpoint, export, rundir, train, validation
-from uavpath.experiments.episodes import EPISODES_FILE
+from uavpath.experiments.episodes import COMPRESSED_FILE, EPISODES_FILE
 from uavpath.experiments.report.figures import FIGURES_DIR
 from uavpath.experiments.resume_checks import METRICS_FILE
 
@@ -62,8 +62,8 @@ def one_line_error(capsys, code: int) -> str:
 
 
 def test_the_owned_names_are_those_the_modules_write():
-    assert {checkpoint.CHECKPOINT_FILE, EPISODES_FILE, METRICS_FILE, validation.VALIDATION_FILE,
-            validation.SELECTED_FILE, validation.SCHEMA1_FILE, rundir.MANIFEST,
+    assert {checkpoint.CHECKPOINT_FILE, EPISODES_FILE, COMPRESSED_FILE, METRICS_FILE,
+            validation.VALIDATION_FILE, validation.SELECTED_FILE, validation.SCHEMA1_FILE, rundir.MANIFEST,
             rundir.LOCK_FILE} <= rundir.RUN_FILES
     assert {benchmark.BENCHMARK_FILE, benchmark.TRIALS_DIR, benchmark.BASELINES_DIR, FIGURES_DIR,
             rundir.LOCK_FILE} <= rundir.RESULTS_FILES
@@ -76,6 +76,9 @@ OWNED = [  # (id, argv given the run folder r and a results folder b)
     ("export-manifest-onto-run-json", lambda r, b: ["export", str(r), "--onnx", f"{r}/run"]),
     ("evaluate-json-onto-episodes", lambda r, b: ["evaluate", "--policy", "goal", "--scenarios", "E0",
                                                   "--episodes", "2", "--json", f"{r}/episodes.csv"]),
+    ("evaluate-json-onto-compressed-episodes",
+     lambda r, b: ["evaluate", "--policy", "goal", "--scenarios", "E0", "--episodes", "2", "--json",
+                   f"{r}/episodes.csv.gz"]),
     ("show-out-onto-checkpoint", lambda r, b: ["show", "E0", "--out", f"{r}/checkpoint.npz"]),
     ("render-gif-onto-metrics", lambda r, b: ["render", "E0", "--gif", f"{r}/metrics.jsonl"]),
     ("plot-out-onto-run-json", lambda r, b: ["plot", str(r), "--out", f"{r}/run.json"]),
@@ -155,7 +158,7 @@ def test_atomic_writes_replace_only_regular_files(tmp_path):
 # --------------------------------------------------------------------------- 3: links inside folders
 
 
-@pytest.mark.parametrize("name", [rundir.LOCK_FILE, "episodes.csv", "metrics.jsonl", "tb"])
+@pytest.mark.parametrize("name", [rundir.LOCK_FILE, "episodes.csv", "episodes.csv.gz", "metrics.jsonl", "tb"])
 def test_a_link_inside_a_run_folder_is_refused_before_anything_is_written(copy, tmp_path, capsys, name):
     outside = tmp_path / "outside"
     outside.mkdir()

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from uavpath import cli
-from uavpath.experiments import benchmark, checkpoint, rundir, train
+from uavpath.experiments import benchmark, checkpoint, episodes, rundir, train
 from uavpath.validate import ConfigError, check_memory
 
 TINY = dict(
@@ -63,15 +63,28 @@ def snapshot(folder):
 # --------------------------------------------------------------------------- resume checks
 
 
-def _bad_episode_row(d):
-    lines = (d / "episodes.csv").read_bytes().splitlines(keepends=True)
+def _plain(d):
+    """The plain log of a run stopped before its end (a finished one keeps it compressed)."""
+    episodes.decompress_log(d)
+    return d / episodes.EPISODES_FILE
+
+
+def _bad_episode_row(d, compress=False):
+    lines = _plain(d).read_bytes().splitlines(keepends=True)
     lines[2] = b"garbage,row\r\n"
-    (d / "episodes.csv").write_bytes(b"".join(lines))
+    _plain(d).write_bytes(b"".join(lines))
+    if compress:
+        episodes.compress_log(d)
 
 
 def _cut_episodes(d):
-    lines = (d / "episodes.csv").read_bytes().splitlines(keepends=True)
-    (d / "episodes.csv").write_bytes(b"".join(lines[:3]))
+    lines = _plain(d).read_bytes().splitlines(keepends=True)
+    _plain(d).write_bytes(b"".join(lines[:3]))
+
+
+def _cut_gzip(d):
+    packed = d / episodes.COMPRESSED_FILE
+    packed.write_bytes(packed.read_bytes()[:-20])
 
 
 def _bad_metrics(d):
@@ -83,20 +96,22 @@ def _bad_metrics(d):
     ("damage", "message"),
     [
         (_bad_episode_row, r"episodes.csv:3: not the row of episode 1"),
-        (lambda d: (d / "episodes.csv").write_bytes(b"\xff\xfe\x00binary\n"),
-         "episodes.csv:1: not the header"),
+        (lambda d: _bad_episode_row(d, compress=True), r"episodes.csv.gz:3: not the row of episode 1"),
+        (lambda d: _plain(d).write_bytes(b"\xff\xfe\x00binary\n"), "episodes.csv:1: not the header"),
         (_cut_episodes, "holds 2 episodes but the checkpoint counts"),
+        (_cut_gzip, "episodes.csv.gz: not a complete gzip file"),
         (_bad_metrics, "metrics.jsonl:1: not a metrics record"),
         (lambda d: (d / "metrics.jsonl").write_bytes(b""), "holds 0 records but the checkpoint counts 2"),
     ],
-    ids=["episode-row", "episodes-binary", "episodes-cut", "metrics-garbage", "metrics-empty"],
+    ids=["episode-row", "episode-row-gz", "episodes-binary", "episodes-cut", "episodes-gz-cut",
+         "metrics-garbage", "metrics-empty"],
 )
 def test_a_resume_with_damaged_logs_changes_nothing(copy, damage, message):
     damage(copy)
     before = snapshot(copy)
     with pytest.raises(rundir.RunDirError, match=message):
         train.run(tiny(steps=450), resume=copy)
-    assert snapshot(copy) == before  # checkpoint.npz, episodes.csv, metrics.jsonl, run.json
+    assert snapshot(copy) == before  # checkpoint.npz, the episode log, metrics.jsonl, run.json
 
 
 @pytest.mark.parametrize(
@@ -252,6 +267,7 @@ def test_an_old_format_checkpoint_is_a_clear_error(copy):
 
 def test_a_run_stopped_before_its_first_checkpoint_restarts_from_scratch(run, copy, capsys):
     # SIGKILL after the first chunk's logs, before the first save: no checkpoint, one chunk logged.
+    _plain(copy)
     (copy / checkpoint.CHECKPOINT_FILE).unlink()
     metrics = (copy / "metrics.jsonl").read_bytes().splitlines(keepends=True)
     (copy / "metrics.jsonl").write_bytes(metrics[0])
@@ -259,9 +275,19 @@ def test_a_run_stopped_before_its_first_checkpoint_restarts_from_scratch(run, co
         rundir.create(copy, "x")
     train.run(tiny(), resume=copy)
     assert "starting it again from scratch" in capsys.readouterr().err
-    assert (copy / "episodes.csv").read_bytes() == (run / "episodes.csv").read_bytes()
+    packed = episodes.COMPRESSED_FILE
+    assert (copy / packed).read_bytes() == (run / packed).read_bytes()
     _, meta = checkpoint.load(copy / checkpoint.CHECKPOINT_FILE)
     assert meta["env_step"] == 300
+
+
+def test_a_finished_run_that_lost_its_checkpoint_is_not_restarted(copy):
+    # Its compressed log says it finished, hence had a final checkpoint (even with few chunks).
+    (copy / checkpoint.CHECKPOINT_FILE).unlink()
+    before = snapshot(copy)
+    with pytest.raises(checkpoint.CheckpointError, match="episodes.csv.gz, the log of a finished run"):
+        train.run(tiny(), resume=copy)
+    assert snapshot(copy) == before
 
 
 # --------------------------------------------------------------------------- one writer

@@ -12,7 +12,7 @@ import pytest
 
 from uavpath import cli
 from uavpath.agents import ppo
-from uavpath.experiments import checkpoint, evaluate, train, validation
+from uavpath.experiments import checkpoint, episodes, evaluate, train, validation
 from uavpath.validate import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +45,7 @@ def test_the_run_folder_holds_ppo_logs_checkpoint_and_selected(straight):
     assert all(np.isfinite(m[k]) for m in metrics for k in ("policy_loss", "value_loss", "approx_kl"))
     carry, meta = checkpoint.load(straight / checkpoint.CHECKPOINT_FILE)
     assert meta["env_step"] == 480
-    assert len((straight / "episodes.csv").read_text().splitlines()) > 1 + 4 * 480 // (4 * 30) - 4
+    assert len(episodes.read_log(straight).splitlines()) > 1 + 4 * 480 // (4 * 30) - 4
     rows = [json.loads(line) for line in (straight / validation.VALIDATION_FILE).read_text().splitlines()]
     assert [r["env_step"] for r in rows] == [320, 480]  # every 2 chunks and at the end
     _, _, agent, meta = evaluate.load_run(straight)
@@ -55,13 +55,15 @@ def test_the_run_folder_holds_ppo_logs_checkpoint_and_selected(straight):
 
 def test_resume_equals_uninterrupted(straight, tmp_path):
     first = train.run(tiny(steps=160), out=tmp_path / "split")
-    with open(first / "episodes.csv", "a") as f:  # logged after the checkpoint: dropped on resume
+    episodes.decompress_log(first)  # as a resume does: a finished run's log is compressed
+    with open(first / episodes.EPISODES_FILE, "a") as f:  # logged after the checkpoint: dropped on resume
         f.write("999,99999,1.0,1,success\n")
     train.run(tiny(steps=480), resume=first)
     a, _ = leaves(first / checkpoint.CHECKPOINT_FILE)
     b, _ = leaves(straight / checkpoint.CHECKPOINT_FILE)
     assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert (first / "episodes.csv").read_text() == (straight / "episodes.csv").read_text()
+    packed = episodes.COMPRESSED_FILE
+    assert (first / packed).read_bytes() == (straight / packed).read_bytes()
     # The split run also validated at its end (160); the later rows are the straight run's.
     split_rows = (first / validation.VALIDATION_FILE).read_text().splitlines()
     assert split_rows[1:] == (straight / validation.VALIDATION_FILE).read_text().splitlines()

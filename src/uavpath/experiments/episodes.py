@@ -8,7 +8,7 @@ plain file it appends to (:func:`decompress_log`). Every reader takes either for
 the resume checks and the benchmark report. Light on purpose: numpy and the standard
 library, so that reading a log never starts JAX.
 
-The compressed log is deterministic, gzip at level 9 with no file name and a modification
+The compressed log is deterministic, gzip at level 6 with no file name and a modification
 time of 0: the same run gives the same bytes (with the same zlib). Either direction writes the
 new form atomically before it removes the old one, so a crash between the two leaves both
 forms with the same rows; the plain file is then the log and the ``.gz`` a leftover, which
@@ -34,7 +34,7 @@ EPISODES_FILE = "episodes.csv"
 COMPRESSED_FILE = "episodes.csv.gz"
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
-_LEVEL = 9  # gzip's best: a log is written once per finished run and read rarely
+_LEVEL = 6  # zlib's default: within 1 % of level 9's size on these logs, a quarter faster
 
 
 class DamagedLog(UserError, ValueError):
