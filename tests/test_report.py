@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from fixtures.make_results import build, trial_id, write_benchmark, write_trial
 
-from uavpath.experiments import paper, report, stats
+from uavpath.experiments import episodes, paper, report, stats
 
 # itd3 seeds 0-2; ddpg seed 2 fails and td3 seed 2 never finishes.
 MAIN = {
@@ -289,6 +289,19 @@ def test_one_seed_null_extras_no_curves_no_logs_no_pictures(tmp_path):
     assert "No training log for `itd3-E1-s0`" in text
     assert "| I-TD3 | E1 | " in text and "| – | – | – |" in text  # null extras shown as dashes
     assert page.is_file()
+
+
+def test_training_logs_are_read_compressed_and_a_damaged_one_is_noted(tmp_path):
+    root = tmp_path / "gz"
+    write_benchmark(root, ["itd3", "td3"], [0], ["E1", "E5"], steps=None, episodes=150)
+    for algo in ("itd3", "td3"):  # finished runs keep episodes.csv.gz
+        folder = write_trial(root, algo, 0, {"E1": 85.0, "E5": 80.0}, curve=False, figures=False)
+        episodes.compress_log(folder / "run")
+    packed = root / "trials" / "td3-E1-s0" / "run" / episodes.COMPRESSED_FILE
+    packed.write_bytes(packed.read_bytes()[:100])
+    text = report.write(root, reps=REPS)[0].read_text()
+    assert "Figs. 9 and 10 skipped" not in text  # the itd3 log was read
+    assert "No training log for `td3-E1-s0` (DamagedLog)" in text
 
 
 def test_no_finished_trial_at_all(tmp_path):
