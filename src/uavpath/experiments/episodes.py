@@ -34,7 +34,7 @@ EPISODES_FILE = "episodes.csv"
 COMPRESSED_FILE = "episodes.csv.gz"
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
-_LEVEL = 6  # zlib's default: within 1 % of level 9's size on these logs, a quarter faster
+_LEVEL = 6  # zlib's default: within 1 % of level 9's size on these logs, and about a fifth faster
 
 
 class DamagedLog(UserError, ValueError):
@@ -103,8 +103,8 @@ def compress_log(run_dir: str | Path) -> Path | None:
 def decompress_log(run_dir: str | Path) -> None:
     """Turn ``episodes.csv.gz`` of ``run_dir`` back into ``episodes.csv`` (written atomically;
     the ``.gz`` is removed once it is in place), for a resume to append to. Nothing happens
-    without a ``.gz``; beside a plain log it is a leftover of an interrupted
-    compression and is removed. :class:`DamagedLog` (nothing written) if it does not decompress."""
+    without a ``.gz``; beside a plain log it is the leftover of an interrupted compression or
+    decompression and is removed. :class:`DamagedLog` (nothing written) if it does not decompress."""
     plain, packed = Path(run_dir) / EPISODES_FILE, Path(run_dir) / COMPRESSED_FILE
     if not packed.exists():
         return
