@@ -5,7 +5,7 @@
 #   uavpath evaluate --policy best --shield --scenarios E6 --episodes 50 --json eval-shield.json
 #   uavpath train --config benchmarks/behaviour/sac.toml  --seed 0 --out sac  --no-progress
 #   uavpath train --config benchmarks/behaviour/itd3.toml --seed 0 --out itd3 --no-progress
-# then the JSON files, episodes.csv, validation.jsonl, metrics.jsonl (but env_steps_per_s) and
+# then the JSON files, episodes.csv (or the rows of episodes.csv.gz), validation.jsonl, metrics.jsonl (but env_steps_per_s) and
 # every array of the checkpoints and of the model-selected weights (best.npz / selected.npz).
 #   benchmarks/behaviour/same.sh BEFORE AFTER [PYTHON]   (commits; PYTHON has uavpath's deps)
 # About 10 minutes on 2 busy cores. Exit status 0 if everything is identical.
@@ -27,7 +27,7 @@ for side in before after; do
     run train --config "$here/itd3.toml" --seed 0 --out "$out/itd3" --no-progress
 done
 "$python" - "$work/before/out" "$work/after/out" <<'PY'
-import json, sys
+import gzip, json, sys
 from pathlib import Path
 
 import numpy as np
@@ -38,8 +38,11 @@ def report(same, what):
     global bad
     bad += not same
     print("identical " if same else "DIFFERENT ", what)
+def text(path):  # a finished run's log is episodes.csv.gz since the lighter clone; compare its rows
+    packed = path.with_name(path.name + ".gz")
+    return gzip.decompress(packed.read_bytes()) if not path.exists() and packed.exists() else path.read_bytes()
 for name in ("eval.json", "eval-shield.json", "sac/episodes.csv", "sac/validation.jsonl", "itd3/episodes.csv"):
-    report((a / name).read_bytes() == (b / name).read_bytes(), name)
+    report(text(a / name) == text(b / name), name)
 for run in ("sac", "itd3"):
     rows = [[{k: v for k, v in json.loads(line).items() if k != "env_steps_per_s"}
              for line in (side / run / "metrics.jsonl").read_text().splitlines()] for side in (a, b)]
