@@ -6,7 +6,8 @@
 #   uavpath train --config benchmarks/behaviour/sac.toml  --seed 0 --out sac  --no-progress
 #   uavpath train --config benchmarks/behaviour/itd3.toml --seed 0 --out itd3 --no-progress
 # then the JSON files, episodes.csv (or the rows of episodes.csv.gz), validation.jsonl,
-# metrics.jsonl (but env_steps_per_s) and every array of the checkpoints and of the model-selected weights (best.npz / selected.npz).
+# metrics.jsonl (but env_steps_per_s) and every array of the checkpoints and of the
+# model-selected weights (best.npz / selected.npz).
 #   benchmarks/behaviour/same.sh BEFORE AFTER [PYTHON]   (commits; PYTHON has uavpath's deps)
 # About 10 minutes on 2 busy cores. Exit status 0 if everything is identical.
 set -euo pipefail
