@@ -5,24 +5,27 @@ CleanRL-style: each algorithm reads top to bottom in one module (:mod:`~uavpath.
 (:mod:`~uavpath.agents.replay`), plain-JAX networks (:mod:`~uavpath.agents.networks`),
 functional environments (:mod:`~uavpath.agents.functional`) and the jitted training driver
 (:mod:`~uavpath.agents.loop`) are shared. ``PRESETS`` maps ``ddpg``, ``td3``, ``itd3``,
-``td3-per``, ``td3-mean``, ``itd3-rank``, ``sac`` and ``ppo`` to their configs. The on-policy
-:mod:`~uavpath.agents.ppo` brings its own jitted iteration (rollout, GAE, epochs), which the
-driver's ``init_carry`` and ``train_chunk`` hand a :class:`PPOConfig` to.
+``td3-per``, ``td3-mean``, ``itd3-rank``, ``sac``, ``ppo`` and ``ppo-gru`` to their configs. The
+on-policy :mod:`~uavpath.agents.ppo` and its recurrent variant :mod:`~uavpath.agents.ppo_gru`
+bring their own jitted iteration (rollout, GAE, epochs), which the driver's ``init_carry`` and
+``train_chunk`` hand a :class:`PPOConfig` (or :class:`PPOGRUConfig`) to.
 """
 
-from uavpath.agents import functional, networks, ppo, replay, sac, td3
+from uavpath.agents import functional, networks, ppo, ppo_gru, replay, sac, td3
 from uavpath.agents.loop import Carry, init_carry, train, train_chunk
 from uavpath.agents.ppo import PPOConfig
+from uavpath.agents.ppo_gru import PPOGRUConfig
 from uavpath.agents.replay import ReplayConfig, Transition
 from uavpath.agents.sac import SACConfig
 from uavpath.agents.td3 import TD3Config
 
-PRESETS = {**td3.PRESETS, "sac": SACConfig(), "ppo": PPOConfig()}
+PRESETS = {**td3.PRESETS, "sac": SACConfig(), "ppo": PPOConfig(), "ppo-gru": PPOGRUConfig()}
 
 __all__ = [
     "PRESETS",
     "Carry",
     "PPOConfig",
+    "PPOGRUConfig",
     "ReplayConfig",
     "SACConfig",
     "TD3Config",
@@ -31,6 +34,7 @@ __all__ = [
     "init_carry",
     "networks",
     "ppo",
+    "ppo_gru",
     "replay",
     "sac",
     "td3",

@@ -29,12 +29,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath.agents import ppo, sac, td3
+from uavpath.agents import ppo, ppo_gru, sac, td3
 from uavpath.agents import replay as replay_lib
 from uavpath.agents.functional import FunctionalEnv
 
 Array = jax.Array
-Config = td3.TD3Config | sac.SACConfig | ppo.PPOConfig
+Config = td3.TD3Config | sac.SACConfig | ppo.PPOConfig  # ppo_gru.PPOGRUConfig is a PPOConfig
 STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
 
 
@@ -50,7 +50,9 @@ class Carry(NamedTuple):
 
 
 def algorithm(config: Config):
-    """The learner module (:mod:`td3`, :mod:`sac` or :mod:`ppo`) a config belongs to."""
+    """The learner module (:mod:`td3`, :mod:`sac`, :mod:`ppo` or :mod:`ppo_gru`) a config belongs to."""
+    if isinstance(config, ppo_gru.PPOGRUConfig):
+        return ppo_gru
     if isinstance(config, td3.TD3Config):
         return td3
     if isinstance(config, sac.SACConfig):
@@ -64,9 +66,10 @@ def algorithm(config: Config):
 def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Carry:
     """Fresh agent, empty replay and ``n_envs`` freshly reset environments, in one jitted
     call (eagerly, the vmapped reset alone dispatched thousands of operations one by one).
-    A :class:`~uavpath.agents.ppo.PPOConfig` gets :func:`uavpath.agents.ppo.init_carry`'s carry."""
+    A :class:`~uavpath.agents.ppo.PPOConfig` gets :func:`uavpath.agents.ppo.init_carry`'s carry
+    (:func:`uavpath.agents.ppo_gru.init_carry`'s for its recurrent subclass)."""
     if isinstance(config, ppo.PPOConfig):
-        return ppo.init_carry(env, config, seed, n_envs)
+        return algorithm(config).init_carry(env, config, seed, n_envs)
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
@@ -104,10 +107,11 @@ def train_chunk(
     ``(steps,)`` (NaN before learning starts).
 
     A :class:`~uavpath.agents.ppo.PPOConfig` runs :func:`uavpath.agents.ppo.train_chunk` instead
-    (whole PPO iterations, the same step records, one metrics row per iteration).
+    (whole PPO iterations, the same step records, one metrics row per iteration), and its
+    recurrent subclass :func:`uavpath.agents.ppo_gru.train_chunk`.
     """
     if isinstance(config, ppo.PPOConfig):
-        return ppo.train_chunk(env, config, carry, steps, info_keys)
+        return algorithm(config).train_chunk(env, config, carry, steps, info_keys)
     algo = algorithm(config)
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]
