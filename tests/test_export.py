@@ -111,7 +111,7 @@ def test_onnx_actions_equal_jax_on_1000_observations(exported, algo):
 
 
 @needs_extra
-@pytest.mark.parametrize("algo", sorted(PRESETS))
+@pytest.mark.parametrize("algo", sorted(set(PRESETS) - {"ppo-gru"}))  # the recurrent one: test_ppo_gru_run
 def test_every_preset_exports_its_greedy_action(algo):
     cfg = dataclasses.replace(PRESETS[algo], hidden=(8, 8))
     algorithm = loop.algorithm(cfg)

@@ -514,9 +514,13 @@ def _export(args: argparse.Namespace) -> int:
         m = export.export_shipped(_shipped(), args.onnx)
     else:
         m = export.export_run(args.run_dir, args.onnx)  # errors: UserError / OSError, reported by main
-    print(f"wrote {args.onnx} ({m['algo']}, {m['env_steps_trained']} env steps: observation "
-          f"(N, {m['input']['shape'][1]}) -> action (N, {m['output']['shape'][1]}), opset {m['opset']}) "
-          f"and {export.manifest_path(args.onnx)}")
+    obs, act = m["input"]["shape"][1], m["output"]["shape"][1]
+    shapes = f"observation (N, {obs}) -> action (N, {act})"
+    if "state" in m:  # a recurrent policy's memory, in and out
+        h = m["state"]["input"]["shape"][1]
+        shapes = f"observation (N, {obs}), hidden (N, {h}) -> action (N, {act}), next_hidden (N, {h})"
+    print(f"wrote {args.onnx} ({m['algo']}, {m['env_steps_trained']} env steps: {shapes}, "
+          f"opset {m['opset']}) and {export.manifest_path(args.onnx)}")
     return 0
 
 

@@ -42,6 +42,7 @@ from uavpath.experiments.rollout import (  # noqa: F401
     summarize_q_bias,
 )
 from uavpath.experiments.train import make_env, manifest_config
+from uavpath.validate import UserError
 from uavpath.world import env as core
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
@@ -89,9 +90,13 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     ``results["q_bias"][name]`` those of :func:`summarize_q_bias`. With ``progress``, a bar
     per scenario on stderr. With ``shield``, the policy flies behind the safety layer
     :func:`uavpath.baselines.shield` (``results["shield"]`` says so) and no Q-value bias
-    is measured (the critic did not choose the shield's actions).
+    is measured (the critic did not choose the shield's actions); a recurrent policy is refused
+    with it (a :class:`~uavpath.validate.UserError`).
     """
     cfg, agent_cfg, agent, meta = load_run(run_dir, which)
+    if shield and Greedy(agent_cfg, agent).recurrent:
+        raise UserError(f"{run_dir}: --shield flies feed-forward policies only, not {cfg.algo}'s "
+                        "recurrent one")
     # ppo's critic is V(s), not Q(s, a): it has no value bias of this kind to measure.
     q_bias = q_bias and not shield and hasattr(loop.algorithm(agent_cfg), "q_value")
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET

@@ -9,6 +9,12 @@ weights become initializers), checked by ``onnx.checker``, and run by ``onnxrunt
 :data:`CHECK_OBSERVATIONS` random observations before anything is written: an export whose
 actions differ from JAX's by more than :data:`TOLERANCE` is refused.
 
+A recurrent policy (``ppo-gru``, :mod:`uavpath.agents.ppo_gru`) carries its memory in and
+out: the graph maps ``(observation (N, 36), hidden (N, H))`` to ``(action (N, 4), next_hidden
+(N, H))``, ``hidden`` zeros at each episode's first step and ``next_hidden`` fed back at the next.
+It is checked on :data:`CHECK_STEPS` steps of :data:`CHECK_OBSERVATIONS` / :data:`CHECK_STEPS`
+episodes, its state fed back, against JAX's actions and states.
+
 Beside the ``.onnx`` file, ``<name>.onnx.json`` records the algorithm, the run, the env steps
 trained, the observation and action layouts, the input and output names, the opset, the
 SHA-256 of the ``.onnx`` file and the versions that wrote it. Both files are written
@@ -30,15 +36,17 @@ import numpy as np
 
 from uavpath import files
 from uavpath.agents import loop
-from uavpath.experiments import checkpoint, evaluate, rundir, train
+from uavpath.experiments import checkpoint, evaluate, rollout, rundir, train
 from uavpath.validate import UserError
 from uavpath.world import env as core
 from uavpath.world.observation import ObsLayout
 
 OPSET = 17  # every operator used (Gemm, Add, Max, Split, Tanh) is older; ONNX Runtime >= 1.13 runs it
 INPUT_NAME, OUTPUT_NAME = "observation", "action"
+STATE_INPUT, STATE_OUTPUT = "hidden", "next_hidden"  # a recurrent policy's memory, in and out
 BATCH_AXIS = "N"
 CHECK_OBSERVATIONS = 1000  # random observations the exported graph is checked on
+CHECK_STEPS = 5  # a recurrent graph's: 200 episodes of 5 steps, its state fed back
 TOLERANCE = 1e-5  # largest |ONNX − JAX| accepted on them
 MANIFEST_FORMAT = "uavpath-onnx-policy"
 INSTALL_HINT = 'pip install -e ".[export]"'
@@ -65,7 +73,15 @@ def _require() -> tuple[Any, Any, Any]:
 
 
 def greedy_function(agent_cfg, agent):
-    """``obs (N, obs_size) -> action (N, action_size)``: the deterministic policy of ``agent``."""
+    """``obs (N, obs_size) -> action (N, action_size)``: the deterministic policy of ``agent``;
+    of a recurrent one ``(obs, hidden (N, H)) -> (action, next_hidden)``."""
+    policy = rollout.Greedy(agent_cfg, agent)
+    if policy.recurrent:
+        def step(obs: jax.Array, hidden: jax.Array) -> tuple[jax.Array, jax.Array]:
+            hidden, action = policy.step(hidden, obs)
+            return action, hidden
+
+        return step
     algo = loop.algorithm(agent_cfg)
     key = jax.random.PRNGKey(0)  # unused without exploration
 
@@ -75,13 +91,17 @@ def greedy_function(agent_cfg, agent):
     return greedy
 
 
-def onnx_model(greedy, obs_size: int = core.OBS_SIZE, doc: str = ""):
+def onnx_model(greedy, obs_size: int = core.OBS_SIZE, doc: str = "", state_size: int = 0):
     """The ONNX ``ModelProto`` of ``greedy: obs (N, obs_size) -> action (N, 4)`` (e.g.
-    :func:`greedy_function`), checked by ``onnx.checker``."""
+    :func:`greedy_function`), checked by ``onnx.checker``; with ``state_size`` H of
+    ``greedy: (obs, hidden (N, H)) -> (action, next_hidden)``."""
     onnx, _, jax2onnx = _require()
+    inputs, outputs = [(BATCH_AXIS, obs_size)], [OUTPUT_NAME]
+    if state_size:
+        inputs, outputs = [*inputs, (BATCH_AXIS, state_size)], [*outputs, STATE_OUTPUT]
     model = jax2onnx.to_onnx(
-        greedy, [(BATCH_AXIS, obs_size)], opset=OPSET,
-        model_name="uavpath_policy", input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
+        greedy, inputs, opset=OPSET, model_name="uavpath_policy",
+        input_names=[INPUT_NAME, STATE_INPUT][: len(inputs)], output_names=outputs,
     )
     model.doc_string = doc
     onnx.checker.check_model(model, full_check=True)
@@ -95,6 +115,29 @@ def run_onnx(model_bytes: bytes, obs: np.ndarray) -> np.ndarray:
     return session.run([OUTPUT_NAME], {INPUT_NAME: np.asarray(obs, np.float32)})[0]
 
 
+def run_onnx_steps(model_bytes: bytes, obs: np.ndarray, hidden: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A recurrent graph run by ONNX Runtime on CPU over ``obs (K, N, obs_size)``, from ``hidden
+    (N, H)``, each step's ``next_hidden`` fed back: ``(actions (K, N, 4), hidden states (K, N, H))``."""
+    _, ort, _ = _require()
+    session = ort.InferenceSession(model_bytes, providers=["CPUExecutionProvider"])
+    actions, states = [], []
+    for x in obs:
+        action, hidden = session.run([OUTPUT_NAME, STATE_OUTPUT], {
+            INPUT_NAME: np.asarray(x, np.float32), STATE_INPUT: np.asarray(hidden, np.float32)})
+        actions.append(action)
+        states.append(hidden)
+    return np.stack(actions), np.stack(states)
+
+
+def jax_steps(greedy, obs: np.ndarray, hidden: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`run_onnx_steps` by the JAX function ``greedy: (obs, hidden) -> (action, next_hidden)``."""
+    def one(h, x):
+        action, h = greedy(x, h)
+        return h, (action, h)
+
+    return jax.device_get(jax.jit(lambda h, xs: jax.lax.scan(one, h, xs)[1])(hidden, obs))
+
+
 def random_observations(params: core.EnvParams, n: int, seed: int = 0) -> np.ndarray:
     """``n`` observations uniform in the observation space's bounds (hit flags 0 or 1)."""
     low, high = core.observation_bounds(params)
@@ -104,11 +147,19 @@ def random_observations(params: core.EnvParams, n: int, seed: int = 0) -> np.nda
     return obs
 
 
-def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray) -> float:
+def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray, state_size: int = 0) -> float:
     """``max |ONNX − JAX|`` over ``obs`` against ``greedy`` (the function the graph was traced
-    from); an :class:`ExportError` above :data:`TOLERANCE`."""
-    got = run_onnx(model_bytes, obs)
-    want = np.asarray(jax.jit(greedy)(obs))
+    from); an :class:`ExportError` above :data:`TOLERANCE`. With ``state_size``, over
+    :data:`CHECK_STEPS` steps of ``len(obs) / CHECK_STEPS`` episodes from zero states, of the
+    actions and the states."""
+    if state_size:
+        obs = obs.reshape(CHECK_STEPS, -1, obs.shape[-1])
+        zeros = np.zeros((obs.shape[1], state_size), np.float32)
+        got, want = run_onnx_steps(model_bytes, obs, zeros), jax_steps(greedy, obs, zeros)
+        got, want = (np.concatenate([a.reshape(-1) for a in pair]) for pair in (got, want))
+    else:
+        got = run_onnx(model_bytes, obs)
+        want = np.asarray(jax.jit(greedy)(obs))
     if got.shape != want.shape or got.dtype != np.float32:
         raise ExportError(f"the ONNX graph gives {got.dtype} {got.shape}, JAX float32 {want.shape}")
     diff = float(np.max(np.abs(got - want)))
@@ -124,13 +175,21 @@ def manifest_path(onnx_path: str | Path) -> Path:
 
 
 def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
-            about: dict[str, Any]) -> dict[str, Any]:
+            about: dict[str, Any], state_size: int = 0) -> dict[str, Any]:
     """Trace ``greedy``, check it on random observations, then write the graph and its
-    manifest (``about`` first, then the layouts, check and versions); returns the manifest."""
-    model = onnx_model(greedy, core.obs_size(params), doc=doc)
+    manifest (``about`` first, then the layouts, check and versions); returns the manifest.
+    ``state_size``: a recurrent ``greedy``'s hidden state size (:func:`onnx_model`)."""
+    model = onnx_model(greedy, core.obs_size(params), doc=doc, state_size=state_size)
     data = model.SerializeToString()
-    diff = check_faithful(data, greedy, random_observations(params, CHECK_OBSERVATIONS))
+    diff = check_faithful(data, greedy, random_observations(params, CHECK_OBSERVATIONS), state_size)
     onnx_path = Path(onnx_path)
+    recurrent = {}
+    if state_size:
+        shape = {"shape": [BATCH_AXIS, state_size], "dtype": "float32"}
+        recurrent = {"state": {"input": {"name": STATE_INPUT, **shape},
+                               "output": {"name": STATE_OUTPUT, **shape},
+                               "initial": "zeros at each episode's first step",
+                               "carry": f"feed {STATE_OUTPUT} back as {STATE_INPUT} at the next step"}}
     manifest = {
         "format": MANIFEST_FORMAT,
         "version": 1,
@@ -138,15 +197,17 @@ def _export(greedy, params: core.EnvParams, onnx_path: str | Path, doc: str,
         "sha256": hashlib.sha256(data).hexdigest(),
         "bytes": len(data),
         **about,
-        "policy": "greedy: algo.act(agent, obs, key, explore=False)",
+        "policy": ("greedy: (next_hidden, action) = algo.act(agent, hidden, obs, key, explore=False)"
+                   if state_size else "greedy: algo.act(agent, obs, key, explore=False)"),
         "input": {"name": INPUT_NAME, "shape": [BATCH_AXIS, core.obs_size(params)], "dtype": "float32",
                   "obs_frame": params.obs_frame,
                   "layout": ObsLayout.of(params).describe(params.obs_frame)},
         "output": {"name": OUTPUT_NAME, "shape": [BATCH_AXIS, core.ACTION_SIZE], "dtype": "float32",
                    "range": [-1.0, 1.0], "layout": ACTION_LAYOUT},
+        **recurrent,
         "opset": OPSET,
-        "check": {"observations": CHECK_OBSERVATIONS, "max_abs_difference": diff,
-                  "tolerance": TOLERANCE},
+        "check": {"observations": CHECK_OBSERVATIONS, **({"steps": CHECK_STEPS} if state_size else {}),
+                  "max_abs_difference": diff, "tolerance": TOLERANCE},
         "versions": rundir.versions(("uavpath", "jax", "jax2onnx", "onnx", "onnxruntime")),
     }
     with files.atomic_writer(onnx_path, binary=True) as f:
@@ -173,8 +234,12 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
     about = {"algo": cfg.algo, "run_dir": str(Path(run_dir).resolve()), "seed": cfg.seed,
              "scenario_trained_on": cfg.scenario, "env_steps_trained": env_steps,
              "checkpoint": meta["checkpoint"], "hidden": list(agent_cfg.hidden)}
-    return _export(greedy_function(agent_cfg, agent), train.first_params(cfg), onnx_path,
-                   f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)", about)
+    state_size = getattr(agent_cfg, "gru_size", 0)
+    if state_size:
+        about["gru_size"] = state_size
+    doc = f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)"
+    return _export(greedy_function(agent_cfg, agent), train.first_params(cfg), onnx_path, doc, about,
+                   state_size)
 
 
 def export_shipped(best, onnx_path: str | Path) -> dict[str, Any]:

@@ -12,6 +12,13 @@ Both faces are the greedy policy that ``uavpath evaluate`` flies: for a run fold
 model-selected weights where it validated, else its last checkpoint
 (:func:`uavpath.experiments.evaluate.load_run`); for ``"best"`` the shipped actor
 (:mod:`uavpath.experiments.shipped`).
+
+A recurrent policy (``ppo-gru``) has memory, so it has no ``obs -> action`` face: it flies by
+``step`` from ``init_state`` at every episode's start, which every policy has (a feed-forward
+one with a state of size 0), so that one loop flies any::
+
+    state = policy.init_state(1)                     # at each reset
+    state, action = policy.step(state, obs[None])    # numpy (1, S), (1, n) -> (1, S), (1, 4)
 """
 
 from __future__ import annotations
@@ -32,11 +39,20 @@ class Policy(NamedTuple):
     jax: Callable[[jax.Array], jax.Array]  # obs (..., obs_size) -> action (..., 4): jit, vmap, grad it
     numpy: Callable[[np.ndarray], np.ndarray]  # the same, numpy float32 in and out
     env: dict[str, Any]  # EnvConfig overrides (e.g. lidar_rate): make_params(scenario, **env)
+    recurrent: bool  # True: jax and numpy raise TypeError, fly by step
+    init_state: Callable[[int], np.ndarray]  # n -> the state of n episodes at their first step (n, S)
+    step: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]  # (state, obs (n, ...)) ->
+    # (state', action (n, 4)), numpy, jitted inside
 
 
 @jax.jit
 def _act(policy: Any, obs: jax.Array) -> jax.Array:
     return policy(obs)
+
+
+@jax.jit
+def _step(policy: Any, state: jax.Array, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    return policy.step(state, obs) if getattr(policy, "recurrent", False) else (state, policy(obs))
 
 
 def load(source: str | Path) -> Policy:
@@ -49,4 +65,10 @@ def load(source: str | Path) -> Policy:
     else:
         cfg, agent_cfg, agent, _ = evaluate.load_run(source)
         act, env = rollout.Greedy(agent_cfg, agent), dict(cfg.env)
-    return Policy(lambda obs: act(obs), lambda obs: np.asarray(_act(act, np.asarray(obs, np.float32))), env)
+    recurrent = getattr(act, "recurrent", False)
+    f32 = lambda a: np.asarray(a, np.float32)  # noqa: E731
+    return Policy(
+        lambda obs: act(obs), lambda obs: np.asarray(_act(act, f32(obs))), env, recurrent,
+        lambda n: np.asarray(act.init_state(n)) if recurrent else np.zeros((n, 0), np.float32),
+        lambda state, obs: jax.device_get(_step(act, f32(state), f32(obs))),
+    )

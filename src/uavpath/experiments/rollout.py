@@ -57,14 +57,37 @@ def episode_keys(key: jax.Array, n_episodes: int) -> tuple[jax.Array, jax.Array]
 @dataclass(frozen=True)
 class Greedy:
     """A learner's deterministic policy π(s) (``explore=False``) as a rollout policy, with the
-    critic estimate its target uses (:func:`rollout`'s ``q_bias``)."""
+    critic estimate its target uses (:func:`rollout`'s ``q_bias``).
+
+    A recurrent learner's (:mod:`uavpath.agents.ppo_gru`) has memory: it acts by :meth:`step`
+    from :meth:`init_state` at each episode's start. Every policy has both, a feed-forward one
+    with a state of size 0, so that one loop flies either."""
 
     config: Any = field(metadata={"static": True})
     agent: Any
 
+    @property
+    def recurrent(self) -> bool:
+        """Whether the policy carries a hidden state from step to step."""
+        return hasattr(loop.algorithm(self.config), "init_hidden")
+
     def __call__(self, obs: jax.Array) -> jax.Array:
         """``obs (E, 36) -> action (E, 4)``; greedy acting draws no noise, so needs no key."""
+        if self.recurrent:
+            raise TypeError("a recurrent policy acts by step(state, obs), from init_state(n)")
         return loop.algorithm(self.config).act(self.agent, obs, None, explore=False)
+
+    def init_state(self, n: int) -> jax.Array:
+        """The state of ``n`` episodes at their first step: ``(n, gru_size)`` zeros, ``(n, 0)``
+        without memory."""
+        algo = loop.algorithm(self.config)
+        return algo.init_hidden(self.config, n) if self.recurrent else jnp.zeros((n, 0))
+
+    def step(self, state: jax.Array, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """``(state (E, S), obs (E, 36)) -> (state', action (E, 4))``."""
+        if self.recurrent:
+            return loop.algorithm(self.config).act(self.agent, state, obs, None, explore=False)
+        return state, self(obs)
 
     def q_value(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         return loop.algorithm(self.config).q_value(self.agent, obs, action)
@@ -103,7 +126,8 @@ def rollout(policy, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Ar
     """Episodes of ``policy`` from ``reset_keys`` (E, 2), all at once; per-episode totals, each (E,).
 
     ``policy`` is a pytree callable ``obs (E, 36) -> action (E, 4)``: a :class:`Greedy`
-    learner or a jittable baseline of :mod:`uavpath.baselines`.
+    learner or a jittable baseline of :mod:`uavpath.baselines`; a recurrent :class:`Greedy`
+    flies by ``step``, from ``init_state`` at every episode's first step.
     Steps in chunks of ``CHUNK`` and stops after the chunk in which the last episode ended
     (at most ``max_steps`` steps: the time limit ends every episode): finished episodes are
     frozen, so the totals equal those of a scan over all ``max_steps`` steps.
@@ -113,9 +137,14 @@ def rollout(policy, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Ar
     obs, states = jax.vmap(core.reset, in_axes=(0, None))(reset_keys, params)
     v_step = jax.vmap(core.step, in_axes=(None, 0, 0, None))
 
+    recurrent = getattr(policy, "recurrent", False)
+
     def body(carry, _):
-        obs, states, acc = carry
-        action = policy(obs)
+        obs, states, memory, acc = carry
+        if recurrent:
+            memory, action = policy.step(memory, obs)
+        else:
+            action = policy(obs)
         obs2, states2, reward, term, trunc, info = v_step(k_act, states, action, params)
         live = ~acc["done"]
         new = _add_step(acc, reward, term, trunc, info)
@@ -126,18 +155,19 @@ def rollout(policy, params: core.EnvParams, reset_keys: jax.Array, k_act: jax.Ar
             new["q_sum"] = acc["q_sum"] + jnp.where(live, q, 0.0)
             new["return_sum"] = acc["return_sum"] + jnp.where(live, reward * discount_sum, 0.0)
         keep = lambda a, b: jnp.where(live.reshape(live.shape + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        return (keep(obs2, obs), jax.tree.map(keep, states2, states), new), None
+        return (keep(obs2, obs), jax.tree.map(keep, states2, states), memory, new), None
 
     def chunk(carry):
         inner, steps = carry
         return jax.lax.scan(body, inner, length=CHUNK)[0], steps + CHUNK
 
     def running(carry):
-        (_, _, acc), steps = carry
+        (*_, acc), steps = carry
         return (steps < params.max_steps) & ~jnp.all(acc["done"])
 
-    init = _totals(reset_keys.shape[0], q_bias)
-    (_, _, acc), _ = jax.lax.while_loop(running, chunk, ((obs, states, init), 0))
+    n = reset_keys.shape[0]
+    memory = policy.init_state(n) if recurrent else None  # an ended episode's is never read again
+    (*_, acc), _ = jax.lax.while_loop(running, chunk, ((obs, states, memory, _totals(n, q_bias)), 0))
     return acc
 
 

@@ -43,7 +43,7 @@ import numpy as np
 from uavpath import files
 from uavpath.agents import PRESETS, functional, loop, ppo, td3
 from uavpath.agents.replay import ReplayConfig
-from uavpath.experiments import checkpoint, resume_checks, rundir, validation
+from uavpath.experiments import checkpoint, resume_checks, rollout, rundir, validation
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
@@ -140,14 +140,14 @@ class RunConfig:
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
 
     def _check_ppo(self) -> None:
-        """A ppo chunk is whole iterations of whole minibatches."""
+        """A ppo (or ppo-gru) chunk is whole iterations of whole minibatches."""
         agent = self.agent_config()
         if not isinstance(agent, ppo.PPOConfig):
             return
         if self.chunk % agent.num_steps:
             raise ConfigError("chunk", f"a ppo chunk is whole iterations: it must be a multiple of "
                               f"agent.num_steps = {agent.num_steps}, got {self.chunk}")
-        if (why := ppo.batch_error(agent, self.n_envs)) is not None:
+        if (why := loop.algorithm(agent).batch_error(agent, self.n_envs)) is not None:
             raise ConfigError("n_envs", why)
 
     def _check_mixture(self) -> None:
@@ -640,7 +640,13 @@ def greedy_action(config, agent, obs: jax.Array) -> jax.Array:
 
 
 def greedy_policy(agent_cfg, agent):
-    """A ``render.rollout`` policy ``(obs, rng) -> action`` flying the trained agent."""
+    """A ``render.rollout`` policy ``(obs, rng) -> action`` flying the trained agent; a
+    ``render.Recurrent`` one for a recurrent agent (its memory reset at each episode's start)."""
+    greedy = rollout.Greedy(agent_cfg, agent)
+    if greedy.recurrent:
+        from uavpath.world import render
+
+        return render.jitted(greedy)
     return lambda obs, rng: np.asarray(greedy_action(agent_cfg, agent, obs))
 
 

@@ -31,6 +31,14 @@ from uavpath.world import env, lidar
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
+
+class Recurrent(NamedTuple):
+    """A :func:`rollout` policy with memory: ``start()`` is its state at an episode's first
+    step, ``step(state, obs, rng) -> (state, action)`` one step of it."""
+
+    start: Callable[[], Any]
+    step: Callable[[Any, np.ndarray, np.random.Generator], tuple[Any, np.ndarray]]
+
 START_COLOUR = "#1f5fd6"
 GOAL_COLOUR = "#1e9e3a"
 STATIC_COLOUR = "#8a96a8"
@@ -373,12 +381,23 @@ def _act(policy, obs: jax.Array) -> jax.Array:
     return policy(obs)
 
 
+@jax.jit
+def _act_step(policy, state: jax.Array, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    state, action = policy.step(state, obs[None])
+    return state, action[0]
+
+
 POLICIES = ("random", "hover")
 
 
-def jitted(policy) -> Policy:
+def jitted(policy) -> Policy | Recurrent:
     """A :func:`rollout` policy ``(obs, rng) -> action`` calling the pytree policy
-    ``obs -> action`` (a baseline of :mod:`uavpath.baselines`, a shipped actor) jitted."""
+    ``obs -> action`` (a baseline of :mod:`uavpath.baselines`, a shipped actor, a learner's
+    greedy policy) jitted; a :class:`Recurrent` one for a policy with memory (``recurrent``
+    true: ``init_state(n)`` and ``step(state, obs) -> (state, action)``, batched)."""
+    if getattr(policy, "recurrent", False):
+        return Recurrent(lambda: policy.init_state(1),
+                         lambda state, obs, rng: jax.device_get(_act_step(policy, state, obs)))
     return lambda obs, rng: np.asarray(_act(policy, obs))
 
 
@@ -396,18 +415,23 @@ _reset = jax.jit(env.reset)
 _step = jax.jit(env.step)
 
 
-def rollout(params: env.EnvParams, key: jax.Array, policy: Policy, max_steps: int) -> Rollout:
+def rollout(params: env.EnvParams, key: jax.Array, policy: Policy | Recurrent, max_steps: int) -> Rollout:
     """Run one episode from ``reset(key)`` for at most ``max_steps`` steps (or until it ends).
 
-    The policy's numpy generator is seeded from ``key``, so a rollout is reproducible.
+    The policy's numpy generator is seeded from ``key``, so a rollout is reproducible; a
+    :class:`Recurrent` policy starts from its ``start()`` state.
     """
     k_reset, k_step, k_rng = jax.random.split(key, 3)
     rng = np.random.default_rng(np.asarray(jax.random.key_data(k_rng)))
     obs, state = _reset(k_reset, params)
     states = [jax.device_get(state)]
     infos: list[dict[str, Any]] = []
+    memory = policy.start() if isinstance(policy, Recurrent) else None
     for _ in range(max_steps):
-        action = policy(np.asarray(obs), rng)
+        if memory is None:
+            action = policy(np.asarray(obs), rng)
+        else:
+            memory, action = policy.step(memory, np.asarray(obs), rng)
         obs, state, reward, terminated, truncated, info = _step(k_step, state, action, params)
         states.append(jax.device_get(state))
         infos.append(dict(jax.device_get(info), reward=float(reward)))
