@@ -178,16 +178,22 @@ def render() -> str:
         "",
         "`agent` and `env` are the `[agent]` and `[env]` tables below.",
     ]
-    for cls in typing.get_args(loop.Config):
+    configs = typing.get_args(loop.Config)
+    for cls in configs:
         names = ", ".join(f"`{n}`" for n, preset in PRESETS.items() if type(preset) is cls)
+        # A subclass of another config (ppo-gru's of ppo's) lists only the fields it adds.
+        base = next((b for b in cls.__mro__[1:] if b in configs), None)
+        inherited = () if base is None else tuple(f.name for f in dataclasses.fields(base))
         out += [
             "",
             f"## `[agent]` of {names}: `{cls.__module__}.{cls.__qualname__}`",
             "",
             _doc(cls),
             "The defaults are the class's; each preset name sets some of them (`uavpath.agents.PRESETS`).",
+            *([] if base is None else [f"Every setting of `{base.__qualname__}` above, with the same "
+                                       "defaults, and:"]),
             "",
-            *table(cls),
+            *table(cls, skip=inherited),
         ]
     out += [
         "",

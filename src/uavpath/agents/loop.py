@@ -34,7 +34,7 @@ from uavpath.agents import replay as replay_lib
 from uavpath.agents.functional import FunctionalEnv
 
 Array = jax.Array
-Config = td3.TD3Config | sac.SACConfig | ppo.PPOConfig  # ppo_gru.PPOGRUConfig is a PPOConfig
+Config = td3.TD3Config | sac.SACConfig | ppo.PPOConfig | ppo_gru.PPOGRUConfig  # the last is a PPOConfig
 STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
 
 

@@ -54,8 +54,10 @@ SQRT2 = float(np.sqrt(2.0))
 
 @dataclass(frozen=True)
 class PPOGRUConfig(ppo.PPOConfig):
-    """:class:`~uavpath.agents.ppo.PPOConfig`'s fields and ``gru_size``. ``n_envs`` must divide
-    into ``num_minibatches`` equal minibatches of whole sequences (checked where it is known)."""
+    """:class:`~uavpath.agents.ppo.PPOConfig`'s fields and ``gru_size``; ``hidden`` are the widths
+    of the shared encoder's tanh layers, before the GRU, whose state the linear actor and critic
+    heads read. ``n_envs`` must divide into ``num_minibatches`` equal minibatches of whole
+    sequences (checked where it is known)."""
 
     gru_size: int = 128  # units of the GRU (its hidden state's size)
 
