@@ -12,6 +12,8 @@ import gymnasium
 import jax
 import numpy as np
 import pytest
+import test_ppo_run
+from test_ppo_run import leaves
 
 import uavpath
 from uavpath import cli
@@ -22,12 +24,9 @@ from uavpath.world import env as core
 from uavpath.world import render
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(
-    algo="ppo-gru", scenario="E0", steps=480, episodes=None, n_envs=4, chunk=40, checkpoint_every=1,
-    validate_every=2, validate_episodes=4, progress=False,
-    agent={"num_steps": 20, "num_minibatches": 2, "update_epochs": 2, "hidden": [16], "gru_size": 8},
-    env={"max_steps": 30},
-)
+# test_ppo_run's tiny ppo run with a GRU of 8 units after a 16-wide encoder.
+TINY = {**test_ppo_run.TINY, "algo": "ppo-gru",
+        "agent": {**test_ppo_run.TINY["agent"], "hidden": [16], "gru_size": 8}}
 KEY = jax.random.PRNGKey(0)  # the dynamics ignore it
 MISSING = [m for m in ("onnx", "onnxruntime", "jax2onnx") if importlib.util.find_spec(m) is None]
 
@@ -40,11 +39,6 @@ def tiny(**changes) -> train.RunConfig:
 def straight(tmp_path_factory):
     """480 env steps (three chunks of two iterations) in one go."""
     return train.run(tiny(), out=tmp_path_factory.mktemp("runs") / "straight")
-
-
-def leaves(path):
-    tree, meta = checkpoint.load(path)
-    return [np.asarray(x) for x in jax.tree.leaves(tree)], meta
 
 
 def test_the_run_folder_holds_a_recurrent_agent(straight):
