@@ -39,6 +39,7 @@ class Recurrent(NamedTuple):
     start: Callable[[], Any]
     step: Callable[[Any, np.ndarray, np.random.Generator], tuple[Any, np.ndarray]]
 
+
 START_COLOUR = "#1f5fd6"
 GOAL_COLOUR = "#1e9e3a"
 STATIC_COLOUR = "#8a96a8"
