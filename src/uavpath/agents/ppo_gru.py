@@ -104,8 +104,18 @@ def gru_cell(p: dict[str, Array], h: Array, x: Array) -> Array:
     ``[W_r W_z W] = wx``, ``[U_r U_z] = wh``, ``U = uh``, ``[b_r b_z b] = b`` (:func:`gru_init`).
     ``h (..., H), x (..., I) → h' (..., H)``.
     """
+    return gru_recurrence(p, h, gru_inputs(p, x))
+
+
+def gru_inputs(p: dict[str, Array], x: Array) -> Array:
+    """The part of :func:`gru_cell` that reads only ``x``, ``x [W_r W_z W] + b``: ``(..., I) →
+    (..., 3H)``. Computed for a whole sequence at once, outside the recurrence (as cuDNN does)."""
+    return x @ p["wx"] + p["b"]
+
+
+def gru_recurrence(p: dict[str, Array], h: Array, gx: Array) -> Array:
+    """The rest of :func:`gru_cell` given ``gx = gru_inputs(p, x)``: ``(..., H), (..., 3H) → (..., H)``."""
     size = h.shape[-1]
-    gx = x @ p["wx"] + p["b"]
     gates = jax.nn.sigmoid(gx[..., : 2 * size] + h @ p["wh"])
     r, z = gates[..., :size], gates[..., size:]
     candidate = jnp.tanh(gx[..., 2 * size :] + (r * h) @ p["uh"])
@@ -125,24 +135,31 @@ def init_params(key: Array, config: PPOGRUConfig, obs_size: int, action_size: in
     }
 
 
+def encode(params: dict[str, Any], x: Array) -> Array:
+    """The encoder, ``tanh-MLP(x)``: ``(..., obs_size) → (..., hidden[-1])``."""
+    return jnp.tanh(networks.mlp_apply(params["encoder"], x, jnp.tanh))
+
+
 def memory_step(params: dict[str, Any], h: Array, x: Array) -> Array:
-    """The hidden state after normalised observation ``x``: ``GRU(h, tanh-MLP(x))``.
+    """The hidden state after normalised observation ``x``: ``GRU(h, encode(x))``.
     ``h (..., H), x (..., obs_size) → (..., H)``; the heads read it as
     :func:`uavpath.agents.ppo.policy_mean` and :func:`uavpath.agents.ppo.value` read ``x``."""
-    return gru_cell(params["gru"], h, jnp.tanh(networks.mlp_apply(params["encoder"], x, jnp.tanh)))
+    return gru_cell(params["gru"], h, encode(params, x))
 
 
 def unroll(params: dict[str, Any], h0: Array, x: Array, first: Array) -> Array:
     """The hidden states along sequences: ``h0 (B, H)``, ``x (T, B, obs_size)``, ``first (T, B)``
     (step ``t`` is an episode's first: its state starts from zeros) → ``(T, B, H)``, the state
-    after each step."""
+    after each step, :func:`memory_step` by step. The encoder and the GRU's input half run on all
+    T·B observations at once; only the recurrence is scanned."""
+    gx = gru_inputs(params["gru"], encode(params, x))
 
     def one(h, xs):
-        x_t, first_t = xs
-        h = memory_step(params, jnp.where(first_t[:, None], 0.0, h), x_t)
+        gx_t, first_t = xs
+        h = gru_recurrence(params["gru"], jnp.where(first_t[:, None], 0.0, h), gx_t)
         return h, h
 
-    return jax.lax.scan(one, h0, (x, first))[1]
+    return jax.lax.scan(one, h0, (gx, first))[1]
 
 
 def init_hidden(config: PPOGRUConfig, n: int) -> Array:
