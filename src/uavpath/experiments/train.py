@@ -6,9 +6,12 @@
 module returns to Python only to
 
 * append finished episodes to ``episodes.csv`` (return, length, outcome) and the learner's
-  chunk means to ``metrics.jsonl`` (and TensorBoard events when ``tensorboardX`` is installed),
+  chunk means to ``metrics.jsonl`` (and TensorBoard events when ``tensorboardX`` is installed;
+  :mod:`uavpath.experiments.logs`),
 * show progress (episodes, success rate of the last 100, return, env-steps/s, ETA),
 * stop on a non-finite loss or parameter, naming the step and keeping the last good checkpoint,
+* fly the greedy policy on validation worlds every ``validate_every`` chunks and keep the best
+  actor (:mod:`uavpath.experiments.validation`),
 * write a checkpoint every ``checkpoint_every`` chunks, at the end, and on SIGINT/SIGTERM.
 
 A checkpoint holds the whole :class:`~uavpath.agents.loop.Carry` (networks, optimiser states,
@@ -20,19 +23,21 @@ the same parameters as 2N straight.
 The run folder holds ``run.json`` (resolved config, seed, command, versions), the logs,
 ``checkpoint.npz`` and, with ``--snapshot-every K``, a 3-D picture of one greedy episode every
 K episodes in ``snapshots/``.
+
+This file reads in the order a run happens: its config (:class:`RunConfig`, the budget checks),
+the environment it builds, :func:`run` as its steps (start or restore, then per chunk: train,
+log, snapshots, validate, save), those steps, and the summary of a finished run folder.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
 import functools
-import math
-import os
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,11 +45,12 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavpath import files
-from uavpath.agents import PRESETS, functional, loop, ppo, td3
+from uavpath.agents import PRESETS, functional, loop, ppo
 from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, resume_checks, rundir, validation
-from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE, OUTCOMES, read_episodes
+from uavpath.experiments.episodes import EPISODES_FILE, OUTCOMES, read_episodes
+from uavpath.experiments.logs import INFO_KEYS, Logs, episode_rows
+from uavpath.experiments.memory import memory_estimate
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
 from uavpath.validate import (
     ConfigError,
@@ -57,10 +63,12 @@ from uavpath.validate import (
     short_repr,
 )
 from uavpath.world.config import EnvConfig
-from uavpath.world.env import ACTION_SIZE, make_params, obs_size
-from uavpath.world.observation import ObsLayout
+from uavpath.world.env import make_params, obs_size
 
-# May differ between the first run and a resume: how long to train, how often to write.
+__all__ = ["MAX_COUNT", "MAX_SEED", "RunConfig", "TrainingDiverged", "check_resume_budget", "first_params",
+           "greedy_action", "greedy_policy", "make_env", "manifest_config", "memory_estimate",
+           "planned_steps", "run", "summary"]
+
 MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
 MAX_COUNT = 2**31 - 1  # env steps and episodes: the step counters are int32
 
@@ -69,6 +77,9 @@ class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite."""
 
 
+# ---------------------------------------------------------------------------------------
+# The config
+# ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RunConfig:
     """What one run trains, on what, for how long. ``agent`` and ``env`` override the
@@ -270,147 +281,10 @@ def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None =
         )
 
 
-def memory_estimate(cfg: RunConfig, agent: loop.Config) -> dict[str, tuple[str, int]]:
-    """Rough bytes a run allocates, by part: ``{field to blame: (what, bytes)}``.
-
-    The replay buffer (float32 observations, actions and rewards, a bool per transition, the
-    priorities and sum tree of prioritised replay, the argsort of rank-based replay), the
-    networks (parameters, targets, two Adam moments and the gradients of the actor and every
-    critic), one batch through them
-    (activations forward and backward, the target networks' forward), and a chunk's
-    per-step records (about 16 float32 values per step and env).
-    """
-    f32 = 4
-    obs = ObsLayout.from_env(cfg.env).size
-    if isinstance(agent, ppo.PPOConfig):
-        return _ppo_memory(cfg, agent, obs)
-    replay = agent.replay
-    transition = (2 * obs + ACTION_SIZE + 1) * f32 + 1
-    buffer = replay.capacity * transition
-    if replay.kind != "uniform":
-        buffer += replay.capacity * f32
-    if replay.kind == "prioritized":
-        buffer += 2 * (1 << max(replay.capacity - 1, 0).bit_length()) * f32
-    if replay.kind == "rank":
-        buffer += replay.capacity * 16
-    n_critics = getattr(agent, "n_critics", 2)
-    actor_out = ACTION_SIZE if isinstance(agent, td3.TD3Config) else 2 * ACTION_SIZE
-
-    def params(widths: tuple[int, ...]) -> int:
-        return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
-
-    actor_params = params((obs, *agent.hidden, actor_out))
-    n_params = actor_params + n_critics * params((obs + ACTION_SIZE, *agent.hidden, 1))
-    networks = 5 * n_params * f32
-    batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * f32
-    records = cfg.chunk * cfg.n_envs * 16 * f32
-    return {
-        "agent.replay.capacity": ("the replay buffer", buffer),
-        "agent.hidden": ("the networks", networks),
-        "agent.batch_size": ("a batch", batch),
-        "chunk": ("a chunk's records", records),
-    }
-
-
-def _ppo_memory(cfg: RunConfig, agent: ppo.PPOConfig, obs: int) -> dict[str, tuple[str, int]]:
-    """:func:`memory_estimate` of a ppo run: one iteration's rollout (per sample the normalised
-    observation, the action, seven scalars and, shuffled, a copy; activations of both networks
-    forward and backward for a minibatch), the networks (parameters, two Adam moments,
-    gradients) and a chunk's records."""
-    f32 = 4
-    samples = agent.num_steps * cfg.n_envs
-    rollout = 2 * samples * (obs + ACTION_SIZE + 7) * f32
-    batch = 3 * samples // agent.num_minibatches * 2 * sum(agent.hidden) * f32
-    sizes = (obs, *agent.hidden)
-    layers = sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
-    networks = 4 * (2 * layers + agent.hidden[-1] * (ACTION_SIZE + 1)) * f32
-    return {
-        "agent.num_steps": ("a rollout", rollout),
-        "agent.hidden": ("the networks", networks),
-        "agent.num_minibatches": ("a minibatch", batch),
-        "chunk": ("a chunk's records", cfg.chunk * cfg.n_envs * 16 * f32),
-    }
-
 
 # ---------------------------------------------------------------------------------------
-# Logs
+# What a run builds
 # ---------------------------------------------------------------------------------------
-def _outcome(flags: dict[str, np.ndarray], i: int) -> str:
-    for name in ("success", "collision", "out_of_bounds"):
-        if flags[name][i]:
-            return name
-    return "timeout"
-
-
-def _truncate_lines(path: Path, keep: int) -> None:
-    """Keep the first ``keep`` lines of ``path`` byte for byte (rewritten atomically)."""
-    lines = resume_checks.read_lines(path)
-    if len(lines) > keep or (lines and not lines[-1].endswith(b"\n")):
-        with files.atomic_writer(path, binary=True) as f:
-            f.write(b"".join(line for line in lines[:keep] if line.endswith(b"\n")))
-
-
-class _Logs:
-    """episodes.csv, metrics.jsonl and (optionally) TensorBoard events of one run."""
-
-    def __init__(self, run_dir: Path, episodes_logged: int, metrics_logged: int, resume_step: int | None):
-        self.dir = run_dir
-        self.episodes_csv = run_dir / EPISODES_FILE
-        self.metrics_jsonl = run_dir / METRICS_FILE
-        # Rows written after the checkpoint we resume from are replayed, so drop them.
-        _truncate_lines(self.episodes_csv, episodes_logged + 1)  # + header
-        _truncate_lines(self.metrics_jsonl, metrics_logged)
-        if not self.episodes_csv.exists():
-            files.atomic_write_text(self.episodes_csv, ",".join(EPISODE_FIELDS) + "\n")
-        self.episodes = episodes_logged
-        self.metrics = metrics_logged
-        self.tb = _tensorboard(run_dir / "tb", resume_step)
-
-    def add_episodes(self, rows: list[tuple]) -> None:
-        if not rows:
-            return
-        fd = files.open_in_place(self.episodes_csv, os.O_WRONLY | os.O_APPEND)  # never through a link
-        with os.fdopen(fd, "a", newline="") as f:
-            csv.writer(f).writerows(rows)
-            f.flush()
-        self.episodes += len(rows)
-        if self.tb is not None:
-            for _, step, ret, length, outcome in rows:
-                self.tb.add_scalar("episode/return", ret, step)
-                self.tb.add_scalar("episode/length", length, step)
-                self.tb.add_scalar("episode/success", float(outcome == "success"), step)
-
-    def add_metrics(self, record: dict[str, Any]) -> None:
-        files.append_jsonl(self.metrics_jsonl, record)
-        self.metrics += 1
-        if self.tb is not None:
-            for k, v in record.items():
-                if k != "env_step" and isinstance(v, float) and math.isfinite(v):
-                    self.tb.add_scalar(f"train/{k}", v, record["env_step"])
-
-    def close(self) -> None:
-        if self.tb is not None:
-            self.tb.close()
-
-
-def _tensorboard(path: Path, resume_step: int | None):
-    """A TensorBoard writer; on resume, events at or after ``resume_step`` (written after the
-    checkpoint and replayed now) are purged so that TensorBoard shows each step once."""
-    try:
-        from tensorboardX import SummaryWriter
-    except ImportError:
-        return None
-    return SummaryWriter(str(path), purge_step=resume_step)
-
-
-# ---------------------------------------------------------------------------------------
-# The run
-# ---------------------------------------------------------------------------------------
-def _finite(tree: Any) -> bool:
-    floats = (x for x in jax.tree.leaves(tree) if np.issubdtype(x.dtype, np.floating))
-    return all(bool(np.all(np.isfinite(x))) for x in floats)
-
-
 def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
     """The training environment: the scenario, or a :func:`functional.mixture` of several with
     ``n_envs / len(scenarios)`` environments per entry of the list. A name listed k times weights
@@ -428,9 +302,32 @@ def first_params(cfg: RunConfig):
     return make_params(cfg.scenarios[0], **cfg.env)
 
 
+@dataclass
+class _Run:
+    """A run between chunks: what it trains and where, and what it carries from chunk to chunk."""
+
+    cfg: RunConfig
+    agent_cfg: loop.Config
+    env: functional.FunctionalEnv
+    run_dir: Path
+    logs: Logs
+    carry: Any  # loop.Carry; None until the first chunk of a fresh start is prepared
+    recent: deque  # the outcomes of the last 100 episodes, True for a success
+    history: list[dict[str, Any]]  # the validation rows so far
+
+
+# ---------------------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------------------
 def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None = None,
-        command: list[str] | None = None) -> Path:
+        command: list[str] | None = None,
+        until: Callable[[int, list[dict[str, Any]]], bool] | None = None) -> Path:
     """Train as ``cfg`` says into a new run folder ``out`` (or continue ``resume``).
+
+    ``until(env_step, validation_rows)``, if given, is called after every chunk (after its
+    validation, if one was due) with the env steps taken and the validation rows so far
+    (``validation.jsonl``'s, without their ``best`` marks); when it returns true the run stops there, before its budget,
+    writing its checkpoint as at the end.
 
     Returns the run folder. Raises :class:`TrainingDiverged` on NaN/inf, ConfigError on a bad
     config or a budget of env steps below one chunk (:func:`planned_steps`),
@@ -449,25 +346,71 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
     is raised then (its ``exit_status`` 130 or 143 is the CLI's).
     """
     with checkpoint.GracefulInterrupt() as interrupt, contextlib.ExitStack() as held:
-        return _run(cfg, out, resume, command, interrupt, held)
+        if resume is None:
+            r = _start(cfg, out, command, interrupt, held)
+        else:
+            r = _restore(cfg, resume, command, held)
+        if cfg.validate_every:
+            validation.write_log(r.run_dir, r.history)  # rows made after the checkpoint are made again
+        bar = _progress(cfg, r.logs.episodes, 0 if r.carry is None else int(r.carry.t))
+        if r.carry is None:
+            r.carry = loop.init_carry(r.env, r.agent_cfg, cfg.seed, cfg.n_envs)  # one jitted call
+        chunks, stopped = 0, False
+        try:
+            while not _done(r) and not stopped and not interrupt.requested:
+                t0, started, records = _train_chunk(r)
+                rows, rate = _log_chunk(r, t0, started, records)
+                chunks += 1
+                if cfg.snapshot_every:
+                    _snapshots(r, rows)
+                # A new best is checkpointed at once, so selected.npz never holds a later step than
+                # the checkpoint (but for a crash between the two writes, which the resume redoes).
+                if _validate(r, final=_done(r)) or chunks % cfg.checkpoint_every == 0:
+                    _save(r)
+                stopped = until is not None and bool(until(int(r.carry.t), list(r.history)))
+                _update_progress(bar, cfg, rows, r.recent, int(r.carry.t), rate, r.history)
+            _save(r)
+            if interrupt.requested:
+                print(f"\ninterrupted: checkpoint written at env step {int(r.carry.t)}; "
+                      f"continue with: uavpath train --resume {r.run_dir}")
+                raise checkpoint.Interrupted(f"{interrupt.signal_name}: checkpoint written at env step "
+                                             f"{int(r.carry.t)} in {r.run_dir}", interrupt.signum)
+        finally:
+            r.logs.close()
+            if bar is not None:
+                bar.close()
+        return r.run_dir
 
 
-def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, command: list[str] | None,
-         interrupt: checkpoint.GracefulInterrupt, held: contextlib.ExitStack) -> Path:
+def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
+           interrupt: checkpoint.GracefulInterrupt, held: contextlib.ExitStack) -> _Run:
+    """A fresh run: its budget checked, its folder made, locked and given its ``run.json``."""
     agent_cfg = cfg.agent_config()
-    path = None
-    if resume is None:
-        planned_steps(cfg)
-    else:
-        run_dir = rundir.create(resume, "", resume=True)
-        held.enter_context(rundir.lock(run_dir))
-        manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE,
-                                       migrate=resume_checks.migrate)
-        if cfg.steps != manifest["config"].get("steps"):
-            planned_steps(cfg)  # a budget set now; an old run keeps the one it was started with
-        path = checkpoint.latest(run_dir)
-        if path is None:
-            resume_checks.check_never_checkpointed(run_dir, manifest)
+    planned_steps(cfg)
+    env = make_env(cfg)
+    if interrupt.requested:  # before the run folder exists: nothing written
+        raise checkpoint.Interrupted(f"{interrupt.signal_name}: stopped before the run "
+                                     "folder was made", interrupt.signum)
+    run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
+    held.enter_context(rundir.lock(run_dir))
+    rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
+    return _Run(cfg, agent_cfg, env, run_dir, Logs(run_dir, 0, 0, None), None, deque(maxlen=100), [])
+
+
+def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
+             held: contextlib.ExitStack) -> _Run:
+    """A resumed run at its checkpoint, every file it reads checked first; a folder stopped
+    before its first checkpoint is emptied of its logs and starts again from scratch."""
+    agent_cfg = cfg.agent_config()
+    run_dir = rundir.create(resume, "", resume=True)
+    held.enter_context(rundir.lock(run_dir))
+    manifest = rundir.check_resume(run_dir, cfg.to_dict(), may_change=RESUMABLE,
+                                   migrate=resume_checks.migrate)
+    if cfg.steps != manifest["config"].get("steps"):
+        planned_steps(cfg)  # a budget set now; an old run keeps the one it was started with
+    path = checkpoint.latest(run_dir)
+    if path is None:
+        resume_checks.check_never_checkpointed(run_dir, manifest)
     env = make_env(cfg)
     if path is not None:
         # Shapes only: a concrete carry would allocate the replay buffer and reset the envs.
@@ -477,133 +420,21 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
             path, meta, cfg.to_dict(), int(carry.t)
         )
         resume_checks.check_logs(run_dir, episodes_logged, metrics_logged)
-        recent = deque(recent_outcomes, maxlen=100)
         history = resume_checks.check_validation(path, meta, cfg.validate_every)
         resume_step = int(carry.t)
         check_resume_budget(cfg, run_dir, resume_step)
     else:
-        if resume is None:
-            if interrupt.requested:  # before the run folder exists: nothing written
-                raise checkpoint.Interrupted(f"{interrupt.signal_name}: stopped before the run "
-                                             "folder was made", interrupt.signum)
-            run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
-            held.enter_context(rundir.lock(run_dir))
-            rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
-            resume_step = None
-        else:
-            print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
-                  "starting it again from scratch", file=sys.stderr)
-            for name in ("episodes.csv", METRICS_FILE, validation.VALIDATION_FILE, validation.SELECTED_FILE,
-                         validation.SCHEMA1_FILE):
-                (run_dir / name).unlink(missing_ok=True)
-            resume_step = 0
-        carry, episodes_logged, metrics_logged = None, 0, 0
-        recent = deque(maxlen=100)
-        history = []
-    if resume is not None:  # every check has passed: record the resume and its budget in run.json
-        rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [],
-                             migrate=resume_checks.migrate)
-    logs = _Logs(run_dir, episodes_logged, metrics_logged, resume_step)
-    if cfg.validate_every:
-        validation.write_log(run_dir, history)  # rows made after the checkpoint are made again
-    info_keys = ("success", "collision", "out_of_bounds")
-
-    def save() -> None:
-        checkpoint.save(
-            run_dir / checkpoint.CHECKPOINT_FILE,
-            carry,
-            {
-                "env_step": int(carry.t),
-                "episodes_logged": logs.episodes,
-                "metrics_logged": logs.metrics,
-                "recent_outcomes": list(recent),
-                "validation": history,
-                "config": cfg.to_dict(),
-            },
-        )
-
-    def validate(final: bool) -> bool:
-        """Validate if due; True if this made a new best (written to selected.npz)."""
-        n = int(carry.t) // (cfg.chunk * cfg.n_envs)  # chunks since the start: the same on resume
-        if not cfg.validate_every or (n % cfg.validate_every and not final):
-            return False
-        history.append(validation.validate(agent_cfg, carry.agent, cfg.scenarios, cfg.env, cfg.seed,
-                                           cfg.validate_episodes, int(carry.t)))
-        validation.write_log(run_dir, history)
-        if validation.best_index(history) != len(history) - 1:
-            return False
-        validation.save_selected(run_dir, carry.agent, history[-1], cfg.to_dict())
-        return True
-
-    def done() -> bool:
-        by_steps = cfg.steps is not None and int(carry.t) >= cfg.steps
-        return by_steps or (cfg.episodes is not None and logs.episodes >= cfg.episodes)
-
-    bar = _progress(cfg, logs.episodes, 0 if carry is None else int(carry.t))
-    if carry is None:
-        carry = loop.init_carry(env, agent_cfg, cfg.seed, cfg.n_envs)  # one jitted call
-    chunks = 0
-    try:
-        while not done() and not interrupt.requested:
-            t0, wall = int(carry.t), time.perf_counter()
-            new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
-            records = jax.device_get(records)
-            metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
-            # NaN marks "no update this step" in the records; a diverged update shows
-            # up as inf there or as NaN in the parameters.
-            bad = [k for k, v in metrics.items() if np.any(np.isinf(v))]
-            if bad or not _finite(new_carry.agent):
-                what = bad[0] if bad else "a network parameter"
-                saved = checkpoint.latest(run_dir)
-                kept = f"the last good checkpoint {saved} is kept" if saved else "no checkpoint yet"
-                raise TrainingDiverged(
-                    f"{what} became non-finite between env steps {t0} and {int(new_carry.t)}; "
-                    f"stopped, {kept}"
-                )
-            carry = new_carry
-            rows = _episode_rows(records, t0, cfg.n_envs, logs.episodes)
-            logs.add_episodes(rows)
-            recent.extend(r[4] == "success" for r in rows)
-            rate = cfg.chunk * cfg.n_envs / (time.perf_counter() - wall)
-            logs.add_metrics(
-                {"env_step": int(carry.t), "env_steps_per_s": rate,
-                 **{k: _nanmean(v) for k, v in metrics.items()}}
-            )
-            chunks += 1
-            if cfg.snapshot_every:
-                _snapshots(run_dir, cfg, carry, agent_cfg, rows)
-            # A new best is checkpointed at once, so selected.npz never holds a later step than
-            # the checkpoint (but for a crash between the two writes, which the resume redoes).
-            if validate(final=done()) or chunks % cfg.checkpoint_every == 0:
-                save()
-            _update_progress(bar, cfg, rows, recent, int(carry.t), rate, history)
-        save()
-        if interrupt.requested:
-            print(f"\ninterrupted: checkpoint written at env step {int(carry.t)}; "
-                  f"continue with: uavpath train --resume {run_dir}")
-            raise checkpoint.Interrupted(f"{interrupt.signal_name}: checkpoint written at env step "
-                                         f"{int(carry.t)} in {run_dir}", interrupt.signum)
-    finally:
-        logs.close()
-        if bar is not None:
-            bar.close()
-    return run_dir
-
-
-def _nanmean(v: np.ndarray) -> float | None:
-    v = np.asarray(v, np.float64)
-    return float(np.nanmean(v)) if np.isfinite(v).any() else None
-
-
-def _episode_rows(records: dict[str, np.ndarray], t0: int, n_envs: int, first: int) -> list[tuple]:
-    """The ``episodes.csv`` rows (:data:`EPISODE_FIELDS`) of a chunk's finished episodes,
-    numbered from ``first``."""
-    ended = loop.finished_episodes(records, t0, n_envs, ("success", "collision", "out_of_bounds"))
-    columns = (ended["episode_end"], ended["episode_return"], ended["episode_length"])
-    return [
-        (first + j, int(end), round(float(ret), 6), int(length), _outcome(ended, j))
-        for j, (end, ret, length) in enumerate(zip(*columns, strict=True))
-    ]
+        print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
+              "starting it again from scratch", file=sys.stderr)
+        for name in (EPISODES_FILE, METRICS_FILE, validation.VALIDATION_FILE, validation.SELECTED_FILE,
+                     validation.SCHEMA1_FILE):
+            (run_dir / name).unlink(missing_ok=True)
+        carry, episodes_logged, metrics_logged, recent_outcomes, history = None, 0, 0, [], []
+        resume_step = 0
+    # every check has passed: record the resume and its budget in run.json
+    rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [], migrate=resume_checks.migrate)
+    logs = Logs(run_dir, episodes_logged, metrics_logged, resume_step)
+    return _Run(cfg, agent_cfg, env, run_dir, logs, carry, deque(recent_outcomes, maxlen=100), history)
 
 
 def _progress(cfg: RunConfig, episodes: int, steps: int):
@@ -620,17 +451,74 @@ def _progress(cfg: RunConfig, episodes: int, steps: int):
     return bar
 
 
-def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float, history) -> None:
-    if bar is None:
-        return
-    bar.set_description("training", refresh=False)
-    bar.update(cfg.chunk * cfg.n_envs if cfg.steps is not None else len(rows))
-    postfix = {"SR100": f"{100 * np.mean(recent):.0f}%" if recent else "-", "steps/s": f"{rate:,.0f}"}
-    if rows:
-        postfix["return"] = f"{np.mean([r[2] for r in rows]):.1f}"
-    if history:
-        postfix["best val SR"] = f"{history[validation.best_index(history)]['score'][0]:.1f}%"
-    bar.set_postfix(postfix, refresh=False)
+def _done(r: _Run) -> bool:
+    """The budget is spent: ``steps`` env steps taken or ``episodes`` episodes finished."""
+    by_steps = r.cfg.steps is not None and int(r.carry.t) >= r.cfg.steps
+    return by_steps or (r.cfg.episodes is not None and r.logs.episodes >= r.cfg.episodes)
+
+
+def _train_chunk(r: _Run) -> tuple[int, float, dict[str, np.ndarray]]:
+    """One jitted chunk: ``r.carry`` moves on; ``(env step before, its start time, the records)``.
+    A :class:`TrainingDiverged` instead if a loss or a parameter became non-finite."""
+    t0, started = int(r.carry.t), time.perf_counter()
+    carry, records = loop.train_chunk(r.env, r.agent_cfg, r.carry, r.cfg.chunk, INFO_KEYS)
+    records = jax.device_get(records)
+    # NaN marks "no update this step" in the records; a diverged update shows
+    # up as inf there or as NaN in the parameters.
+    bad = [k for k, v in _learner_records(records).items() if np.any(np.isinf(v))]
+    if bad or not _finite(carry.agent):
+        what = bad[0] if bad else "a network parameter"
+        saved = checkpoint.latest(r.run_dir)
+        kept = f"the last good checkpoint {saved} is kept" if saved else "no checkpoint yet"
+        raise TrainingDiverged(f"{what} became non-finite between env steps {t0} and {int(carry.t)}; "
+                               f"stopped, {kept}")
+    r.carry = carry
+    return t0, started, records
+
+
+def _learner_records(records: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The learner's records of a chunk (losses, Q-values, ...), not the steps' own."""
+    return {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *INFO_KEYS)}
+
+
+def _finite(tree: Any) -> bool:
+    floats = (x for x in jax.tree.leaves(tree) if np.issubdtype(x.dtype, np.floating))
+    return all(bool(np.all(np.isfinite(x))) for x in floats)
+
+
+def _log_chunk(r: _Run, t0: int, started: float, records: dict[str, np.ndarray]) -> tuple[list[tuple], float]:
+    """The chunk's finished episodes to ``episodes.csv`` and its learner means to
+    ``metrics.jsonl``; ``(the episode rows, env steps per second)``."""
+    rows = episode_rows(records, t0, r.cfg.n_envs, r.logs.episodes)
+    r.logs.add_episodes(rows)
+    r.recent.extend(row[4] == "success" for row in rows)
+    rate = r.cfg.chunk * r.cfg.n_envs / (time.perf_counter() - started)
+    r.logs.add_metrics({"env_step": int(r.carry.t), "env_steps_per_s": rate,
+                        **{k: _nanmean(v) for k, v in _learner_records(records).items()}})
+    return rows, rate
+
+
+def _nanmean(v: np.ndarray) -> float | None:
+    v = np.asarray(v, np.float64)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else None
+
+
+def _snapshots(r: _Run, rows: list[tuple]) -> None:
+    """A picture of one greedy episode each time the episode count passes a multiple of K."""
+    from uavpath.world import render
+
+    cfg = r.cfg
+    for ep, *_ in rows:
+        if (ep + 1) % cfg.snapshot_every:
+            continue
+        key = jax.random.PRNGKey(cfg.seed * 1_000_003 + ep)
+        policy = greedy_policy(r.agent_cfg, r.carry.agent)
+        params = first_params(cfg)
+        episode = render.rollout(params, key, policy, int(params.max_steps))
+        path = r.run_dir / "snapshots" / f"episode_{ep + 1:06d}.png"
+        render.save_picture(path, params, episode.states[-1], trail=episode.trail,
+                            title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes · "
+                                  f"{render.outcome(episode).replace('_', ' ')}")
 
 
 @functools.partial(jax.jit, static_argnames="config")
@@ -644,22 +532,55 @@ def greedy_policy(agent_cfg, agent):
     return lambda obs, rng: np.asarray(greedy_action(agent_cfg, agent, obs))
 
 
-def _snapshots(run_dir: Path, cfg: RunConfig, carry, agent_cfg, rows) -> None:
-    """A picture of one greedy episode each time the episode count passes a multiple of K."""
-    from uavpath.world import render
+def _validate(r: _Run, final: bool) -> bool:
+    """Validate if due (every ``validate_every`` chunks, and at the end when ``final``); True if
+    this made a new best (written to selected.npz)."""
+    cfg = r.cfg
+    n = int(r.carry.t) // (cfg.chunk * cfg.n_envs)  # chunks since the start: the same on resume
+    if not cfg.validate_every or (n % cfg.validate_every and not final):
+        return False
+    r.history.append(validation.validate(r.agent_cfg, r.carry.agent, cfg.scenarios, cfg.env, cfg.seed,
+                                         cfg.validate_episodes, int(r.carry.t)))
+    validation.write_log(r.run_dir, r.history)
+    if validation.best_index(r.history) != len(r.history) - 1:
+        return False
+    validation.save_selected(r.run_dir, r.carry.agent, r.history[-1], cfg.to_dict())
+    return True
 
-    for ep, *_ in rows:
-        if (ep + 1) % cfg.snapshot_every:
-            continue
-        key = jax.random.PRNGKey(cfg.seed * 1_000_003 + ep)
-        policy = greedy_policy(agent_cfg, carry.agent)
-        params = first_params(cfg)
-        episode = render.rollout(params, key, policy, int(params.max_steps))
-        path = run_dir / "snapshots" / f"episode_{ep + 1:06d}.png"
-        render.save_picture(path, params, episode.states[-1], trail=episode.trail,
-                            title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes · "
-                                  f"{render.outcome(episode).replace('_', ' ')}")
 
+def _save(r: _Run) -> None:
+    """The checkpoint: the whole carry, and the log rows, recent outcomes and validation rows
+    it stands for."""
+    checkpoint.save(
+        r.run_dir / checkpoint.CHECKPOINT_FILE,
+        r.carry,
+        {
+            "env_step": int(r.carry.t),
+            "episodes_logged": r.logs.episodes,
+            "metrics_logged": r.logs.metrics,
+            "recent_outcomes": list(r.recent),
+            "validation": r.history,
+            "config": r.cfg.to_dict(),
+        },
+    )
+
+
+def _update_progress(bar, cfg: RunConfig, rows, recent, t: int, rate: float, history) -> None:
+    if bar is None:
+        return
+    bar.set_description("training", refresh=False)
+    bar.update(cfg.chunk * cfg.n_envs if cfg.steps is not None else len(rows))
+    postfix = {"SR100": f"{100 * np.mean(recent):.0f}%" if recent else "-", "steps/s": f"{rate:,.0f}"}
+    if rows:
+        postfix["return"] = f"{np.mean([r[2] for r in rows]):.1f}"
+    if history:
+        postfix["best val SR"] = f"{history[validation.best_index(history)]['score'][0]:.1f}%"
+    bar.set_postfix(postfix, refresh=False)
+
+
+# ---------------------------------------------------------------------------------------
+# A finished run folder
+# ---------------------------------------------------------------------------------------
 
 def summary(run_dir: str | Path) -> dict[str, Any]:
     """Episodes, env steps taken (as of the checkpoint), success rate of the last 100 and mean

@@ -1,0 +1,79 @@
+"""What a training run allocates, estimated before it starts: ``RunConfig`` refuses a run that
+would not fit this machine's memory (:func:`uavpath.validate.check_memory`) and names the
+setting to lower."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from uavpath.agents import loop, ppo, td3
+from uavpath.world.env import ACTION_SIZE
+from uavpath.world.observation import ObsLayout
+
+F32 = 4  # bytes
+
+
+def memory_estimate(cfg: Any, agent: loop.Config) -> dict[str, tuple[str, int]]:
+    """Rough bytes a run allocates, by part: ``{field to blame: (what, bytes)}``.
+
+    ``cfg`` is the run's :class:`~uavpath.experiments.train.RunConfig` (its ``env``, ``chunk``
+    and ``n_envs``; not imported, as ``train`` imports this module), ``agent`` its learner.
+    The replay buffer (float32 observations, actions and rewards, a bool per transition, the
+    priorities and sum tree of prioritised replay, the argsort of rank-based replay), the
+    networks (parameters, targets, two Adam moments and the gradients of the actor and every
+    critic), one batch through them
+    (activations forward and backward, the target networks' forward), and a chunk's
+    per-step records (about 16 float32 values per step and env).
+    """
+    obs = ObsLayout.from_env(cfg.env).size
+    if isinstance(agent, ppo.PPOConfig):
+        return _ppo_memory(cfg, agent, obs)
+    replay = agent.replay
+    transition = (2 * obs + ACTION_SIZE + 1) * F32 + 1
+    buffer = replay.capacity * transition
+    if replay.kind != "uniform":
+        buffer += replay.capacity * F32
+    if replay.kind == "prioritized":
+        buffer += 2 * (1 << max(replay.capacity - 1, 0).bit_length()) * F32
+    if replay.kind == "rank":
+        buffer += replay.capacity * 16
+    n_critics = getattr(agent, "n_critics", 2)
+    actor_out = ACTION_SIZE if isinstance(agent, td3.TD3Config) else 2 * ACTION_SIZE
+    actor_params = _params((obs, *agent.hidden, actor_out))
+    n_params = actor_params + n_critics * _params((obs + ACTION_SIZE, *agent.hidden, 1))
+    networks = 5 * n_params * F32
+    batch = 3 * agent.batch_size * (n_critics + 1) * sum(agent.hidden) * F32
+    return {
+        "agent.replay.capacity": ("the replay buffer", buffer),
+        "agent.hidden": ("the networks", networks),
+        "agent.batch_size": ("a batch", batch),
+        "chunk": ("a chunk's records", _records(cfg)),
+    }
+
+
+def _ppo_memory(cfg: Any, agent: ppo.PPOConfig, obs: int) -> dict[str, tuple[str, int]]:
+    """:func:`memory_estimate` of a ppo run: one iteration's rollout (per sample the normalised
+    observation, the action, seven scalars and, shuffled, a copy; activations of both networks
+    forward and backward for a minibatch), the networks (parameters, two Adam moments,
+    gradients) and a chunk's records."""
+    samples = agent.num_steps * cfg.n_envs
+    rollout = 2 * samples * (obs + ACTION_SIZE + 7) * F32
+    batch = 3 * samples // agent.num_minibatches * 2 * sum(agent.hidden) * F32
+    layers = _params((obs, *agent.hidden))
+    networks = 4 * (2 * layers + agent.hidden[-1] * (ACTION_SIZE + 1)) * F32
+    return {
+        "agent.num_steps": ("a rollout", rollout),
+        "agent.hidden": ("the networks", networks),
+        "agent.num_minibatches": ("a minibatch", batch),
+        "chunk": ("a chunk's records", _records(cfg)),
+    }
+
+
+def _params(widths: tuple[int, ...]) -> int:
+    """Weights and biases of dense layers of these widths (input first)."""
+    return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
+
+
+def _records(cfg: Any) -> int:
+    """A chunk's per-step records: about 16 float32 values per step and env."""
+    return cfg.chunk * cfg.n_envs * 16 * F32
