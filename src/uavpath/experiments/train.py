@@ -326,8 +326,8 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
 
     ``until(env_step, validation_rows)``, if given, is called after every chunk (after its
     validation, if one was due) with the env steps taken and the validation rows so far
-    (``validation.jsonl``'s, without their ``best`` marks); when it returns true the run stops there, before its budget,
-    writing its checkpoint as at the end.
+    (``validation.jsonl``'s, without their ``best`` marks); when it returns true the run stops
+    there, before its budget, writing its checkpoint as at the end.
 
     Returns the run folder. Raises :class:`TrainingDiverged` on NaN/inf, ConfigError on a bad
     config or a budget of env steps below one chunk (:func:`planned_steps`),
