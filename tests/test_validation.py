@@ -145,3 +145,22 @@ def test_validating_does_not_change_what_is_trained(validated, tmp_path):
     a, _ = checkpoint.load(plain / checkpoint.CHECKPOINT_FILE)
     b, _ = checkpoint.load(validated / checkpoint.CHECKPOINT_FILE)
     assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+def test_until_stops_after_the_chunk_it_names_with_a_checkpoint(validated, tmp_path):
+    seen = []
+
+    def until(env_step, log):
+        seen.append((env_step, [r["env_step"] for r in log]))
+        return env_step >= 900
+
+    stopped = train.run(tiny(), out=tmp_path / "stopped", until=until)
+    # called after every chunk of 2 x 150 env steps, after that chunk's validation
+    assert seen == [(300, [300]), (600, [300, 600]), (900, [300, 600, 900])]
+    assert checkpoint.metadata(stopped / checkpoint.CHECKPOINT_FILE)["env_step"] == 900
+    assert rows(stopped) == rows(validated)[:3]
+    train.run(tiny(), resume=stopped)  # a stopped run resumes to its budget as if never stopped
+    assert rows(stopped) == rows(validated)
+    a, _ = checkpoint.load(stopped / checkpoint.CHECKPOINT_FILE)
+    b, _ = checkpoint.load(validated / checkpoint.CHECKPOINT_FILE)
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
