@@ -12,10 +12,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from uavpath import cli
 from uavpath.experiments import benchmark
+from uavpath.experiments.episodes import read_episodes
 from uavpath.validate import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,6 +52,17 @@ def test_smoke_benchmark_runs_every_trial(smoke):
             assert s["SR"] + s["CR"] + s["LR"] == pytest.approx(100.0)
         assert [p["env_step"] for p in r["curve"]] == [300, 600]
         assert r["curve"][0]["train_wall_s"] < r["curve"][1]["train_wall_s"] == r["train_wall_s"]
+        # The curve is the run's validation (every 2 chunks of 150), not a pause for a test.
+        run_dir = out / "trials" / trial.id / "run"
+        log = [json.loads(line) for line in (run_dir / "validation.jsonl").read_text().splitlines()]
+        assert [p["SR"] for p in r["curve"]] == [row["SR"]["E0"] for row in log]
+        assert not (out / "trials" / trial.id / "curve.jsonl").exists()
+        metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        assert [m["env_step"] for m in metrics] == [150, 300, 450, 600]  # one run, chunk by chunk
+        walls = np.cumsum([150 / m["env_steps_per_s"] for m in metrics])
+        assert [p["train_wall_s"] for p in r["curve"]] == pytest.approx([walls[1], walls[3]])
+        ends = read_episodes(run_dir)["env_step"]
+        assert [p["episode"] for p in r["curve"]] == [int(np.sum(ends <= 300)), len(ends)]
         for name in r["figures"].values():
             assert (out / "trials" / trial.id / name).is_file()
     # The straight-line policy flew the training and evaluation scenarios beside the trials.
@@ -248,6 +261,8 @@ GOOD = '[benchmark]\nname = "x"\nalgos = ["td3"]\nsteps = 10\n'
         (GOOD + "eval_episodes = 0\n", "benchmark.eval_episodes"),
         (GOOD + "success_threshold = 120.0\n", "benchmark.success_threshold"),
         (GOOD + "stop_at_threshold = true\n", "benchmark.stop_at_threshold"),
+        (GOOD + "curve_every = 500\n", "benchmark.curve_every"),  # not a multiple of chunk 1000
+        (GOOD + "curve_episodes = 100001\n", "benchmark.curve_episodes"),
         (GOOD + 'algos = "td3"\n', None),  # duplicate key: not valid TOML
         ('[benchmark]\nname = "x"\nalgos = "td3"\nsteps = 10\n', "benchmark.algos"),
         (GOOD + "[agent]\nbatch_sise = 3\n", "agent.batch_sise"),
@@ -288,5 +303,10 @@ def test_stop_at_threshold_ends_training_at_the_first_curve_point_that_reaches_i
     assert benchmark.run(bench, tmp_path, workers=1) == {"td3-E0-s0": "done"}
     r = json.loads((tmp_path / "trials" / "td3-E0-s0" / "result.json").read_text())
     assert r["env_steps"] == 300 and [p["env_step"] for p in r["curve"]] == [300]  # SR >= 0 at once
+    # A rerun after the evaluation died knows the threshold ended training: nothing retrained.
+    (tmp_path / "trials" / "td3-E0-s0" / "result.json").unlink()
+    assert benchmark.run(bench, tmp_path, workers=1) == {"td3-E0-s0": "done"}
+    again = json.loads((tmp_path / "trials" / "td3-E0-s0" / "result.json").read_text())
+    assert again["env_steps"] == 300 and again["curve"] == r["curve"]
     with pytest.raises(ConfigError, match="curve_every"):
         benchmark.BenchmarkConfig(**{**bench.to_dict(), "curve_every": 0})

@@ -6,12 +6,13 @@ A benchmark file names the algorithms, the training scenario, the evaluation sce
 the seeds and the budgets (:class:`BenchmarkConfig`). Every (algorithm, seed) pair is a
 *trial*, an independent task that
 
-1. trains with :func:`uavpath.experiments.train.run` into ``trials/<id>/run/`` (checkpointed, resumable),
-   pausing every ``curve_every`` env steps for a greedy evaluation of ``curve_episodes``
-   episodes on the training scenario (the success-rate curve, with the training wall time,
-   that gives "time to a good policy");
-2. evaluates the final policy on every evaluation scenario (:func:`uavpath.experiments.evaluate.evaluate_run`,
-   with the critic's value bias);
+1. trains with one call of :func:`uavpath.experiments.train.run` into ``trials/<id>/run/``
+   (checkpointed, resumable); with ``curve_every`` the run validates its greedy policy every
+   ``curve_every`` env steps on ``curve_episodes`` validation worlds of the training scenario
+   (:mod:`uavpath.experiments.validation`), and those rows, with the training wall time of
+   the chunks before each, are the success-rate curve that gives "time to a good policy";
+2. evaluates the final policy (the last weights) on every evaluation scenario
+   (:func:`uavpath.experiments.evaluate.evaluate_run`, with the critic's value bias);
 3. draws one successful greedy episode per ``trajectory_scenarios`` entry (Fig. 11);
 4. writes ``trials/<id>/result.json`` atomically, or ``error.json`` if anything failed.
 
@@ -20,6 +21,9 @@ process measured no faster than one seed per process, see ``docs/benchmark.md``)
 tasks on an existing cluster with ``--ray-address``. Rerunning skips trials that have
 ``result.json`` and resumes interrupted ones from their checkpoints; failed trials are
 retried. ``uavpath report RESULTS_DIR`` turns the folder into ``report.md`` / ``report.html``.
+
+This file reads: the config, a trial, :func:`run_trial`, the local and Ray runners, and the
+results folder's record (``benchmark.json``, the scripted baselines).
 """
 
 from __future__ import annotations
@@ -52,7 +56,6 @@ from uavpath.validate import (
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
-CURVE_FILE = "curve.jsonl"
 BENCHMARK_FILE = "benchmark.json"
 TRIALS_DIR = "trials"
 BASELINES_DIR = "baselines"
@@ -60,7 +63,9 @@ CORES_ENV = "UAVPATH_WORKER_CORES"  # the cores a worker child pins itself to (c
 PAPER_SUCCESS_RATE = 82.55  # the paper's I-TD3 success rate on E1 (Table 2)
 MAX_SEEDS = 10_000  # per benchmark
 MAX_SEED = 2**31 - 1  # as uavpath.experiments.train.MAX_SEED
-MAX_EPISODES = 10**7  # greedy test episodes per scenario and curve point
+MAX_EPISODES = 10**7  # greedy test episodes per scenario
+MAX_CURVE_EPISODES = 10**5  # per curve point: as RunConfig.validate_episodes
+MAX_CURVE_CHUNKS = 10**6  # chunks between curve points: as RunConfig.validate_every
 
 
 @dataclass(frozen=True)
@@ -80,8 +85,8 @@ class BenchmarkConfig:
     episodes: int | None = 2000  # training budget (whichever of episodes / steps comes first)
     steps: int | None = None
     eval_episodes: int = 2000
-    curve_every: int = 0  # env steps between greedy evaluations during training; 0: none
-    curve_episodes: int = 100
+    curve_every: int = 0  # env steps between the run's validations (a multiple of chunk); 0: none
+    curve_episodes: int = 100  # validation worlds per curve point
     success_threshold: float = PAPER_SUCCESS_RATE  # "time to a good policy" threshold (SR, %)
     stop_at_threshold: bool = False  # end training at the first curve point with SR >= threshold
     trajectory_scenarios: tuple[str, ...] = ("E1", "E5")
@@ -94,8 +99,9 @@ class BenchmarkConfig:
 
     def __post_init__(self) -> None:
         # Ranges: seeds 1 to 10 000 distinct integers in [0, 2^31 - 1]; episodes and steps as
-        # RunConfig's; eval_episodes and curve_episodes [1, 10^7]; curve_every [0, 2^31 - 1]
-        # env steps; success_threshold [0, 100] %; chunk and checkpoint_every as RunConfig's.
+        # RunConfig's; eval_episodes [1, 10^7]; curve_episodes [1, 10^5]; curve_every [0, 2^31 - 1]
+        # env steps, a multiple of chunk; success_threshold [0, 100] %; chunk and checkpoint_every
+        # as RunConfig's.
         from uavpath import baselines
         from uavpath.agents import PRESETS
         from uavpath.world import scenario
@@ -127,11 +133,15 @@ class BenchmarkConfig:
         for name in ("episodes", "steps"):
             if getattr(self, name) is not None:
                 check_int(getattr(self, name), name, 1)
-        for name in ("eval_episodes", "curve_episodes"):
-            check_int(getattr(self, name), name, 1, MAX_EPISODES)
+        check_int(self.eval_episodes, "eval_episodes", 1, MAX_EPISODES)
+        check_int(self.curve_episodes, "curve_episodes", 1, MAX_CURVE_EPISODES)
         for name in ("chunk", "checkpoint_every"):
             check_int(getattr(self, name), name, 1)
         check_int(self.curve_every, "curve_every", 0, MAX_SEED)
+        if self.curve_every % self.chunk or self.curve_every // self.chunk > MAX_CURVE_CHUNKS:
+            raise ConfigError("curve_every", f"the curve is the run's validation, made between chunks: it "
+                              f"must be a multiple of chunk = {self.chunk} env steps, at most "
+                              f"{MAX_CURVE_CHUNKS} chunks apart, got {self.curve_every}")
         check_bool(self.stop_at_threshold, "stop_at_threshold")
         if self.stop_at_threshold and not self.curve_every:
             raise ConfigError("stop_at_threshold", "needs a learning curve (curve_every > 0)")
@@ -200,7 +210,6 @@ class BenchmarkConfig:
         return cls.from_dict(read_toml(path), str(path))
 
 
-
 def _check_names(values: Sequence[str], name: str, known: Iterable[str], empty_ok: bool = False) -> None:
     known = list(known)
     if not isinstance(values, tuple | list):
@@ -212,6 +221,14 @@ def _check_names(values: Sequence[str], name: str, known: Iterable[str], empty_o
             raise ConfigError(name, f"unknown name {short_repr(v)} (known: {', '.join(known)})")
     if len(set(values)) != len(values):
         raise ConfigError(name, f"repeats a name: {list(values)}")
+
+
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    """JSON round trips turn tuples into lists; the config wants tuples back."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+# --------------------------------------------------------------------------- a trial
 
 
 @dataclass(frozen=True)
@@ -226,16 +243,18 @@ class Trial:
     def id(self) -> str:
         return format_trial_id(self.algo, self.bench.train_scenario, self.seed)
 
-    def run_config(self, steps: int | None = None):
-        """The :class:`uavpath.experiments.train.RunConfig` of this trial, optionally capped at ``steps``."""
+    def run_config(self):
+        """The :class:`uavpath.experiments.train.RunConfig` of this trial: the whole budget, and
+        the learning curve as the run's validation (every ``curve_every // chunk`` chunks)."""
         from uavpath.experiments.train import RunConfig
 
         b = self.bench
-        budget = b.steps if steps is None else (steps if b.steps is None else min(steps, b.steps))
+        curve = {"validate_every": b.curve_every // b.chunk, "validate_episodes": b.curve_episodes}
         return RunConfig(
-            algo=self.algo, scenario=b.train_scenario, seed=self.seed, episodes=b.episodes, steps=budget,
+            algo=self.algo, scenario=b.train_scenario, seed=self.seed, episodes=b.episodes, steps=b.steps,
             chunk=b.chunk, checkpoint_every=b.checkpoint_every, progress=False,
             agent={**b.agent, **b.agent_per_algo.get(self.algo, {})}, env=dict(b.env),
+            **(curve if b.curve_every else {}),
         )
 
 
@@ -265,7 +284,7 @@ def status(results_dir: str | Path, trial_id: str) -> str:
     return "failed" if (d / ERROR_FILE).is_file() else "pending"
 
 
-# --------------------------------------------------------------------------- one trial
+# --------------------------------------------------------------------------- one trial, run
 
 
 def run_trial(bench_dict: dict[str, Any], algo: str, seed: int, results_dir: str) -> dict[str, Any]:
@@ -296,11 +315,6 @@ def run_trial(bench_dict: dict[str, Any], algo: str, seed: int, results_dir: str
                 "error": error["error"]}
 
 
-def _tuples(d: dict[str, Any]) -> dict[str, Any]:
-    """JSON round trips turn tuples into lists; the config wants tuples back."""
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
 def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
     from uavpath.experiments import checkpoint, evaluate, train
 
@@ -308,40 +322,22 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
     run_dir = out / "run"
     if run_dir.exists() and checkpoint.latest(run_dir) is None:
         shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to resume
-    curve = files.read_jsonl(out / CURVE_FILE) if (out / CURVE_FILE).is_file() else []
-    wall = curve[-1]["train_wall_s"] if curve else 0.0
     resumed = run_dir.exists()
-    while True:
-        t = _env_step(run_dir)
-        finished = t is not None and _finished(trial, run_dir, t)
-        if bench.curve_every and t and (not curve or curve[-1]["env_step"] < t) and (
-            t % bench.curve_every == 0 or finished
-        ):
-            point = {"env_step": t, "episode": train.summary(run_dir)["episodes"], "train_wall_s": wall,
-                     "SR": _curve_success_rate(trial, run_dir)}
-            files.append_jsonl(out / CURVE_FILE, point)
-            curve.append(point)
-        if bench.stop_at_threshold and curve and curve[-1]["env_step"] == t:
-            finished = finished or curve[-1]["SR"] >= bench.success_threshold
-        if finished:
-            break
-        target = None if not bench.curve_every else ((t or 0) // bench.curve_every + 1) * bench.curve_every
-        cfg = trial.run_config(steps=target)
-        start = time.perf_counter()
-        if t is None:
-            train.run(cfg, out=run_dir, command=sys.argv)
-        else:
-            train.run(cfg, resume=run_dir, command=sys.argv)
-        wall += time.perf_counter() - start  # SIGINT/SIGTERM: train.run raised checkpoint.Interrupted
+    t = _env_step(run_dir)
+    if t is None or not _finished(trial, run_dir, t):
+        until = _reached_threshold(bench) if bench.stop_at_threshold else None
+        folder = {"out": run_dir} if t is None else {"resume": run_dir}
+        train.run(trial.run_config(), command=sys.argv, until=until, **folder)  # SIGINT/SIGTERM: Interrupted
     start = time.perf_counter()
-    results = evaluate.evaluate_run(run_dir, list(bench.eval_scenarios), bench.eval_episodes, q_bias=True)
+    results = evaluate.evaluate_run(run_dir, list(bench.eval_scenarios), bench.eval_episodes, q_bias=True,
+                                    which="last")
     figures = _trajectories(trial, run_dir, out)
-    s = train.summary(run_dir)
+    curve = _curve(trial, run_dir)
     return {
         "trial": trial.id, "algo": trial.algo, "train_scenario": bench.train_scenario, "seed": trial.seed,
-        "status": "done", "env_steps": _env_step(run_dir), "episodes": s["episodes"],
-        # with no curve to carry it, the wall time of a resumed trial counts since the resume
-        "train_wall_s": wall, "resumed": resumed, "eval_wall_s": time.perf_counter() - start,
+        "status": "done", "env_steps": _env_step(run_dir), "episodes": train.summary(run_dir)["episodes"],
+        "train_wall_s": _train_wall(run_dir)[-1][1], "resumed": resumed,
+        "eval_wall_s": time.perf_counter() - start,
         "eval": results["scenarios"], "q_bias": results["q_bias"], "eval_seed": results["eval_seed"],
         "curve": curve, "figures": figures, "cores": _cores(),
     }
@@ -356,24 +352,61 @@ def _env_step(run_dir: Path) -> int | None:
 
 
 def _finished(trial: Trial, run_dir: Path, t: int) -> bool:
-    from uavpath.experiments import train
+    """Whether the run's checkpoint at env step ``t`` ends its training: the budget is spent
+    or, with ``stop_at_threshold``, its last validation reached the threshold."""
+    from uavpath.experiments import checkpoint, train
 
     b = trial.bench
+    if b.stop_at_threshold:
+        rows = checkpoint.metadata(checkpoint.latest(run_dir)).get("validation") or []
+        if _reached_threshold(b)(t, rows):
+            return True
     return (b.steps is not None and t >= b.steps) or (
         b.episodes is not None and train.summary(run_dir)["episodes"] >= b.episodes
     )
 
 
-def _curve_success_rate(trial: Trial, run_dir: Path) -> float:
-    """Greedy SR (%) over ``curve_episodes`` held-out episodes of the training scenario.
+def _reached_threshold(bench: BenchmarkConfig) -> Callable[[int, list[dict[str, Any]]], bool]:
+    """``train.run``'s ``until``: true after a chunk whose validation flew the training scenario
+    at ``success_threshold`` or better."""
+    def until(env_step: int, rows: list[dict[str, Any]]) -> bool:
+        return bool(rows) and rows[-1]["env_step"] == env_step and (
+            rows[-1]["SR"][bench.train_scenario] >= bench.success_threshold)
 
-    The same evaluation key at every point of the curve (common random numbers), so that the
-    curve's changes come from the policy, not from the worlds drawn.
-    """
-    from uavpath.experiments import evaluate
+    return until
 
-    res = evaluate.evaluate_run(run_dir, [trial.bench.train_scenario], trial.bench.curve_episodes)
-    return res["scenarios"][trial.bench.train_scenario]["SR"]
+
+def _curve(trial: Trial, run_dir: Path) -> list[dict[str, Any]]:
+    """The learning curve of a finished run: per validation row, its env step, the episodes
+    finished by then, the training wall seconds of the chunks by then (:func:`_train_wall`)
+    and the greedy SR (%) on the training scenario's validation worlds (the same worlds at
+    every point: common random numbers, so the curve's changes come from the policy)."""
+    import numpy as np
+
+    from uavpath.experiments import validation
+    from uavpath.experiments.episodes import read_episodes
+
+    path = run_dir / validation.VALIDATION_FILE
+    rows = files.read_jsonl(path) if path.is_file() else []
+    ends = read_episodes(run_dir)["env_step"]
+    wall = dict(_train_wall(run_dir))
+    return [{"env_step": r["env_step"], "episode": int(np.sum(ends <= r["env_step"])),
+             "train_wall_s": wall[r["env_step"]], "SR": r["SR"][trial.bench.train_scenario]} for r in rows]
+
+
+def _train_wall(run_dir: Path) -> list[tuple[int, float]]:
+    """``(env step, training wall seconds to it)`` after each chunk, from ``metrics.jsonl``'s
+    env steps per second: the jitted chunks (the first one's compiling included) and their
+    logging, not the set-up, the validations or the checkpoints. A resumed run's chunks
+    replayed after its checkpoint count once, as its logs keep them once."""
+    from uavpath.experiments.resume_checks import METRICS_FILE
+
+    out, wall, step = [(0, 0.0)], 0.0, 0
+    for row in files.read_jsonl(run_dir / METRICS_FILE):
+        wall += (row["env_step"] - step) / row["env_steps_per_s"]
+        step = row["env_step"]
+        out.append((step, wall))
+    return out
 
 
 def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> dict[str, str]:
@@ -383,7 +416,7 @@ def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> di
     from uavpath.experiments import evaluate, train
     from uavpath.world import env, render
 
-    cfg, agent_cfg, agent, _ = evaluate.load_run(run_dir)
+    cfg, agent_cfg, agent, _ = evaluate.load_run(run_dir, "last")
     policy = train.greedy_policy(agent_cfg, agent)
     figures = {}
     for name in trial.bench.trajectory_scenarios:
@@ -401,94 +434,12 @@ def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> di
     return figures
 
 
-# --------------------------------------------------------------------------- many trials
-
-
 def _cores() -> list[int] | None:
     """The cores this process may run on (a pinned worker's share), where the OS says."""
     return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
 
 
-def _machine() -> dict[str, Any]:
-    return {"platform": platform.platform(), "machine": platform.machine(), "cpus": os.cpu_count(),
-            "python": platform.python_version()}
-
-
-def hold(results_dir: str | Path):
-    """Make the results folder if needed and hold its write lock (a context manager; see
-    :func:`uavpath.experiments.rundir.lock`): one benchmark process writes to a results folder
-    at a time. Re-entrant, so :func:`run` inside it takes it again freely.
-
-    Raises:
-      rundir.RunDirError: the path is a file or cannot be made; ``rundir.FolderInUse`` another
-        process holds it (the message names its PID).
-    """
-    results_dir = Path(results_dir)
-    if results_dir.exists() and not results_dir.is_dir():
-        raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
-    _mkdir(results_dir)
-    rundir.check_no_links(results_dir, "results folder")
-    return rundir.lock(results_dir, "results folder")
-
-
-def _mkdir(results_dir: Path) -> None:
-    try:
-        results_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise rundir.RunDirError(
-            f"cannot create the results folder {results_dir}: {e.strerror or e}"
-        ) from None
-
-
-def _stored_benchmark(manifest: Path) -> dict[str, Any]:
-    """The config a results folder's ``benchmark.json`` records, through the dataclass (so
-    that fields added since the folder was made take their defaults); a damaged record is a
-    :class:`uavpath.experiments.rundir.RunDirError` naming it."""
-    try:
-        record = json.loads(manifest.read_text(encoding="utf-8"))
-        return json.loads(json.dumps(BenchmarkConfig(**_tuples(check_table(record["config"], "config")))
-                                     .to_dict()))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError, KeyError, TypeError) as e:
-        # ConfigError and json.JSONDecodeError are ValueErrors
-        raise rundir.RunDirError(
-            f"{manifest} is not a benchmark record written by uavpath ({str(e)[:200]}); "
-            "use another --out folder"
-        ) from None
-
-
-def _defaults() -> dict[str, Any]:
-    """The default of every :class:`BenchmarkConfig` field that has one, as stored (JSON)."""
-    out = {}
-    for f in dataclasses.fields(BenchmarkConfig):
-        if f.default is not dataclasses.MISSING:
-            out[f.name] = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            out[f.name] = f.default_factory()
-    return json.loads(json.dumps(out))
-
-
-def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[str] = ()) -> Path:
-    """Create the results folder, or check that an existing one holds this same benchmark."""
-    results_dir = Path(results_dir)
-    manifest = results_dir / BENCHMARK_FILE
-    config = json.loads(json.dumps(bench.to_dict()))
-    if results_dir.exists() and not results_dir.is_dir():
-        raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
-    if manifest.exists():
-        # A folder written before a field existed ran with that field's default.
-        stored = {**_defaults(), **_stored_benchmark(manifest)}
-        if stored != config:
-            diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
-            raise ConfigError(
-                diff[0], f"{results_dir} holds a different benchmark (differs in: {', '.join(diff)}); "
-                "use another --out folder, or the benchmark file it was started with"
-            )
-        return results_dir
-    _mkdir(results_dir)
-    record = {"name": bench.name, "config": config, "command": list(command), "machine": _machine(),
-              "versions": rundir.versions(), "git": rundir.git_state(), "created": rundir.utc_now()}
-    files.atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
-    return results_dir
+# --------------------------------------------------------------------------- many trials: here or on Ray
 
 
 def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = None,
@@ -507,22 +458,6 @@ def run(bench: BenchmarkConfig, results_dir: str | Path, workers: int | None = N
         for policy in bench.baselines:  # first: a report of a partial run has its reference too
             write_baseline(bench, results_dir, policy)
         return _run_trials(bench, results_dir, workers, ray_address, on_done)
-
-
-def write_baseline(bench: BenchmarkConfig, results_dir: str | Path, policy: str) -> Path:
-    """``RESULTS_DIR/baselines/<policy>.json``: the scripted ``policy`` on the benchmark's
-    training and evaluation scenarios, ``eval_episodes`` each, with its env overrides, in the
-    layout of ``uavpath evaluate --json`` (the report draws the straight-line ``goal``
-    policy's SR as a reference). Written before the trials; an existing file is kept."""
-    from uavpath.experiments import evaluate
-
-    path = Path(results_dir) / BASELINES_DIR / f"{policy}.json"
-    if not path.is_file():
-        scenarios = list(dict.fromkeys([bench.train_scenario, *bench.eval_scenarios]))
-        results = evaluate.evaluate_policy(policy, scenarios, bench.eval_episodes, env=bench.env)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        evaluate.write_json(path, results)
-    return path
 
 
 def _run_trials(bench: BenchmarkConfig, results_dir: Path, workers: int | None, ray_address: str | None,
@@ -650,6 +585,107 @@ def _run_ray(jobs: list[tuple], address: str) -> Iterable[dict[str, Any]]:
     finally:
         if started_here:
             ray.shutdown()
+
+
+# --------------------------------------------------------------------------- the results folder's record
+
+
+def hold(results_dir: str | Path):
+    """Make the results folder if needed and hold its write lock (a context manager; see
+    :func:`uavpath.experiments.rundir.lock`): one benchmark process writes to a results folder
+    at a time. Re-entrant, so :func:`run` inside it takes it again freely.
+
+    Raises:
+      rundir.RunDirError: the path is a file or cannot be made; ``rundir.FolderInUse`` another
+        process holds it (the message names its PID).
+    """
+    results_dir = Path(results_dir)
+    if results_dir.exists() and not results_dir.is_dir():
+        raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
+    _mkdir(results_dir)
+    rundir.check_no_links(results_dir, "results folder")
+    return rundir.lock(results_dir, "results folder")
+
+
+def _mkdir(results_dir: Path) -> None:
+    try:
+        results_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise rundir.RunDirError(
+            f"cannot create the results folder {results_dir}: {e.strerror or e}"
+        ) from None
+
+
+def _stored_benchmark(manifest: Path) -> dict[str, Any]:
+    """The config a results folder's ``benchmark.json`` records, through the dataclass (so
+    that fields added since the folder was made take their defaults); a damaged record is a
+    :class:`uavpath.experiments.rundir.RunDirError` naming it."""
+    try:
+        record = json.loads(manifest.read_text(encoding="utf-8"))
+        return json.loads(json.dumps(BenchmarkConfig(**_tuples(check_table(record["config"], "config")))
+                                     .to_dict()))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError, KeyError, TypeError) as e:
+        # ConfigError and json.JSONDecodeError are ValueErrors
+        raise rundir.RunDirError(
+            f"{manifest} is not a benchmark record written by uavpath ({str(e)[:200]}); "
+            "use another --out folder"
+        ) from None
+
+
+def _defaults() -> dict[str, Any]:
+    """The default of every :class:`BenchmarkConfig` field that has one, as stored (JSON)."""
+    out = {}
+    for f in dataclasses.fields(BenchmarkConfig):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+    return json.loads(json.dumps(out))
+
+
+def prepare(bench: BenchmarkConfig, results_dir: str | Path, command: Sequence[str] = ()) -> Path:
+    """Create the results folder, or check that an existing one holds this same benchmark."""
+    results_dir = Path(results_dir)
+    manifest = results_dir / BENCHMARK_FILE
+    config = json.loads(json.dumps(bench.to_dict()))
+    if results_dir.exists() and not results_dir.is_dir():
+        raise rundir.RunDirError(f"{results_dir} is a file, not a results folder; choose another --out")
+    if manifest.exists():
+        # A folder written before a field existed ran with that field's default.
+        stored = {**_defaults(), **_stored_benchmark(manifest)}
+        if stored != config:
+            diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
+            raise ConfigError(
+                diff[0], f"{results_dir} holds a different benchmark (differs in: {', '.join(diff)}); "
+                "use another --out folder, or the benchmark file it was started with"
+            )
+        return results_dir
+    _mkdir(results_dir)
+    record = {"name": bench.name, "config": config, "command": list(command), "machine": _machine(),
+              "versions": rundir.versions(), "git": rundir.git_state(), "created": rundir.utc_now()}
+    files.atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+    return results_dir
+
+
+def _machine() -> dict[str, Any]:
+    return {"platform": platform.platform(), "machine": platform.machine(), "cpus": os.cpu_count(),
+            "python": platform.python_version()}
+
+
+def write_baseline(bench: BenchmarkConfig, results_dir: str | Path, policy: str) -> Path:
+    """``RESULTS_DIR/baselines/<policy>.json``: the scripted ``policy`` on the benchmark's
+    training and evaluation scenarios, ``eval_episodes`` each, with its env overrides, in the
+    layout of ``uavpath evaluate --json`` (the report draws the straight-line ``goal``
+    policy's SR as a reference). Written before the trials; an existing file is kept."""
+    from uavpath.experiments import evaluate
+
+    path = Path(results_dir) / BASELINES_DIR / f"{policy}.json"
+    if not path.is_file():
+        scenarios = list(dict.fromkeys([bench.train_scenario, *bench.eval_scenarios]))
+        results = evaluate.evaluate_policy(policy, scenarios, bench.eval_episodes, env=bench.env)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        evaluate.write_json(path, results)
+    return path
 
 
 # A child of _run_local: python -m uavpath.experiments.benchmark '[spec, algo, seed, dir]'
