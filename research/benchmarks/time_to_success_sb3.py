@@ -7,10 +7,11 @@ SB3's TD3 trains at Table 1 settings (256-256, batch 128, buffer 2^17, τ 0.01, 
 policy delay 2, target noise 0.2 clipped at 0.5) with our defaults for what Table 1 leaves
 open (10,000 random warm-up steps, Gaussian exploration σ 0.1), through the Gymnasium adapter
 ``UAVPathEnv("E1")``. Every ``--every`` env steps it pauses for a greedy test of ``--episodes``
-episodes on exactly the worlds our trials test on (the same held-out keys as
-``uavpath.experiments.evaluate.evaluate_run`` for seed ``--seed``), and prints the training wall time so
+episodes on exactly the worlds our trials' learning curves fly (the validation worlds of
+``uavpath.experiments.validation`` for seed ``--seed``), and prints the training wall time so
 far, the env steps and the success rate, then the time at which SR first reached the
-threshold (the paper's 82.55 %), if it did.
+threshold (the paper's 82.55 %), if it did. (research/time-to-success.md was measured at
+6e3be7e, when both curves flew the test worlds of ``evaluate_run``, seed + 1 000 000.)
 """
 
 from __future__ import annotations
@@ -23,17 +24,17 @@ import time
 
 
 def greedy_success_rate(model, scenario: str, seed: int, episodes: int) -> float:
-    """SR (%) of ``model``'s deterministic policy on the held-out worlds of ``evaluate_run``."""
+    """SR (%) of ``model``'s deterministic policy on the validation worlds of our runs."""
     import jax
     import numpy as np
 
-    from uavpath.experiments import evaluate
+    from uavpath.experiments import evaluate, validation
     from uavpath.world import env as core
 
     params = core.make_params(scenario)
-    # the keys of evaluate.rollout_episodes, so that the worlds are those our trials are tested on
+    # the keys of validation.validate, so that the worlds are those of our trials' curves
     reset_keys, k_act = evaluate.episode_keys(
-        evaluate.scenario_key(seed + evaluate.EVAL_SEED_OFFSET, scenario), episodes
+        evaluate.scenario_key(seed + validation.VALIDATION_SEED_OFFSET, scenario), episodes
     )
     reset = jax.jit(jax.vmap(core.reset, in_axes=(0, None)))
     obs, states = reset(reset_keys, params)
