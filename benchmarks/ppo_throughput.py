@@ -216,7 +216,7 @@ def main() -> None:
             report(f"ppo {args.scenario} {envs:5d} envs, {r['devices']} device(s)", r, sac, before)
         for peer in peers:
             before = load()
-            r = child_rate("--peer-worker", envs, peer == "batched", args.chunks, args.scenario)
+            r = child_rate("--peer-worker", envs, int(peer == "batched"), args.chunks, args.scenario)
             name = "rejax" + (", batched step" if peer == "batched" else "")
             report(f"{name} {args.scenario} {envs:5d} envs, 1 device(s)", r, sac, before)
     if not args.cli_steps:
