@@ -46,6 +46,13 @@ class FunctionalEnv:
     vector_step: Callable[..., tuple] | None = field(default=None, metadata={"static": True})
     # Optional batched reset (keys (N, 2), params) -> (obs (N, O), states), as vmap(reset).
     vector_reset: Callable[..., tuple] | None = field(default=None, metadata={"static": True})
+    # Privileged state for an asymmetric critic, beside the observation: (state, params) ->
+    # (privileged_size,) of the state an observation belongs to. With privileged_size > 0, step's
+    # info["privileged"] holds it for the state the step ended in (the true last one where an
+    # episode ended, as info["final_obs"]). vector_privileged: the batched one, as vmap(privileged).
+    privileged_size: int = field(default=0, metadata={"static": True})
+    privileged: Callable[[Any, Any], Array] | None = field(default=None, metadata={"static": True})
+    vector_privileged: Callable[[Any, Any], Array] | None = field(default=None, metadata={"static": True})
 
     def batched_step(self) -> Callable[..., tuple]:
         """The step of N environments at once."""
@@ -54,6 +61,12 @@ class FunctionalEnv:
     def batched_reset(self) -> Callable[..., tuple]:
         """The reset of N environments at once."""
         return self.vector_reset or jax.vmap(self.reset, in_axes=(0, None))
+
+    def batched_privileged(self) -> Callable[[Any, Any], Array]:
+        """The privileged state of N environments at once: ``(states, params) -> (N, privileged_size)``."""
+        if not self.privileged_size:
+            raise ValueError("this environment has no privileged state (privileged_size 0)")
+        return self.vector_privileged or jax.vmap(self.privileged, in_axes=(0, None))
 
 
 def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
@@ -66,6 +79,8 @@ def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
         params=params,
         obs_size=uav_env.obs_size(params),
         action_size=uav_env.ACTION_SIZE,
+        privileged_size=uav_env.privileged_size(params),
+        privileged=uav_env.privileged,
     )
 
 
@@ -97,26 +112,21 @@ class _Groups:
         cat = lambda parts: jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)  # noqa: E731
         return cat(obs), tuple(new_states), cat(reward), cat(terminated), cat(truncated), cat(info)
 
+    def privileged(self, states: tuple, params: tuple) -> Array:
+        return jnp.concatenate([e.batched_privileged()(s, p) for e, s, p in
+                                zip(self.envs, states, params, strict=True)])
+
 
 @dataclass(frozen=True)
-class _GroupsReset:
-    """``groups.reset`` as a value: bound methods compare their object by identity, and a
+class _GroupsCall:
+    """``groups.<method>`` as a value: bound methods compare their object by identity, and a
     static field of a jitted argument must compare equal to reuse a compiled program."""
 
     groups: _Groups
+    method: str  # "reset", "step" or "privileged"
 
-    def __call__(self, keys: Array, params: tuple) -> tuple[Array, tuple]:
-        return self.groups.reset(keys, params)
-
-
-@dataclass(frozen=True)
-class _GroupsStep:
-    """``groups.step`` as a value (see :class:`_GroupsReset`)."""
-
-    groups: _Groups
-
-    def __call__(self, keys: Array, states: tuple, actions: Array, params: tuple) -> tuple:
-        return self.groups.step(keys, states, actions, params)
+    def __call__(self, *args: Any) -> Any:
+        return getattr(self.groups, self.method)(*args)
 
 
 def _batched_only(*args: Any) -> tuple:
@@ -131,8 +141,9 @@ def mixture(envs: Sequence[FunctionalEnv], counts: Sequence[int]) -> FunctionalE
     The environments may differ in shapes (obstacle counts, motion): each group is reset and
     stepped as its own batch, in one jitted program, and their observations, rewards, flags
     and infos are concatenated. They must share the observation and action sizes and the
-    info layout. ``params`` is the tuple of the groups' params; there is no single-env reset
-    or step, only the batched ones.
+    info layout, and the privileged state's size (concatenated per group like the
+    observations). ``params`` is the tuple of the groups' params; there is no single-env reset,
+    step or privileged state, only the batched ones.
     """
     envs, counts = tuple(envs), tuple(int(c) for c in counts)
     if not envs or len(envs) != len(counts) or min(counts) < 1:
@@ -141,6 +152,9 @@ def mixture(envs: Sequence[FunctionalEnv], counts: Sequence[int]) -> FunctionalE
         if (e.obs_size, e.action_size) != (envs[0].obs_size, envs[0].action_size):
             raise ValueError(f"mixed environments must share observation and action sizes: "
                              f"{(envs[0].obs_size, envs[0].action_size)} and {(e.obs_size, e.action_size)}")
+        if e.privileged_size != envs[0].privileged_size:
+            raise ValueError(f"mixed environments must share the privileged state's size: "
+                             f"{envs[0].privileged_size} and {e.privileged_size}")
     groups = _Groups(tuple(dataclasses.replace(e, params=None) for e in envs), counts)
     return FunctionalEnv(
         params=tuple(e.params for e in envs),
@@ -148,8 +162,11 @@ def mixture(envs: Sequence[FunctionalEnv], counts: Sequence[int]) -> FunctionalE
         step=_batched_only,
         obs_size=envs[0].obs_size,
         action_size=envs[0].action_size,
-        vector_step=_GroupsStep(groups),
-        vector_reset=_GroupsReset(groups),
+        vector_step=_GroupsCall(groups, "step"),
+        vector_reset=_GroupsCall(groups, "reset"),
+        privileged_size=envs[0].privileged_size,
+        privileged=_batched_only,
+        vector_privileged=_GroupsCall(groups, "privileged"),
     )
 
 

@@ -67,6 +67,9 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
     A :class:`~uavpath.agents.ppo.PPOConfig` gets :func:`uavpath.agents.ppo.init_carry`'s carry."""
     if isinstance(config, ppo.PPOConfig):
         return ppo.init_carry(env, config, seed, n_envs)
+    if env.privileged_size:
+        raise ValueError(f"{type(config).__name__}: only ppo's critic reads privileged state "
+                         f"(this environment has {env.privileged_size} values of it)")
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)

@@ -23,6 +23,13 @@ the actor's output, ×1 on the critic's; zero biases). The greedy action is ``cl
 (:func:`act`), ``x`` the observation normalised with the statistics the train state carries,
 so the exported actor needs nothing but the train state.
 
+An asymmetric critic (Pinto et al. 2018, "Asymmetric Actor Critic for Image-Based Robot
+Learning"): where the environment has privileged state (``env.privileged_size > 0``, the
+world's ``[env] critic_obstacles = K``), V reads ``[x, p]``, the normalised observation and the
+raw privileged rows ``p`` of the same state (:func:`critic_input`; a truncated episode's
+bootstrap uses its true last state's rows, ``info["privileged"]``), while the actor, and so
+:func:`act` and every export, still reads ``x`` alone.
+
 With several JAX devices (:func:`uavpath.world.cpu.use_cores`) :func:`train_chunk` splits the
 environments evenly over them (``shard_map``): every device collects and learns from its share,
 gradients and observation statistics are averaged across devices (``pmean``), so the
@@ -158,12 +165,14 @@ def orthogonal_mlp_init(key: Array, sizes: tuple[int, ...], out_scale: float) ->
     ]
 
 
-def init_params(key: Array, config: PPOConfig, obs_size: int, action_size: int) -> dict[str, Any]:
-    """``{"actor": MLP obs → hidden → action, "critic": MLP obs → hidden → 1, "log_std": (A,) zeros}``."""
+def init_params(key: Array, config: PPOConfig, obs_size: int, action_size: int,
+                privileged_size: int = 0) -> dict[str, Any]:
+    """``{"actor": MLP obs → hidden → action, "critic": MLP obs + privileged → hidden → 1,
+    "log_std": (A,) zeros}``."""
     k_actor, k_critic = jax.random.split(key)
     return {
         "actor": orthogonal_mlp_init(k_actor, (obs_size, *config.hidden, action_size), 0.01),
-        "critic": orthogonal_mlp_init(k_critic, (obs_size, *config.hidden, 1), 1.0),
+        "critic": orthogonal_mlp_init(k_critic, (obs_size + privileged_size, *config.hidden, 1), 1.0),
         "log_std": jnp.zeros(action_size),
     }
 
@@ -173,8 +182,14 @@ def policy_mean(params: dict[str, Any], x: Array) -> Array:
     return networks.mlp_apply(params["actor"], x, jnp.tanh)
 
 
+def critic_input(x: Array, privileged: Array | None) -> Array:
+    """V's input: the normalised observation, then the privileged rows of the same state:
+    ``(..., obs_size), (..., P) → (..., obs_size + P)`` (just ``x`` without rows, ``None``)."""
+    return x if privileged is None else jnp.concatenate([x, privileged], axis=-1)
+
+
 def value(params: dict[str, Any], x: Array) -> Array:
-    """V(x) of normalised observations: ``(..., obs_size) → (...)``."""
+    """V of critic inputs (:func:`critic_input`): ``(..., obs_size + P) → (...)``."""
     return networks.mlp_apply(params["critic"], x, jnp.tanh)[..., 0]
 
 
@@ -210,9 +225,11 @@ class TrainState:
     config: PPOConfig = field(metadata={"static": True})
 
 
-def init(key: Array, config: PPOConfig, obs_size: int, action_size: int) -> TrainState:
-    """Fresh networks, optimiser state and observation statistics."""
-    params = init_params(key, config, obs_size, action_size)
+def init(key: Array, config: PPOConfig, obs_size: int, action_size: int,
+         privileged_size: int = 0) -> TrainState:
+    """Fresh networks (the critic reading ``privileged_size`` more values), optimiser state and
+    observation statistics."""
+    params = init_params(key, config, obs_size, action_size, privileged_size)
     return TrainState(params=params, opt_state=optimizer(config).init(params), obs_stats=init_stats(obs_size),
                       step=jnp.zeros((), jnp.int32), config=config)
 
@@ -277,6 +294,7 @@ class Batch(NamedTuple):
     """What the epochs learn from, one row per sample (``(T, N, ...)`` before flattening)."""
 
     x: Array  # normalised observation
+    privileged: Array | None  # the critic's privileged rows (None without them)
     u: Array  # the unclipped Gaussian sample
     log_prob: Array
     value: Array
@@ -289,7 +307,8 @@ def loss(params: dict[str, Any], mb: Batch, config: PPOConfig) -> tuple[Array, d
     new_log_prob = log_prob(policy_mean(params, mb.x), params["log_std"], mb.u)
     adv = (mb.advantage - jnp.mean(mb.advantage)) / (jnp.std(mb.advantage) + 1e-8)
     pg = policy_loss(new_log_prob, mb.log_prob, adv, config.clip_coef)
-    vf = value_loss(value(params, mb.x), mb.value, mb.target, config.clip_coef if config.clip_vloss else None)
+    vf = value_loss(value(params, critic_input(mb.x, mb.privileged)), mb.value, mb.target,
+                    config.clip_coef if config.clip_vloss else None)
     ent = entropy(params["log_std"])
     log_ratio = new_log_prob - mb.log_prob
     metrics = {
@@ -317,6 +336,7 @@ class Carry(NamedTuple):
 
 class _Step(NamedTuple):
     x: Array
+    privileged: Array | None
     u: Array
     log_prob: Array
     value: Array
@@ -350,14 +370,18 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
         k_act, k_env = jax.random.split(k)
         stats = update_stats(stats, obs, axis_name)
         x = normalize(stats, obs)
+        priv = env.batched_privileged()(env_state, env.params) if env.privileged_size else None
         mean = policy_mean(params, x)
         u = mean + jnp.exp(params["log_std"]) * jax.random.normal(k_act, mean.shape)
         obs2, env_state, reward, terminated, truncated, info = env_step(
             jax.random.split(k_env, n_envs), env_state, jnp.clip(u, -1.0, 1.0), env.params)
         done = terminated | truncated
-        v = value(params, jnp.concatenate([x, normalize(stats, info["final_obs"])]))
+        # V of this state and of the one the step ended in (the true last one of an ended episode).
+        priv_next = info["privileged"] if env.privileged_size else None
+        v = value(params, jnp.concatenate([critic_input(x, priv),
+                                           critic_input(normalize(stats, info["final_obs"]), priv_next)]))
         ep_return, ep_length = ep_return + reward, ep_length + 1
-        step = _Step(x, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
+        step = _Step(x, priv, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
                      cfg.reward_scale * reward, terminated, done)
         record = {
             "reward": reward, "terminated": terminated, "truncated": truncated,
@@ -374,7 +398,7 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
     advantage, target = gae(traj.reward, traj.value, traj.value_next, traj.terminated, traj.done,
                             cfg.gamma, cfg.gae_lambda)
     flat = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]),
-                        Batch(traj.x, traj.u, traj.log_prob, traj.value, advantage, target))
+                        Batch(traj.x, traj.privileged, traj.u, traj.log_prob, traj.value, advantage, target))
     samples = cfg.num_steps * n_envs  # this device's; each device splits its own into minibatches
     mb_size = samples // cfg.num_minibatches
     tx = optimizer(cfg)
@@ -410,7 +434,7 @@ def init_carry(env: FunctionalEnv, config: PPOConfig, seed: int, n_envs: int = 1
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
     return Carry(
-        agent=init(k_agent, config, env.obs_size, env.action_size),
+        agent=init(k_agent, config, env.obs_size, env.action_size, env.privileged_size),
         env_state=env_state, obs=obs, key=k_loop, t=jnp.zeros((), jnp.int32),
         episode_return=jnp.zeros(n_envs, jnp.float32), episode_length=jnp.zeros(n_envs, jnp.int32),
     )

@@ -132,6 +132,10 @@ class RunConfig:
         check_table(self.env, "env")
         agent = self.agent_config()  # validates the overrides
         EnvConfig.from_dict(self.env)
+        if self.env.get("critic_obstacles") and not isinstance(agent, ppo.PPOConfig):
+            raise ConfigError("env.critic_obstacles", f"is ppo's asymmetric critic; {self.algo}'s critics "
+                              "learn Q(observation, action) from a replay buffer that holds no privileged "
+                              "state: set it to 0 or use --algo ppo")
         if len(set(names)) > 1:
             self._check_mixture()
         parts = memory_estimate(self, agent)

@@ -103,6 +103,10 @@ class EnvConfig:
     # Append the K nearest obstacles as the world knows them (6 values each, last): not a
     # sensor but privileged state, to measure what perfect perception would give. [0, 32]
     obs_obstacles: int = 0
+    # Hand the same rows of the K nearest obstacles to ppo's value function only (an asymmetric
+    # critic, training only): the step's info["privileged"], not part of the observation, so
+    # the actor and its export never see them. [0, 32]
+    critic_obstacles: int = 0
     # Reward: "progress" (default, chosen by measurement: research/reward_default.md) or
     # "paper" (eq. 22–26), and their coefficients (each [0, 1000], d_safe in m (0, 1000]).
     reward: str = "progress"
@@ -141,6 +145,7 @@ class EnvConfig:
             check_bool(self.lidar_rate, "lidar_rate")
             check_bool(self.obs_position, "obs_position")
             check_int(self.obs_obstacles, "obs_obstacles", 0, MAX_OBS_OBSTACLES)
+            check_int(self.critic_obstacles, "critic_obstacles", 0, MAX_OBS_OBSTACLES)
         except ConfigError as exc:
             value = getattr(self, exc.field)
             fail(exc.field, exc.message if not isinstance(value, tuple) else f"{exc.message} (in {value})")

@@ -25,16 +25,15 @@ import numpy as np
 from uavpath.world import catalog, geometry, lidar, rng
 from uavpath.world.collision import collision_times, exit_times, obstacle_track
 from uavpath.world.layout import CANDIDATES, PARK, check_placeable, obstacle_extent, sample_layout
-from uavpath.world.observation import PAPER_SIZE, ObsLayout
+from uavpath.world.observation import OBSTACLE_FEATURES, PAPER_SIZE, ObsLayout
 from uavpath.world.params import Array, EnvParams, EnvState, from_scenario
 from uavpath.world.scenario import Scenario
 
 __all__ = [
     "ACTION_SIZE", "N_RAYS", "OBS_SIZE", "EnvParams", "EnvState", "autoreset_step", "check_placeable",
     "clearance", "goal_angle", "heading", "make_params", "nearest_obstacles", "obs_size", "obstacle_extent",
-    "obstacle_track",
-    "observation_bounds", "observe", "reset", "reward_terms", "sample_layout", "step",
-    "vector_autoreset_step",
+    "obstacle_track", "observation_bounds", "observe", "privileged", "privileged_size", "reset",
+    "reward_terms", "sample_layout", "step", "vector_autoreset_step",
 ]
 
 OBS_SIZE = PAPER_SIZE  # the paper's state (eq. 20); obs_size(params) adds the options' parts
@@ -184,8 +183,8 @@ def observe(state: EnvState, params: EnvParams) -> tuple[Array, Array]:
     return obs.astype(jnp.float32), dist
 
 
-def nearest_obstacles(state: EnvState, params: EnvParams) -> Array:
-    """The ``params.obs_obstacles`` obstacles nearest to the UAV, nearest first: ``(K, 6)``.
+def nearest_obstacles(state: EnvState, params: EnvParams, k: int | None = None) -> Array:
+    """The ``k`` (default ``params.obs_obstacles``) obstacles nearest to the UAV, nearest first: ``(k, 6)``.
 
     Each row is ``[present, o_1, o_2, o_3, u_1, u_2]``: ``o`` the offset from the UAV to the
     obstacle's nearest surface point over the world size and ``u`` the obstacle's horizontal
@@ -193,7 +192,7 @@ def nearest_obstacles(state: EnvState, params: EnvParams) -> Array:
     by the length of ``o`` in metres. Rows past the scenario's obstacles, and obstacles that
     could not be placed (parked outside the world), are all zeros.
     """
-    k, nc = params.obs_obstacles, params.n_cylinders
+    k, nc = params.obs_obstacles if k is None else k, params.n_cylinders
     p, xy = state.pos, state.obstacle_xy
     away = p[:2] - xy[:nc]
     r = jnp.linalg.norm(away, axis=-1, keepdims=True)
@@ -214,6 +213,18 @@ def nearest_obstacles(state: EnvState, params: EnvParams) -> Array:
     u = jnp.clip(frame(vel[order])[:, :2] / params.max_speed, -1.0, 1.0)
     on = present[order]
     return jnp.where(on[:, None], jnp.concatenate([on[:, None].astype(o.dtype), o, u], axis=-1), 0.0)
+
+
+def privileged(state: EnvState, params: EnvParams) -> Array:
+    """What an asymmetric critic reads beside the observation (``critic_obstacles = K``): the rows
+    of :func:`nearest_obstacles` for the K nearest obstacles, flat, ``(6 K,)``; exactly the part
+    that ``obs_obstacles = K`` appends to the observation."""
+    return nearest_obstacles(state, params, params.critic_obstacles).ravel()
+
+
+def privileged_size(params: EnvParams) -> int:
+    """The length of :func:`privileged` (0 without ``critic_obstacles``)."""
+    return OBSTACLE_FEATURES * params.critic_obstacles
 
 
 def observation_bounds(params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
@@ -285,7 +296,8 @@ def step(
     Returns ``(obs, state, reward, terminated, truncated, info)``; ``info`` holds the
     outcome flags ``success``, ``collision``, ``out_of_bounds``, ``timeout`` (mutually
     exclusive), the reward terms, the distance to the goal, the nearest obstacle surface
-    (``clearance``) and the distance flown (``travelled``).
+    (``clearance``) and the distance flown (``travelled``), and with ``critic_obstacles`` the
+    :func:`privileged` rows of the state the step ended in (``privileged``).
     """
     del key  # the dynamics are deterministic; kept for the gymnax signature
     a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
@@ -349,6 +361,8 @@ def step(
         "clearance": clearance(new_state, params),
         "travelled": travelled,
     }
+    if params.critic_obstacles:  # static: the step without the option is unchanged
+        info["privileged"] = privileged(new_state, params)
     return obs, new_state, reward.astype(jnp.float32), terminated, truncated, info
 
 

@@ -76,6 +76,7 @@ class EnvParams:
     lidar_rate: bool = _static(False)
     obs_position: bool = _static(False)
     obs_obstacles: int = _static(0)
+    critic_obstacles: int = _static(0)
 
     @property
     def n_cylinders(self) -> int:
@@ -163,4 +164,5 @@ def from_scenario(sc: Scenario) -> EnvParams:
         lidar_rate=cfg.lidar_rate,
         obs_position=cfg.obs_position,
         obs_obstacles=cfg.obs_obstacles,
+        critic_obstacles=cfg.critic_obstacles,
     )
