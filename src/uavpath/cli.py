@@ -319,6 +319,8 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--snapshot-every", type=int, metavar="K",
                         help="save a 3-D picture of one greedy episode every K episodes (0: none, "
                         "the default)")
+    parser.add_argument("--teacher", metavar="RUN_DIR", help="DAgger's teacher (with [agent] distill_steps): "
+                        "a ppo run trained with [env] obs_obstacles on the same scenarios")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -332,7 +334,7 @@ def _train(args: argparse.Namespace) -> int:
                 raise UsageError(
                     f"{option} cannot be used with --resume: a resumed run keeps the config of "
                     f"its run.json and its folder {args.resume} (only --steps, --episodes, "
-                    "--checkpoint-every, --snapshot-every and --no-progress may change)"
+                    "--checkpoint-every, --snapshot-every, --teacher and --no-progress may change)"
                 )
         _run_dir(args.resume, "--resume")
     elif args.out is not None:
@@ -345,6 +347,7 @@ def _train(args: argparse.Namespace) -> int:
         "algo": args.algo, "scenario": args.scenario, "seed": args.seed,
         "n_envs": args.n_envs, "chunk": args.chunk, "checkpoint_every": args.checkpoint_every,
         "snapshot_every": args.snapshot_every, "progress": False if args.no_progress else None,
+        "teacher": args.teacher,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.steps is not None:

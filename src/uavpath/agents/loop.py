@@ -94,7 +94,8 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(
-    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
+    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = (),
+    teacher: Any = None,
 ) -> tuple[Carry, dict[str, Array]]:
     """``steps`` vectorised environment steps with learning, as one jitted ``lax.scan``.
 
@@ -107,10 +108,13 @@ def train_chunk(
     ``(steps,)`` (NaN before learning starts).
 
     A :class:`~uavpath.agents.ppo.PPOConfig` runs :func:`uavpath.agents.ppo.train_chunk` instead
-    (whole PPO iterations, the same step records, one metrics row per iteration).
+    (whole PPO iterations, the same step records, one metrics row per iteration), labelled by
+    ``teacher`` (a ppo train state) while distilling.
     """
     if isinstance(config, ppo.PPOConfig):
-        return ppo.train_chunk(env, config, carry, steps, info_keys)
+        return ppo.train_chunk(env, config, carry, steps, info_keys, teacher)
+    if teacher is not None:
+        raise ValueError("only ppo distils a teacher (agent.distill_steps)")
     algo = algorithm(config)
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]

@@ -30,6 +30,16 @@ raw privileged rows ``p`` of the same state (:func:`critic_input`; a truncated e
 bootstrap uses its true last state's rows, ``info["privileged"]``), while the actor, and so
 :func:`act` and every export, still reads ``x`` alone.
 
+DAgger (Ross et al. 2011), with ``distill_steps = N`` and a ``teacher`` (a ppo train state whose
+actor reads the observation followed by the environment's privileged rows, e.g. a run trained
+with ``obs_obstacles = K`` beside a student with ``critic_obstacles = K``): for the first N env
+steps the student flies its own sampled actions (the states it visits are those PPO will start
+from, recoveries from its own mistakes included), the teacher labels every visited state
+inside the rollout with its greedy action ``a* = clip(μ_T(x_T), −1, 1)``, and the epochs
+minimise :func:`distill_loss` (the actor's mean regressed onto ``a*``, ``log σ`` onto the
+teacher's, the critic's value loss as in PPO, so that PPO starts with a fitted critic) instead
+of the PPO loss; later iterations are plain PPO, fine-tuning the distilled actor.
+
 With several JAX devices (:func:`uavpath.world.cpu.use_cores`) :func:`train_chunk` splits the
 environments evenly over them (``shard_map``): every device collects and learns from its share,
 gradients and observation statistics are averaged across devices (``pmean``), so the
@@ -82,6 +92,9 @@ class PPOConfig:
     max_grad_norm: float = 0.5  # global norm the gradients are clipped to
     reward_scale: float = 1.0  # the learner sees reward_scale · r (logs keep r)
     hidden: tuple[int, ...] = (64, 64)  # widths of the actor's and the critic's tanh layers
+    # DAgger first: for this many env steps the actor regresses onto a teacher's actions on the
+    # states it visits ([run] teacher), then PPO fine-tunes it. [0, 2^31 - 1]; 0: none.
+    distill_steps: int = 0
 
     def __post_init__(self) -> None:
         # Ranges: num_steps [1, 2^16]; num_minibatches [1, 2^20]; update_epochs [1, 1000];
@@ -101,6 +114,7 @@ class PPOConfig:
         check_number(self.vf_coef, "vf_coef", 0.0, 1000.0)
         check_bool(self.clip_vloss, "clip_vloss")
         check_hidden(self.hidden)
+        check_int(self.distill_steps, "distill_steps", 0, 2**31 - 1)
 
 
 def batch_error(config: PPOConfig, n_envs: int) -> str | None:
@@ -290,11 +304,19 @@ def value_loss(new_value: Array, old_value: Array, target: Array, clip: float | 
     return 0.5 * jnp.mean(loss)
 
 
+def distill_loss(params: dict[str, Any], x: Array, label: Array, teacher_log_std: Array) -> Array:
+    """DAgger's regression: ``mean((μ(x) − a*)²) + mean((log σ − log σ_T)²)``, the first mean
+    over samples and action values: ``(B, obs_size), (B, A), (A,) → ()``."""
+    return (jnp.mean(jnp.square(policy_mean(params, x) - label))
+            + jnp.mean(jnp.square(params["log_std"] - teacher_log_std)))
+
+
 class Batch(NamedTuple):
     """What the epochs learn from, one row per sample (``(T, N, ...)`` before flattening)."""
 
     x: Array  # normalised observation
     privileged: Array | None  # the critic's privileged rows (None without them)
+    label: Array | None  # the teacher's greedy action (None without a teacher)
     u: Array  # the unclipped Gaussian sample
     log_prob: Array
     value: Array
@@ -319,6 +341,19 @@ def loss(params: dict[str, Any], mb: Batch, config: PPOConfig) -> tuple[Array, d
     return pg - config.ent_coef * ent + config.vf_coef * vf, metrics
 
 
+def dagger_loss(params: dict[str, Any], mb: Batch, config: PPOConfig,
+                teacher_log_std: Array) -> tuple[Array, dict[str, Array]]:
+    """``distill_loss + vf_coef · value_loss`` on a minibatch, and the metrics of :func:`loss`
+    (NaN for those of the surrogate)."""
+    distill = distill_loss(params, mb.x, mb.label, teacher_log_std)
+    vf = value_loss(value(params, critic_input(mb.x, mb.privileged)), mb.value, mb.target,
+                    config.clip_coef if config.clip_vloss else None)
+    nan = jnp.full((), jnp.nan)
+    metrics = {"policy_loss": nan, "value_loss": vf, "entropy": entropy(params["log_std"]),
+               "approx_kl": nan, "clip_fraction": nan, "distill_loss": distill}
+    return distill + config.vf_coef * vf, metrics
+
+
 # ---------------------------------------------------------------------------------------
 # One PPO iteration
 # ---------------------------------------------------------------------------------------
@@ -337,6 +372,7 @@ class Carry(NamedTuple):
 class _Step(NamedTuple):
     x: Array
     privileged: Array | None
+    label: Array | None
     u: Array
     log_prob: Array
     value: Array
@@ -346,9 +382,10 @@ class _Step(NamedTuple):
     done: Array
 
 
-def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
+def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info_keys: tuple[str, ...] = (),
            axis_name: str | None = None) -> tuple[Carry, dict[str, Array]]:
-    """One PPO iteration (rollout, GAE, epochs) of the environments in ``c``.
+    """One PPO iteration (rollout, GAE, epochs) of the environments in ``c``; with a
+    ``teacher``, a DAgger iteration instead while ``c.t < distill_steps``.
 
     ``axis_name``: the devices' axis when run under ``shard_map`` (``c``'s env axis is then
     the device's share, its agent and key replicated). Returns the new carry and the records
@@ -381,7 +418,8 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
         v = value(params, jnp.concatenate([critic_input(x, priv),
                                            critic_input(normalize(stats, info["final_obs"]), priv_next)]))
         ep_return, ep_length = ep_return + reward, ep_length + 1
-        step = _Step(x, priv, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
+        label = None if teacher is None else act(teacher, jnp.concatenate([obs, priv], axis=-1), None, False)
+        step = _Step(x, priv, label, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
                      cfg.reward_scale * reward, terminated, done)
         record = {
             "reward": reward, "terminated": terminated, "truncated": truncated,
@@ -398,14 +436,25 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
     advantage, target = gae(traj.reward, traj.value, traj.value_next, traj.terminated, traj.done,
                             cfg.gamma, cfg.gae_lambda)
     flat = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]),
-                        Batch(traj.x, traj.privileged, traj.u, traj.log_prob, traj.value, advantage, target))
+                        Batch(traj.x, traj.privileged, traj.label, traj.u, traj.log_prob, traj.value,
+                              advantage, target))
     samples = cfg.num_steps * n_envs  # this device's; each device splits its own into minibatches
     mb_size = samples // cfg.num_minibatches
     tx = optimizer(cfg)
 
     def minibatch_step(state, mb):
         params, opt_state = state
-        grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
+        if teacher is None:
+            grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
+        else:  # DAgger where the rollout began before distill_steps, else PPO
+            def ppo_grads(p):
+                grads, metrics = jax.grad(loss, has_aux=True)(p, mb, cfg)
+                return grads, {**metrics, "distill_loss": jnp.full((), jnp.nan)}
+
+            grads, metrics = jax.lax.cond(
+                c.t < cfg.distill_steps,
+                lambda p: jax.grad(dagger_loss, has_aux=True)(p, mb, cfg, teacher.params["log_std"]),
+                ppo_grads, params)
         if axis_name is not None:
             grads, metrics = jax.lax.pmean((grads, metrics), axis_name)
         params, opt_state = networks.optimizer_step(tx, grads, opt_state, params)
@@ -448,7 +497,8 @@ def device_count(n_envs: int) -> int:
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
-                info_keys: tuple[str, ...] = ()) -> tuple[Carry, dict[str, Array]]:
+                info_keys: tuple[str, ...] = (),
+                teacher: TrainState | None = None) -> tuple[Carry, dict[str, Array]]:
     """``steps / num_steps`` PPO iterations as one jitted ``lax.scan``, the environments split
     over the local devices (:func:`device_count`).
 
@@ -457,7 +507,10 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     :func:`uavpath.agents.loop.train_chunk`: ``reward, terminated, truncated, episode_return
     (NaN unless an episode ended), episode_length (0 unless it ended)`` and the ``info_keys``
     entries ``(steps, n_envs)``; the iterations' ``policy_loss``, ``value_loss``, ``entropy``,
-    ``approx_kl`` and ``clip_fraction`` ``(steps / num_steps,)``.
+    ``approx_kl`` and ``clip_fraction`` ``(steps / num_steps,)``, and with a ``teacher``
+    (needed exactly when ``config.distill_steps > 0``; its actor reads ``obs_size +
+    env.privileged_size`` values) ``distill_loss``: NaN where an iteration was not DAgger's,
+    as the surrogate's metrics are where it was.
     """
     if steps % config.num_steps:
         raise ValueError(f"a ppo chunk is whole iterations: steps must be a multiple of num_steps "
@@ -465,6 +518,12 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     n_envs = carry.obs.shape[0]
     if (why := batch_error(config, n_envs)) is not None:
         raise ValueError(why)
+    if (teacher is None) != (config.distill_steps == 0):
+        raise ValueError("distill_steps > 0 needs a teacher, and a teacher needs distill_steps > 0")
+    reads = None if teacher is None else teacher.params["actor"][0]["w"].shape[0]
+    if reads is not None and reads != env.obs_size + env.privileged_size:
+        raise ValueError(f"the teacher's actor reads {reads} values, not the observation and privileged "
+                         f"rows' {env.obs_size} + {env.privileged_size}")
     devices = device_count(n_envs)
     if devices > 1 and (n_envs // devices * config.num_steps) % config.num_minibatches:
         raise ValueError(f"{n_envs} environments split over {devices} devices: each device's "
@@ -472,23 +531,28 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
                          f"{config.num_minibatches} minibatches")
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = _split(one, env, carry, info_keys, devices)
-    carry, records = jax.lax.scan(lambda c, _: one(c), carry, length=steps // config.num_steps)
+        one = _split(one, env, carry, teacher, info_keys, devices)
+    carry, records = jax.lax.scan(lambda c, _: one(c, teacher), carry, length=steps // config.num_steps)
     step_keys = (*STEP_RECORDS, *info_keys)
     return carry, {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
 
 
-def _split(one, env: FunctionalEnv, carry: Carry, info_keys: tuple[str, ...], devices: int):
+def _split(one, env: FunctionalEnv, carry: Carry, teacher: TrainState | None, info_keys: tuple[str, ...],
+           devices: int):
     """``one`` (:func:`update` with the env bound) over ``devices`` devices with ``shard_map``:
-    the carry's env-axis leaves and the step records split, everything else replicated."""
+    the carry's env-axis leaves and the step records split, everything else (the teacher
+    too) replicated."""
     env_axis, whole = PartitionSpec(AXIS), PartitionSpec()
     carry_spec = Carry(agent=jax.tree.map(lambda _: whole, carry.agent),
                        env_state=jax.tree.map(lambda _: env_axis, carry.env_state), obs=env_axis,
                        key=whole, t=whole, episode_return=env_axis, episode_length=env_axis)
-    records = jax.eval_shape(one, carry)[1]
+    records = jax.eval_shape(one, carry, teacher)[1]
     step_keys = (*STEP_RECORDS, *info_keys)
     record_spec = {k: PartitionSpec(None, AXIS) if k in step_keys else whole for k in records}
     mesh = Mesh(np.asarray(jax.local_devices()[:devices]), (AXIS,))
+    teacher_spec = () if teacher is None else (jax.tree.map(lambda _: whole, teacher),)
     # check_vma off: the env's inner scans start from constant carries (see world.sharding).
-    return jax.shard_map(functools.partial(one, axis_name=AXIS), mesh=mesh, in_specs=(carry_spec,),
-                         out_specs=(carry_spec, record_spec), check_vma=False)
+    split = jax.shard_map(lambda c, *t: one(c, *t, axis_name=AXIS), mesh=mesh,
+                          in_specs=(carry_spec, *teacher_spec), out_specs=(carry_spec, record_spec),
+                          check_vma=False)
+    return lambda c, t: split(c) if t is None else split(c, t)

@@ -23,10 +23,11 @@ from uavpath.experiments.episodes import EPISODE_FIELDS, OUTCOMES
 from uavpath.validate import ConfigError, short_repr
 
 # Run settings a resume may change: the budget, the checkpoint and snapshot cadence, the bar.
-RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress")
+# The teacher's folder may move: its weights' SHA-256 in teacher.json is what must stay.
+RESUMABLE = ("episodes", "steps", "checkpoint_every", "snapshot_every", "progress", "teacher")
 # Schema 1 (before run.json had a "schema"): run settings added after the first checkpoints,
 # each with the value the versions before them ran with; a config that lacks one ran with it.
-ADDED = {"validate_every": 0, "validate_episodes": 200}
+ADDED = {"validate_every": 0, "validate_episodes": 200, "teacher": None}
 # Schema 2 removed these settings (dotted keys), each with the value that turned it off: a
 # config holding one at that value ran as this version runs; at any other value it needs the
 # code that had the setting, the commit REMOVED_AFTER (its record: CHANGELOG.md).

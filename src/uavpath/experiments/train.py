@@ -94,6 +94,9 @@ class RunConfig:
     # keep the best actor in selected.npz (uavpath.experiments.validation); 0: none.
     validate_every: int = 0
     validate_episodes: int = 200  # per training scenario
+    # DAgger's teacher (with agent.distill_steps): a ppo run folder trained with [env]
+    # obs_obstacles = K on the same scenarios (uavpath.experiments.teacher); None: none.
+    teacher: str | None = None
     progress: bool = True
     agent: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
@@ -144,8 +147,15 @@ class RunConfig:
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
 
     def _check_ppo(self) -> None:
-        """A ppo chunk is whole iterations of whole minibatches."""
+        """A ppo chunk is whole iterations of whole minibatches; a teacher comes with distill_steps."""
         agent = self.agent_config()
+        if self.teacher is not None and (not isinstance(self.teacher, str) or not self.teacher):
+            raise ConfigError("teacher", f"must be a run folder, got {short_repr(self.teacher)}")
+        distill = getattr(agent, "distill_steps", 0)
+        if (self.teacher is None) != (distill == 0):
+            raise ConfigError("teacher", "a teacher (--teacher RUN_DIR) and agent.distill_steps > 0 "
+                              f"(ppo only) go together: got teacher {short_repr(self.teacher)}, "
+                              f"distill_steps {distill}")
         if not isinstance(agent, ppo.PPOConfig):
             return
         if self.chunk % agent.num_steps:
@@ -472,6 +482,13 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
         path = checkpoint.latest(run_dir)
         if path is None:
             resume_checks.check_never_checkpointed(run_dir, manifest)
+    teacher = None
+    if cfg.teacher is not None:
+        from uavpath.experiments import teacher as teachers  # (it imports evaluate, which imports this)
+
+        teacher = teachers.load(cfg)
+        if resume is not None:
+            teachers.check_record(run_dir, teacher)
     env = make_env(cfg)
     if path is not None:
         # Shapes only: a concrete carry would allocate the replay buffer and reset the envs.
@@ -493,6 +510,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
             run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
             held.enter_context(rundir.lock(run_dir))
             rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
+            if teacher is not None:
+                teachers.write_record(run_dir, teacher)
             resume_step = None
         else:
             print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
@@ -550,7 +569,8 @@ def _run(cfg: RunConfig, out: str | Path | None, resume: str | Path | None, comm
     try:
         while not done() and not interrupt.requested:
             t0, wall = int(carry.t), time.perf_counter()
-            new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys)
+            new_carry, records = loop.train_chunk(env, agent_cfg, carry, cfg.chunk, info_keys,
+                                                  None if teacher is None else teacher.agent)
             records = jax.device_get(records)
             metrics = {k: records[k] for k in records if k not in (*loop.STEP_RECORDS, *info_keys)}
             # NaN marks "no update this step" in the records; a diverged update shows

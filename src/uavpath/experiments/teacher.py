@@ -1,0 +1,97 @@
+"""The teacher of a DAgger run: ``[run] teacher = RUN_DIR`` (``uavpath train --teacher RUN_DIR``).
+
+A ppo student with ``[agent] distill_steps = N`` (:mod:`uavpath.agents.ppo`) is labelled by a
+ppo run trained with ``[env] obs_obstacles = K`` on the same scenarios and the same world:
+the teacher's observation is the student's followed by the K nearest obstacles' rows, which
+the student's environment hands out as its privileged state, so the student sets
+``[env] critic_obstacles = K`` (its critic reads them too) and no ``obs_obstacles``.
+:func:`load` reads the teacher's greedy weights (``selected.npz`` where it validated, else
+its last checkpoint) and refuses anything else in one line; the run folder records the
+weights' SHA-256 in ``teacher.json`` (:func:`write_record`), and a resume whose teacher has
+other weights is refused (:func:`check_record`) before anything is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from uavpath import files
+from uavpath.agents import ppo
+from uavpath.experiments import checkpoint, evaluate, rundir, validation
+from uavpath.validate import ConfigError, UserError
+from uavpath.world.config import EnvConfig
+
+TEACHER_FILE = "teacher.json"
+
+
+@dataclass(frozen=True)
+class Teacher:
+    agent: ppo.TrainState  # its greedy actor reads observation + K obstacle rows
+    record: dict[str, Any]  # what teacher.json holds: run_dir, file, sha256, env_step, obs_obstacles
+
+
+def check(student: Any, teacher: Any, source: str) -> int:
+    """The teacher's ``obs_obstacles`` K if the teacher's RunConfig fits the student's, else a
+    :class:`ConfigError` on ``teacher`` naming ``source`` (the teacher's folder)."""
+
+    def fail(message: str) -> None:
+        raise ConfigError("teacher", f"{source}: {message}")
+
+    if teacher.algo != "ppo" or not isinstance(teacher.agent_config(), ppo.PPOConfig):
+        fail(f"is a {teacher.algo} run; a teacher must be a ppo run")
+    k = int(teacher.env.get("obs_obstacles", 0))
+    if not k:
+        fail("was trained without [env] obs_obstacles; a teacher must read the K nearest obstacles")
+    if sorted(set(teacher.scenarios)) != sorted(set(student.scenarios)):
+        fail(f"was trained on {teacher.scenario}, the student trains on {student.scenario}")
+    if student.env.get("obs_obstacles", 0):
+        fail("the student's [env] obs_obstacles must be 0: it flies on what it senses")
+    if student.env.get("critic_obstacles", 0) != k:
+        fail(f"reads {k} obstacle rows: the student needs [env] critic_obstacles = {k} to hand them over "
+             f"(it has {student.env.get('critic_obstacles', 0)})")
+    mine = EnvConfig.from_dict(student.env).replace(obs_obstacles=k, critic_obstacles=0)
+    theirs = EnvConfig.from_dict(teacher.env).replace(critic_obstacles=0)
+    if mine != theirs:
+        differ = [f for f in EnvConfig.__dataclass_fields__ if getattr(mine, f) != getattr(theirs, f)]
+        fail(f"flies another world: its [env] differs from the student's in {', '.join(differ)}")
+    return k
+
+
+def load(student: Any) -> Teacher:
+    """The teacher of the student RunConfig ``student`` (its ``teacher`` folder), checked by
+    :func:`check`; a :class:`ConfigError` on ``teacher`` if it cannot be read."""
+    path = Path(student.teacher)
+    try:
+        cfg, _, agent, meta = evaluate.load_run(path)
+    except (UserError, OSError) as exc:
+        raise ConfigError("teacher", f"{path}: cannot load a teacher run: {exc}") from None
+    k = check(student, cfg, str(path))
+    selected = meta["checkpoint"] == "selected"
+    weights = path / (validation.SELECTED_FILE if selected else checkpoint.CHECKPOINT_FILE)
+    record = {"run_dir": str(path.resolve()), "file": weights.name,
+              "sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+              "env_step": int(meta["env_step"]), "obs_obstacles": k}
+    return Teacher(agent=agent, record=record)
+
+
+def write_record(run_dir: Path, teacher: Teacher) -> None:
+    """``teacher.json`` of a new DAgger run."""
+    files.atomic_write_text(run_dir / TEACHER_FILE, json.dumps(teacher.record, indent=2) + "\n")
+
+
+def check_record(run_dir: Path, teacher: Teacher) -> None:
+    """A ``rundir.RunDirError`` unless ``run_dir`` was distilled from ``teacher``'s weights."""
+    try:
+        saved = json.loads((run_dir / TEACHER_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise rundir.RunDirError(f"{run_dir / TEACHER_FILE}: cannot read the record of the run's teacher "
+                                 f"({exc})") from None
+    if saved.get("sha256") != teacher.record["sha256"]:
+        raise rundir.RunDirError(
+            f"cannot resume {run_dir} with the teacher {teacher.record['run_dir']}: its weights "
+            f"({teacher.record['sha256'][:12]}) are not those the run was distilled from "
+            f"({str(saved.get('sha256'))[:12]}, {saved.get('run_dir')})")
