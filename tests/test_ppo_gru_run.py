@@ -18,7 +18,7 @@ from test_ppo_run import leaves
 import uavpath
 from uavpath import cli
 from uavpath.agents import ppo
-from uavpath.experiments import checkpoint, evaluate, export, rollout, train, validation
+from uavpath.experiments import checkpoint, episodes, evaluate, export, rollout, train, validation
 from uavpath.validate import UserError
 from uavpath.world import env as core
 from uavpath.world import render
@@ -58,7 +58,7 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
     a, _ = leaves(first / checkpoint.CHECKPOINT_FILE)
     b, _ = leaves(straight / checkpoint.CHECKPOINT_FILE)
     assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert (first / "episodes.csv").read_text() == (straight / "episodes.csv").read_text()
+    assert (first / episodes.COMPRESSED_FILE).read_bytes() == (straight / episodes.COMPRESSED_FILE).read_bytes()
 
 
 def fly(step, state, params, reset_key):

@@ -70,6 +70,9 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
     (:func:`uavpath.agents.ppo_gru.init_carry`'s for its recurrent subclass)."""
     if isinstance(config, ppo.PPOConfig):
         return algorithm(config).init_carry(env, config, seed, n_envs)
+    if env.privileged_size:
+        raise ValueError(f"{type(config).__name__}: only ppo's critic reads privileged state "
+                         f"(this environment has {env.privileged_size} values of it)")
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
@@ -94,7 +97,8 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(
-    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
+    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = (),
+    teacher: Any = None,
 ) -> tuple[Carry, dict[str, Array]]:
     """``steps`` vectorised environment steps with learning, as one jitted ``lax.scan``.
 
@@ -107,11 +111,16 @@ def train_chunk(
     ``(steps,)`` (NaN before learning starts).
 
     A :class:`~uavpath.agents.ppo.PPOConfig` runs :func:`uavpath.agents.ppo.train_chunk` instead
-    (whole PPO iterations, the same step records, one metrics row per iteration), and its
-    recurrent subclass :func:`uavpath.agents.ppo_gru.train_chunk`.
+    (whole PPO iterations, the same step records, one metrics row per iteration), labelled by
+    ``teacher`` (a ppo train state) while distilling; its recurrent subclass
+    :func:`uavpath.agents.ppo_gru.train_chunk` (which distils no teacher).
     """
+    if isinstance(config, ppo_gru.PPOGRUConfig):
+        return ppo_gru.train_chunk(env, config, carry, steps, info_keys)
     if isinstance(config, ppo.PPOConfig):
-        return algorithm(config).train_chunk(env, config, carry, steps, info_keys)
+        return ppo.train_chunk(env, config, carry, steps, info_keys, teacher)
+    if teacher is not None:
+        raise ValueError("only ppo distils a teacher (agent.distill_steps)")
     algo = algorithm(config)
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]

@@ -23,6 +23,23 @@ the actor's output, ×1 on the critic's; zero biases). The greedy action is ``cl
 (:func:`act`), ``x`` the observation normalised with the statistics the train state carries,
 so the exported actor needs nothing but the train state.
 
+An asymmetric critic (Pinto et al. 2018, "Asymmetric Actor Critic for Image-Based Robot
+Learning"): where the environment has privileged state (``env.privileged_size > 0``, the
+world's ``[env] critic_obstacles = K``), V reads ``[x, p]``, the normalised observation and the
+raw privileged rows ``p`` of the same state (:func:`critic_input`; a truncated episode's
+bootstrap uses its true last state's rows, ``info["privileged"]``), while the actor, and so
+:func:`act` and every export, still reads ``x`` alone.
+
+DAgger (Ross et al. 2011), with ``distill_steps = N`` and a ``teacher`` (a ppo train state whose
+actor reads the observation followed by the environment's privileged rows, e.g. a run trained
+with ``obs_obstacles = K`` beside a student with ``critic_obstacles = K``): for the first N env
+steps the student flies its own sampled actions (the states it visits are those PPO will start
+from, recoveries from its own mistakes included), the teacher labels every visited state
+inside the rollout with its greedy action ``a* = clip(μ_T(x_T), −1, 1)``, and the epochs
+minimise :func:`distill_loss` (the actor's mean regressed onto ``a*``, ``log σ`` onto the
+teacher's, the critic's value loss as in PPO, so that PPO starts with a fitted critic) instead
+of the PPO loss; later iterations are plain PPO, fine-tuning the distilled actor.
+
 With several JAX devices (:func:`uavpath.world.cpu.use_cores`) :func:`train_chunk` splits the
 environments evenly over them (``shard_map``): every device collects and learns from its share,
 gradients and observation statistics are averaged across devices (``pmean``), so the
@@ -75,6 +92,9 @@ class PPOConfig:
     max_grad_norm: float = 0.5  # global norm the gradients are clipped to
     reward_scale: float = 1.0  # the learner sees reward_scale · r (logs keep r)
     hidden: tuple[int, ...] = (64, 64)  # widths of the actor's and the critic's tanh layers
+    # DAgger first: for this many env steps the actor regresses onto a teacher's actions on the
+    # states it visits ([run] teacher), then PPO fine-tunes it. [0, 2^31 - 1]; 0: none.
+    distill_steps: int = 0
 
     def __post_init__(self) -> None:
         # Ranges: num_steps [1, 2^16]; num_minibatches [1, 2^20]; update_epochs [1, 1000];
@@ -94,6 +114,7 @@ class PPOConfig:
         check_number(self.vf_coef, "vf_coef", 0.0, 1000.0)
         check_bool(self.clip_vloss, "clip_vloss")
         check_hidden(self.hidden)
+        check_int(self.distill_steps, "distill_steps", 0, 2**31 - 1)
 
 
 def batch_error(config: PPOConfig, n_envs: int) -> str | None:
@@ -158,12 +179,14 @@ def orthogonal_mlp_init(key: Array, sizes: tuple[int, ...], out_scale: float) ->
     ]
 
 
-def init_params(key: Array, config: PPOConfig, obs_size: int, action_size: int) -> dict[str, Any]:
-    """``{"actor": MLP obs → hidden → action, "critic": MLP obs → hidden → 1, "log_std": (A,) zeros}``."""
+def init_params(key: Array, config: PPOConfig, obs_size: int, action_size: int,
+                privileged_size: int = 0) -> dict[str, Any]:
+    """``{"actor": MLP obs → hidden → action, "critic": MLP obs + privileged → hidden → 1,
+    "log_std": (A,) zeros}``."""
     k_actor, k_critic = jax.random.split(key)
     return {
         "actor": orthogonal_mlp_init(k_actor, (obs_size, *config.hidden, action_size), 0.01),
-        "critic": orthogonal_mlp_init(k_critic, (obs_size, *config.hidden, 1), 1.0),
+        "critic": orthogonal_mlp_init(k_critic, (obs_size + privileged_size, *config.hidden, 1), 1.0),
         "log_std": jnp.zeros(action_size),
     }
 
@@ -173,8 +196,14 @@ def policy_mean(params: dict[str, Any], x: Array) -> Array:
     return networks.mlp_apply(params["actor"], x, jnp.tanh)
 
 
+def critic_input(x: Array, privileged: Array | None) -> Array:
+    """V's input: the normalised observation, then the privileged rows of the same state:
+    ``(..., obs_size), (..., P) → (..., obs_size + P)`` (just ``x`` without rows, ``None``)."""
+    return x if privileged is None else jnp.concatenate([x, privileged], axis=-1)
+
+
 def value(params: dict[str, Any], x: Array) -> Array:
-    """V(x) of normalised observations: ``(..., obs_size) → (...)``."""
+    """V of critic inputs (:func:`critic_input`): ``(..., obs_size + P) → (...)``."""
     return networks.mlp_apply(params["critic"], x, jnp.tanh)[..., 0]
 
 
@@ -210,9 +239,11 @@ class TrainState:
     config: PPOConfig = field(metadata={"static": True})
 
 
-def init(key: Array, config: PPOConfig, obs_size: int, action_size: int) -> TrainState:
-    """Fresh networks, optimiser state and observation statistics."""
-    params = init_params(key, config, obs_size, action_size)
+def init(key: Array, config: PPOConfig, obs_size: int, action_size: int,
+         privileged_size: int = 0) -> TrainState:
+    """Fresh networks (the critic reading ``privileged_size`` more values), optimiser state and
+    observation statistics."""
+    params = init_params(key, config, obs_size, action_size, privileged_size)
     return TrainState(params=params, opt_state=optimizer(config).init(params), obs_stats=init_stats(obs_size),
                       step=jnp.zeros((), jnp.int32), config=config)
 
@@ -273,10 +304,19 @@ def value_loss(new_value: Array, old_value: Array, target: Array, clip: float | 
     return 0.5 * jnp.mean(loss)
 
 
+def distill_loss(params: dict[str, Any], x: Array, label: Array, teacher_log_std: Array) -> Array:
+    """DAgger's regression: ``mean((μ(x) − a*)²) + mean((log σ − log σ_T)²)``, the first mean
+    over samples and action values: ``(B, obs_size), (B, A), (A,) → ()``."""
+    return (jnp.mean(jnp.square(policy_mean(params, x) - label))
+            + jnp.mean(jnp.square(params["log_std"] - teacher_log_std)))
+
+
 class Batch(NamedTuple):
     """What the epochs learn from, one row per sample (``(T, N, ...)`` before flattening)."""
 
     x: Array  # normalised observation
+    privileged: Array | None  # the critic's privileged rows (None without them)
+    label: Array | None  # the teacher's greedy action (None without a teacher)
     u: Array  # the unclipped Gaussian sample
     log_prob: Array
     value: Array
@@ -289,7 +329,8 @@ def loss(params: dict[str, Any], mb: Batch, config: PPOConfig) -> tuple[Array, d
     new_log_prob = log_prob(policy_mean(params, mb.x), params["log_std"], mb.u)
     adv = (mb.advantage - jnp.mean(mb.advantage)) / (jnp.std(mb.advantage) + 1e-8)
     pg = policy_loss(new_log_prob, mb.log_prob, adv, config.clip_coef)
-    vf = value_loss(value(params, mb.x), mb.value, mb.target, config.clip_coef if config.clip_vloss else None)
+    vf = value_loss(value(params, critic_input(mb.x, mb.privileged)), mb.value, mb.target,
+                    config.clip_coef if config.clip_vloss else None)
     ent = entropy(params["log_std"])
     log_ratio = new_log_prob - mb.log_prob
     metrics = {
@@ -298,6 +339,19 @@ def loss(params: dict[str, Any], mb: Batch, config: PPOConfig) -> tuple[Array, d
         "clip_fraction": jnp.mean(jnp.abs(jnp.expm1(log_ratio)) > config.clip_coef),
     }
     return pg - config.ent_coef * ent + config.vf_coef * vf, metrics
+
+
+def dagger_loss(params: dict[str, Any], mb: Batch, config: PPOConfig,
+                teacher_log_std: Array) -> tuple[Array, dict[str, Array]]:
+    """``distill_loss + vf_coef · value_loss`` on a minibatch, and the metrics of :func:`loss`
+    (NaN for those of the surrogate)."""
+    distill = distill_loss(params, mb.x, mb.label, teacher_log_std)
+    vf = value_loss(value(params, critic_input(mb.x, mb.privileged)), mb.value, mb.target,
+                    config.clip_coef if config.clip_vloss else None)
+    nan = jnp.full((), jnp.nan)
+    metrics = {"policy_loss": nan, "value_loss": vf, "entropy": entropy(params["log_std"]),
+               "approx_kl": nan, "clip_fraction": nan, "distill_loss": distill}
+    return distill + config.vf_coef * vf, metrics
 
 
 # ---------------------------------------------------------------------------------------
@@ -317,6 +371,8 @@ class Carry(NamedTuple):
 
 class _Step(NamedTuple):
     x: Array
+    privileged: Array | None
+    label: Array | None
     u: Array
     log_prob: Array
     value: Array
@@ -326,9 +382,10 @@ class _Step(NamedTuple):
     done: Array
 
 
-def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
+def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info_keys: tuple[str, ...] = (),
            axis_name: str | None = None) -> tuple[Carry, dict[str, Array]]:
-    """One PPO iteration (rollout, GAE, epochs) of the environments in ``c``.
+    """One PPO iteration (rollout, GAE, epochs) of the environments in ``c``; with a
+    ``teacher``, a DAgger iteration instead while ``c.t < distill_steps``.
 
     ``axis_name``: the devices' axis when run under ``shard_map`` (``c``'s env axis is then
     the device's share, its agent and key replicated). Returns the new carry and the records
@@ -350,14 +407,19 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
         k_act, k_env = jax.random.split(k)
         stats = update_stats(stats, obs, axis_name)
         x = normalize(stats, obs)
+        priv = env.batched_privileged()(env_state, env.params) if env.privileged_size else None
         mean = policy_mean(params, x)
         u = mean + jnp.exp(params["log_std"]) * jax.random.normal(k_act, mean.shape)
         obs2, env_state, reward, terminated, truncated, info = env_step(
             jax.random.split(k_env, n_envs), env_state, jnp.clip(u, -1.0, 1.0), env.params)
         done = terminated | truncated
-        v = value(params, jnp.concatenate([x, normalize(stats, info["final_obs"])]))
+        # V of this state and of the one the step ended in (the true last one of an ended episode).
+        priv_next = info["privileged"] if env.privileged_size else None
+        v = value(params, jnp.concatenate([critic_input(x, priv),
+                                           critic_input(normalize(stats, info["final_obs"]), priv_next)]))
         ep_return, ep_length = ep_return + reward, ep_length + 1
-        step = _Step(x, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
+        label = None if teacher is None else act(teacher, jnp.concatenate([obs, priv], axis=-1), None, False)
+        step = _Step(x, priv, label, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
                      cfg.reward_scale * reward, terminated, done)
         record = {
             "reward": reward, "terminated": terminated, "truncated": truncated,
@@ -374,14 +436,25 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
     advantage, target = gae(traj.reward, traj.value, traj.value_next, traj.terminated, traj.done,
                             cfg.gamma, cfg.gae_lambda)
     flat = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]),
-                        Batch(traj.x, traj.u, traj.log_prob, traj.value, advantage, target))
+                        Batch(traj.x, traj.privileged, traj.label, traj.u, traj.log_prob, traj.value,
+                              advantage, target))
     samples = cfg.num_steps * n_envs  # this device's; each device splits its own into minibatches
     mb_size = samples // cfg.num_minibatches
     tx = optimizer(cfg)
 
     def minibatch_step(state, mb):
         params, opt_state = state
-        grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
+        if teacher is None:
+            grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
+        else:  # DAgger where the rollout began before distill_steps, else PPO
+            def ppo_grads(p):
+                grads, metrics = jax.grad(loss, has_aux=True)(p, mb, cfg)
+                return grads, {**metrics, "distill_loss": jnp.full((), jnp.nan)}
+
+            grads, metrics = jax.lax.cond(
+                c.t < cfg.distill_steps,
+                lambda p: jax.grad(dagger_loss, has_aux=True)(p, mb, cfg, teacher.params["log_std"]),
+                ppo_grads, params)
         if axis_name is not None:
             grads, metrics = jax.lax.pmean((grads, metrics), axis_name)
         params, opt_state = networks.optimizer_step(tx, grads, opt_state, params)
@@ -410,7 +483,7 @@ def init_carry(env: FunctionalEnv, config: PPOConfig, seed: int, n_envs: int = 1
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
     return Carry(
-        agent=init(k_agent, config, env.obs_size, env.action_size),
+        agent=init(k_agent, config, env.obs_size, env.action_size, env.privileged_size),
         env_state=env_state, obs=obs, key=k_loop, t=jnp.zeros((), jnp.int32),
         episode_return=jnp.zeros(n_envs, jnp.float32), episode_length=jnp.zeros(n_envs, jnp.int32),
     )
@@ -424,7 +497,8 @@ def device_count(n_envs: int) -> int:
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
-                info_keys: tuple[str, ...] = ()) -> tuple[Carry, dict[str, Array]]:
+                info_keys: tuple[str, ...] = (),
+                teacher: TrainState | None = None) -> tuple[Carry, dict[str, Array]]:
     """``steps / num_steps`` PPO iterations as one jitted ``lax.scan``, the environments split
     over the local devices (:func:`device_count`).
 
@@ -433,7 +507,10 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     :func:`uavpath.agents.loop.train_chunk`: ``reward, terminated, truncated, episode_return
     (NaN unless an episode ended), episode_length (0 unless it ended)`` and the ``info_keys``
     entries ``(steps, n_envs)``; the iterations' ``policy_loss``, ``value_loss``, ``entropy``,
-    ``approx_kl`` and ``clip_fraction`` ``(steps / num_steps,)``.
+    ``approx_kl`` and ``clip_fraction`` ``(steps / num_steps,)``, and with a ``teacher``
+    (needed exactly when ``config.distill_steps > 0``; its actor reads ``obs_size +
+    env.privileged_size`` values) ``distill_loss``: NaN where an iteration was not DAgger's,
+    as the surrogate's metrics are where it was.
     """
     if steps % config.num_steps:
         raise ValueError(f"a ppo chunk is whole iterations: steps must be a multiple of num_steps "
@@ -441,6 +518,12 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     n_envs = carry.obs.shape[0]
     if (why := batch_error(config, n_envs)) is not None:
         raise ValueError(why)
+    if (teacher is None) != (config.distill_steps == 0):
+        raise ValueError("distill_steps > 0 needs a teacher, and a teacher needs distill_steps > 0")
+    reads = None if teacher is None else teacher.params["actor"][0]["w"].shape[0]
+    if reads is not None and reads != env.obs_size + env.privileged_size:
+        raise ValueError(f"the teacher's actor reads {reads} values, not the observation and privileged "
+                         f"rows' {env.obs_size} + {env.privileged_size}")
     devices = device_count(n_envs)
     if devices > 1 and (n_envs // devices * config.num_steps) % config.num_minibatches:
         raise ValueError(f"{n_envs} environments split over {devices} devices: each device's "
@@ -448,23 +531,28 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
                          f"{config.num_minibatches} minibatches")
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = _split(one, env, carry, info_keys, devices)
-    carry, records = jax.lax.scan(lambda c, _: one(c), carry, length=steps // config.num_steps)
+        one = _split(one, env, carry, teacher, info_keys, devices)
+    carry, records = jax.lax.scan(lambda c, _: one(c, teacher), carry, length=steps // config.num_steps)
     step_keys = (*STEP_RECORDS, *info_keys)
     return carry, {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
 
 
-def _split(one, env: FunctionalEnv, carry: Carry, info_keys: tuple[str, ...], devices: int):
+def _split(one, env: FunctionalEnv, carry: Carry, teacher: TrainState | None, info_keys: tuple[str, ...],
+           devices: int):
     """``one`` (:func:`update` with the env bound) over ``devices`` devices with ``shard_map``:
-    the carry's env-axis leaves and the step records split, everything else replicated."""
+    the carry's env-axis leaves and the step records split, everything else (the teacher
+    too) replicated."""
     env_axis, whole = PartitionSpec(AXIS), PartitionSpec()
     carry_spec = Carry(agent=jax.tree.map(lambda _: whole, carry.agent),
                        env_state=jax.tree.map(lambda _: env_axis, carry.env_state), obs=env_axis,
                        key=whole, t=whole, episode_return=env_axis, episode_length=env_axis)
-    records = jax.eval_shape(one, carry)[1]
+    records = jax.eval_shape(one, carry, teacher)[1]
     step_keys = (*STEP_RECORDS, *info_keys)
     record_spec = {k: PartitionSpec(None, AXIS) if k in step_keys else whole for k in records}
     mesh = Mesh(np.asarray(jax.local_devices()[:devices]), (AXIS,))
+    teacher_spec = () if teacher is None else (jax.tree.map(lambda _: whole, teacher),)
     # check_vma off: the env's inner scans start from constant carries (see world.sharding).
-    return jax.shard_map(functools.partial(one, axis_name=AXIS), mesh=mesh, in_specs=(carry_spec,),
-                         out_specs=(carry_spec, record_spec), check_vma=False)
+    split = jax.shard_map(lambda c, *t: one(c, *t, axis_name=AXIS), mesh=mesh,
+                          in_specs=(carry_spec, *teacher_spec), out_specs=(carry_spec, record_spec),
+                          check_vma=False)
+    return lambda c, t: split(c) if t is None else split(c, t)

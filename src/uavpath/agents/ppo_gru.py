@@ -46,7 +46,7 @@ from jax.sharding import Mesh, PartitionSpec
 from uavpath.agents import networks, ppo
 from uavpath.agents.functional import FunctionalEnv
 from uavpath.agents.replay import MAX_WIDTH
-from uavpath.validate import check_int
+from uavpath.validate import ConfigError, check_int
 
 Array = jax.Array
 SQRT2 = float(np.sqrt(2.0))
@@ -62,9 +62,12 @@ class PPOGRUConfig(ppo.PPOConfig):
     gru_size: int = 128  # units of the GRU (its hidden state's size)
 
     def __post_init__(self) -> None:
-        # Ranges: ppo's; gru_size [1, 2^16].
+        # Ranges: ppo's; gru_size [1, 2^16]; distill_steps 0 (DAgger is feed-forward ppo's).
         super().__post_init__()
         check_int(self.gru_size, "gru_size", 1, MAX_WIDTH)
+        if self.distill_steps:
+            raise ConfigError("distill_steps", "DAgger distils into feed-forward ppo only: "
+                              f"use --algo ppo, or 0 for ppo-gru (got {self.distill_steps})")
 
 
 def batch_error(config: PPOGRUConfig, n_envs: int) -> str | None:
@@ -246,8 +249,8 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
         h_final = memory_step(params, h, ppo.normalize(stats, info["final_obs"]))
         v = ppo.value(params, jnp.concatenate([h, h_final]))
         ep_return, ep_length = ep_return + reward, ep_length + 1
-        step = ppo._Step(x, u, ppo.log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
-                         cfg.reward_scale * reward, terminated, done)
+        step = ppo._Step(x, None, None, u, ppo.log_prob(mean, params["log_std"], u), v[:n_envs],
+                         v[n_envs:], cfg.reward_scale * reward, terminated, done)
         record = {
             "reward": reward, "terminated": terminated, "truncated": truncated,
             "episode_return": jnp.where(done, ep_return, jnp.nan),
@@ -265,7 +268,8 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
                                 cfg.gamma, cfg.gae_lambda)
     # Step t starts an episode where step t − 1 ended one; step 0 starts from c.hidden, already reset.
     first = jnp.concatenate([jnp.zeros((1, n_envs), bool), traj.done[:-1]])
-    seqs = Sequences(c.hidden, first, ppo.Batch(traj.x, traj.u, traj.log_prob, traj.value, advantage, target))
+    seqs = Sequences(c.hidden, first, ppo.Batch(traj.x, None, None, traj.u, traj.log_prob, traj.value,
+                                                advantage, target))
     mb_envs = n_envs // cfg.num_minibatches  # this device's environments per minibatch
     tx = ppo.optimizer(cfg)
 

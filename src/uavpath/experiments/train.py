@@ -46,7 +46,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavpath.agents import PRESETS, functional, loop, ppo
+from uavpath.agents import PRESETS, functional, loop, ppo, ppo_gru
 from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, episodes, resume_checks, rollout, rundir, validation
 from uavpath.experiments.episodes import EPISODES_FILE, OUTCOMES, read_episodes
@@ -106,6 +106,9 @@ class RunConfig:
     # keep the best actor in selected.npz (uavpath.experiments.validation); 0: none.
     validate_every: int = 0
     validate_episodes: int = 200  # per training scenario
+    # DAgger's teacher (with agent.distill_steps): a ppo run folder trained with [env]
+    # obs_obstacles = K on the same scenarios (uavpath.experiments.teacher); None: none.
+    teacher: str | None = None
     progress: bool = True
     agent: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
@@ -144,6 +147,10 @@ class RunConfig:
         check_table(self.env, "env")
         agent = self.agent_config()  # validates the overrides
         EnvConfig.from_dict(self.env)
+        if self.env.get("critic_obstacles") and (not isinstance(agent, ppo.PPOConfig)
+                                                 or isinstance(agent, ppo_gru.PPOGRUConfig)):
+            raise ConfigError("env.critic_obstacles", f"is ppo's asymmetric critic; {self.algo}'s critics "
+                              "do not read privileged state: set it to 0 or use --algo ppo")
         if len(set(names)) > 1:
             self._check_mixture()
         parts = memory_estimate(self, agent)
@@ -152,8 +159,16 @@ class RunConfig:
         check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
 
     def _check_ppo(self) -> None:
-        """A ppo (or ppo-gru) chunk is whole iterations of whole minibatches."""
+        """A ppo (or ppo-gru) chunk is whole iterations of whole minibatches; a teacher comes
+        with distill_steps."""
         agent = self.agent_config()
+        if self.teacher is not None and (not isinstance(self.teacher, str) or not self.teacher):
+            raise ConfigError("teacher", f"must be a run folder, got {short_repr(self.teacher)}")
+        distill = getattr(agent, "distill_steps", 0)
+        if (self.teacher is None) != (distill == 0):
+            raise ConfigError("teacher", "a teacher (--teacher RUN_DIR) and agent.distill_steps > 0 "
+                              f"(ppo only) go together: got teacher {short_repr(self.teacher)}, "
+                              f"distill_steps {distill}")
         if not isinstance(agent, ppo.PPOConfig):
             return
         if self.chunk % agent.num_steps:
@@ -315,6 +330,7 @@ class _Run:
     carry: Any  # loop.Carry; None until the first chunk of a fresh start is prepared
     recent: deque  # the outcomes of the last 100 episodes, True for a success
     history: list[dict[str, Any]]  # the validation rows so far
+    teacher: Any = None  # DAgger's teacher (uavpath.experiments.teacher.Teacher), or None
 
 
 # ---------------------------------------------------------------------------------------
@@ -389,6 +405,7 @@ def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
     """A fresh run: its budget checked, its folder made, locked and given its ``run.json``."""
     agent_cfg = cfg.agent_config()
     planned_steps(cfg)
+    teacher = _teacher(cfg)
     env = make_env(cfg)
     if interrupt.requested:  # before the run folder exists: nothing written
         raise checkpoint.Interrupted(f"{interrupt.signal_name}: stopped before the run "
@@ -396,7 +413,10 @@ def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
     run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
     held.enter_context(rundir.lock(run_dir))
     rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
-    return _Run(cfg, agent_cfg, env, run_dir, Logs(run_dir, 0, 0, None), None, deque(maxlen=100), [])
+    if teacher is not None:
+        _teachers().write_record(run_dir, teacher)
+    return _Run(cfg, agent_cfg, env, run_dir, Logs(run_dir, 0, 0, None), None, deque(maxlen=100), [],
+                teacher)
 
 
 def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
@@ -413,6 +433,9 @@ def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
     path = checkpoint.latest(run_dir)
     if path is None:
         resume_checks.check_never_checkpointed(run_dir, manifest)
+    teacher = _teacher(cfg)
+    if teacher is not None:
+        _teachers().check_record(run_dir, teacher)
     env = make_env(cfg)
     if path is not None:
         # Shapes only: a concrete carry would allocate the replay buffer and reset the envs.
@@ -437,7 +460,19 @@ def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
     episodes.decompress_log(run_dir)  # a finished run's log is appended to as plain CSV again
     rundir.record_resume(run_dir, cfg.to_dict(), resume_step, command or [], migrate=resume_checks.migrate)
     logs = Logs(run_dir, episodes_logged, metrics_logged, resume_step)
-    return _Run(cfg, agent_cfg, env, run_dir, logs, carry, deque(recent_outcomes, maxlen=100), history)
+    return _Run(cfg, agent_cfg, env, run_dir, logs, carry, deque(recent_outcomes, maxlen=100), history,
+                teacher)
+
+
+def _teachers():
+    from uavpath.experiments import teacher  # (it imports evaluate, which imports this module)
+
+    return teacher
+
+
+def _teacher(cfg: RunConfig):
+    """DAgger's teacher of ``cfg`` (loaded and checked: :mod:`uavpath.experiments.teacher`), or None."""
+    return None if cfg.teacher is None else _teachers().load(cfg)
 
 
 def _progress(cfg: RunConfig, episodes: int, steps: int):
@@ -464,7 +499,8 @@ def _train_chunk(r: _Run) -> tuple[int, float, dict[str, np.ndarray]]:
     """One jitted chunk: ``r.carry`` moves on; ``(env step before, its start time, the records)``.
     A :class:`TrainingDiverged` instead if a loss or a parameter became non-finite."""
     t0, started = int(r.carry.t), time.perf_counter()
-    carry, records = loop.train_chunk(r.env, r.agent_cfg, r.carry, r.cfg.chunk, INFO_KEYS)
+    carry, records = loop.train_chunk(r.env, r.agent_cfg, r.carry, r.cfg.chunk, INFO_KEYS,
+                                      None if r.teacher is None else r.teacher.agent)
     records = jax.device_get(records)
     # NaN marks "no update this step" in the records; a diverged update shows
     # up as inf there or as NaN in the parameters.
