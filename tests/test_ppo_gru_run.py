@@ -58,7 +58,8 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
     a, _ = leaves(first / checkpoint.CHECKPOINT_FILE)
     b, _ = leaves(straight / checkpoint.CHECKPOINT_FILE)
     assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert (first / episodes.COMPRESSED_FILE).read_bytes() == (straight / episodes.COMPRESSED_FILE).read_bytes()
+    log = episodes.COMPRESSED_FILE  # a finished run's, byte for byte
+    assert (first / log).read_bytes() == (straight / log).read_bytes()
 
 
 def fly(step, state, params, reset_key):
