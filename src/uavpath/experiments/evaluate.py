@@ -21,11 +21,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-import jax
-
 from uavpath import baselines, files
 from uavpath.agents import loop
-from uavpath.experiments import checkpoint, validation
 
 # The rollout machinery, used from here by most callers.
 from uavpath.experiments.rollout import (  # noqa: F401
@@ -41,43 +38,11 @@ from uavpath.experiments.rollout import (  # noqa: F401
     summarize,
     summarize_q_bias,
 )
-from uavpath.experiments.train import make_env, manifest_config
+from uavpath.experiments.train import CHECKPOINTS, load_run, make_env, manifest_config  # noqa: F401
 from uavpath.validate import UserError
 from uavpath.world import env as core
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation keys never coincide with training keys
-
-
-CHECKPOINTS = ("auto", "selected", "last")
-
-
-def load_run(run_dir: str | Path, which: str = "auto"):
-    """``(RunConfig, agent config, agent, metadata)`` of a run folder.
-
-    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"selected"`` the
-    one a validating run kept in ``selected.npz`` (:mod:`uavpath.experiments.validation`),
-    ``"auto"`` selected where the run has one, else last. The metadata's ``env_step`` is the
-    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (selected only) its row.
-    """
-    if which not in CHECKPOINTS:
-        raise ValueError(f"unknown checkpoint {which!r}: use one of {', '.join(CHECKPOINTS)}")
-    run_dir = Path(run_dir)
-    cfg = manifest_config(run_dir)
-    agent_cfg = cfg.agent_config()
-    # Only shapes and dtypes: a concrete carry would allocate the replay buffer and reset envs.
-    template = jax.eval_shape(lambda: loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs))
-    if which == "selected" or (which == "auto" and validation.has_selected(run_dir)):
-        if not validation.has_selected(run_dir):
-            raise checkpoint.CheckpointError(
-                f"{run_dir}: no {validation.SELECTED_FILE} (the run does not validate, or has not yet)")
-        agent, meta = validation.load_selected(run_dir, like=template.agent, config=cfg.to_dict())
-        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "selected",
-                                       "validation": meta["validation"]}
-    path = checkpoint.latest(run_dir)
-    if path is None:
-        raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to evaluate")
-    carry, meta = checkpoint.load(path, like=template)
-    return cfg, agent_cfg, carry.agent, {**meta, "checkpoint": "last"}
 
 
 def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000,

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from uavpath import files
 from uavpath.agents import ppo
-from uavpath.experiments import checkpoint, evaluate, rundir, validation
+from uavpath.experiments import checkpoint, rundir, validation
 from uavpath.validate import ConfigError, UserError
 from uavpath.world.config import EnvConfig
 
@@ -61,12 +62,14 @@ def check(student: Any, teacher: Any, source: str) -> int:
     return k
 
 
-def load(student: Any) -> Teacher:
-    """The teacher of the student RunConfig ``student`` (its ``teacher`` folder), checked by
-    :func:`check`; a :class:`ConfigError` on ``teacher`` if it cannot be read."""
+def load(student: Any, load_run: Callable) -> Teacher:
+    """The teacher of the student RunConfig ``student`` (its ``teacher`` folder), read by
+    ``load_run`` (:func:`uavpath.experiments.train.load_run`, passed in because training imports
+    this module) and checked by :func:`check`; a :class:`ConfigError` on ``teacher`` if it
+    cannot be read."""
     path = Path(student.teacher)
     try:
-        cfg, _, agent, meta = evaluate.load_run(path)
+        cfg, _, agent, meta = load_run(path)
     except (UserError, OSError) as exc:
         raise ConfigError("teacher", f"{path}: cannot load a teacher run: {exc}") from None
     k = check(student, cfg, str(path))

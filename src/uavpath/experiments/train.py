@@ -49,6 +49,7 @@ import numpy as np
 from uavpath.agents import PRESETS, functional, loop, ppo, ppo_gru
 from uavpath.agents.replay import ReplayConfig
 from uavpath.experiments import checkpoint, episodes, resume_checks, rollout, rundir, validation
+from uavpath.experiments import teacher as teachers
 from uavpath.experiments.episodes import EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.logs import INFO_KEYS, Logs, episode_rows
 from uavpath.experiments.memory import memory_estimate
@@ -414,7 +415,7 @@ def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
     held.enter_context(rundir.lock(run_dir))
     rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
     if teacher is not None:
-        _teachers().write_record(run_dir, teacher)
+        teachers.write_record(run_dir, teacher)
     return _Run(cfg, agent_cfg, env, run_dir, Logs(run_dir, 0, 0, None), None, deque(maxlen=100), [],
                 teacher)
 
@@ -435,7 +436,7 @@ def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
         resume_checks.check_never_checkpointed(run_dir, manifest)
     teacher = _teacher(cfg)
     if teacher is not None:
-        _teachers().check_record(run_dir, teacher)
+        teachers.check_record(run_dir, teacher)
     env = make_env(cfg)
     if path is not None:
         # Shapes only: a concrete carry would allocate the replay buffer and reset the envs.
@@ -464,15 +465,9 @@ def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
                 teacher)
 
 
-def _teachers():
-    from uavpath.experiments import teacher  # (it imports evaluate, which imports this module)
-
-    return teacher
-
-
 def _teacher(cfg: RunConfig):
     """DAgger's teacher of ``cfg`` (loaded and checked: :mod:`uavpath.experiments.teacher`), or None."""
-    return None if cfg.teacher is None else _teachers().load(cfg)
+    return None if cfg.teacher is None else teachers.load(cfg, load_run)
 
 
 def _progress(cfg: RunConfig, episodes: int, steps: int):
@@ -652,3 +647,35 @@ def manifest_config(run_dir: str | Path) -> RunConfig:
     source = str(Path(run_dir) / rundir.MANIFEST)
     data = resume_checks.migrate(rundir.read_manifest(run_dir)["config"], source)
     return RunConfig.from_dict(data, source=source)
+
+
+CHECKPOINTS = ("auto", "selected", "last")
+
+
+def load_run(run_dir: str | Path, which: str = "auto"):
+    """``(RunConfig, agent config, agent, metadata)`` of a run folder.
+
+    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"selected"`` the
+    one a validating run kept in ``selected.npz`` (:mod:`uavpath.experiments.validation`),
+    ``"auto"`` selected where the run has one, else last. The metadata's ``env_step`` is the
+    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (selected only) its row.
+    """
+    if which not in CHECKPOINTS:
+        raise ValueError(f"unknown checkpoint {which!r}: use one of {', '.join(CHECKPOINTS)}")
+    run_dir = Path(run_dir)
+    cfg = manifest_config(run_dir)
+    agent_cfg = cfg.agent_config()
+    # Only shapes and dtypes: a concrete carry would allocate the replay buffer and reset envs.
+    template = jax.eval_shape(lambda: loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs))
+    if which == "selected" or (which == "auto" and validation.has_selected(run_dir)):
+        if not validation.has_selected(run_dir):
+            raise checkpoint.CheckpointError(
+                f"{run_dir}: no {validation.SELECTED_FILE} (the run does not validate, or has not yet)")
+        agent, meta = validation.load_selected(run_dir, like=template.agent, config=cfg.to_dict())
+        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "selected",
+                                       "validation": meta["validation"]}
+    path = checkpoint.latest(run_dir)
+    if path is None:
+        raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to evaluate")
+    carry, meta = checkpoint.load(path, like=template)
+    return cfg, agent_cfg, carry.agent, {**meta, "checkpoint": "last"}
