@@ -402,6 +402,8 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
         k_roll = jax.random.fold_in(k_roll, jax.lax.axis_index(axis_name))
         k_epochs = jax.random.fold_in(k_epochs, jax.lax.axis_index(axis_name))
 
+    distilling = c.t < cfg.distill_steps  # this iteration is DAgger's (with a teacher)
+
     def env_step_fn(carry, k):
         stats, obs, env_state, ep_return, ep_length = carry
         k_act, k_env = jax.random.split(k)
@@ -418,7 +420,9 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
         v = value(params, jnp.concatenate([critic_input(x, priv),
                                            critic_input(normalize(stats, info["final_obs"]), priv_next)]))
         ep_return, ep_length = ep_return + reward, ep_length + 1
-        label = None if teacher is None else act(teacher, jnp.concatenate([obs, priv], axis=-1), None, False)
+        label = None if teacher is None else jax.lax.cond(  # after distill_steps no loss reads labels
+            distilling, lambda: act(teacher, jnp.concatenate([obs, priv], axis=-1), None, False),
+            lambda: jnp.zeros_like(mean))
         step = _Step(x, priv, label, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
                      cfg.reward_scale * reward, terminated, done)
         record = {
@@ -452,7 +456,7 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
                 return grads, {**metrics, "distill_loss": jnp.full((), jnp.nan)}
 
             grads, metrics = jax.lax.cond(
-                c.t < cfg.distill_steps,
+                distilling,
                 lambda p: jax.grad(dagger_loss, has_aux=True)(p, mb, cfg, teacher.params["log_std"]),
                 ppo_grads, params)
         if axis_name is not None:
