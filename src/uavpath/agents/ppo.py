@@ -357,6 +357,34 @@ def dagger_loss(params: dict[str, Any], mb: Batch, config: PPOConfig,
 # ---------------------------------------------------------------------------------------
 # One PPO iteration
 # ---------------------------------------------------------------------------------------
+def iteration_keys(key: Array, axis_name: str | None) -> tuple[Array, Array, Array]:
+    """``(next carry key, rollout key, epochs key)`` split from a carry's ``key``; under
+    ``shard_map`` (``axis_name``) each device folds in its index, so that every device draws
+    its own environments' noise and its own shuffles."""
+    key, k_roll, k_epochs = jax.random.split(key, 3)
+    if axis_name is not None:
+        k_roll = jax.random.fold_in(k_roll, jax.lax.axis_index(axis_name))
+        k_epochs = jax.random.fold_in(k_epochs, jax.lax.axis_index(axis_name))
+    return key, k_roll, k_epochs
+
+
+def step_record(reward: Array, terminated: Array, truncated: Array, info: dict[str, Array],
+                info_keys: tuple[str, ...], episode_return: Array,
+                episode_length: Array) -> tuple[dict[str, Array], Array, Array]:
+    """One rollout step's records (:data:`STEP_RECORDS` and the ``info_keys`` entries, each
+    ``(N,)``; an episode's return and length only where it ended, else NaN and 0) and the
+    running return and length the next step starts from (zeros where an episode ended)."""
+    done = terminated | truncated
+    episode_return, episode_length = episode_return + reward, episode_length + 1
+    record = {
+        "reward": reward, "terminated": terminated, "truncated": truncated,
+        "episode_return": jnp.where(done, episode_return, jnp.nan),
+        "episode_length": jnp.where(done, episode_length, 0),
+        **{k: info[k] for k in info_keys},
+    }
+    return record, jnp.where(done, 0.0, episode_return), jnp.where(done, 0, episode_length)
+
+
 class Carry(NamedTuple):
     """The whole training run, ready to checkpoint; env-axis leaves are ``(n_envs, ...)``."""
 
@@ -397,10 +425,7 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
     n_total = n_envs if axis_name is None else n_envs * jax.lax.psum(1, axis_name)
     env_step = env.batched_step()
     params = c.agent.params
-    key, k_roll, k_epochs = jax.random.split(c.key, 3)
-    if axis_name is not None:  # each device its own environments' noise and shuffles
-        k_roll = jax.random.fold_in(k_roll, jax.lax.axis_index(axis_name))
-        k_epochs = jax.random.fold_in(k_epochs, jax.lax.axis_index(axis_name))
+    key, k_roll, k_epochs = iteration_keys(c.key, axis_name)
 
     distilling = c.t < cfg.distill_steps  # this iteration is DAgger's (with a teacher)
 
@@ -419,19 +444,14 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
         priv_next = info["privileged"] if env.privileged_size else None
         v = value(params, jnp.concatenate([critic_input(x, priv),
                                            critic_input(normalize(stats, info["final_obs"]), priv_next)]))
-        ep_return, ep_length = ep_return + reward, ep_length + 1
         label = None if teacher is None else jax.lax.cond(  # after distill_steps no loss reads labels
             distilling, lambda: act(teacher, jnp.concatenate([obs, priv], axis=-1), None, False),
             lambda: jnp.zeros_like(mean))
         step = _Step(x, priv, label, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
                      cfg.reward_scale * reward, terminated, done)
-        record = {
-            "reward": reward, "terminated": terminated, "truncated": truncated,
-            "episode_return": jnp.where(done, ep_return, jnp.nan),
-            "episode_length": jnp.where(done, ep_length, 0),
-            **{k: info[k] for k in info_keys},
-        }
-        carry = (stats, obs2, env_state, jnp.where(done, 0.0, ep_return), jnp.where(done, 0, ep_length))
+        record, ep_return, ep_length = step_record(reward, terminated, truncated, info, info_keys,
+                                                   ep_return, ep_length)
+        carry = (stats, obs2, env_state, ep_return, ep_length)
         return carry, (step, record)
 
     start = (c.agent.obs_stats, c.obs, c.env_state, c.episode_return, c.episode_length)
@@ -484,13 +504,19 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
 def init_carry(env: FunctionalEnv, config: PPOConfig, seed: int, n_envs: int = 1) -> Carry:
     """Fresh agent and ``n_envs`` freshly reset environments, in one jitted call."""
+    k_agent, fields = fresh_envs(env, seed, n_envs)
+    return Carry(agent=init(k_agent, config, env.obs_size, env.action_size, env.privileged_size), **fields)
+
+
+def fresh_envs(env: FunctionalEnv, seed: int, n_envs: int) -> tuple[Array, dict[str, Any]]:
+    """The agent's init key and a fresh carry's other fields: ``n_envs`` freshly reset
+    environments (``env_state``, ``obs``), the loop's ``key``, ``t = 0`` and zero episode returns
+    and lengths. The keys are split from ``PRNGKey(seed)`` as ``(agent, envs, loop)``."""
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
-    return Carry(
-        agent=init(k_agent, config, env.obs_size, env.action_size, env.privileged_size),
-        env_state=env_state, obs=obs, key=k_loop, t=jnp.zeros((), jnp.int32),
-        episode_return=jnp.zeros(n_envs, jnp.float32), episode_length=jnp.zeros(n_envs, jnp.int32),
-    )
+    return k_agent, {"env_state": env_state, "obs": obs, "key": k_loop, "t": jnp.zeros((), jnp.int32),
+                     "episode_return": jnp.zeros(n_envs, jnp.float32),
+                     "episode_length": jnp.zeros(n_envs, jnp.int32)}
 
 
 def device_count(n_envs: int) -> int:
@@ -516,47 +542,66 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     env.privileged_size`` values) ``distill_loss``: NaN where an iteration was not DAgger's,
     as the surrogate's metrics are where it was.
     """
-    if steps % config.num_steps:
-        raise ValueError(f"a ppo chunk is whole iterations: steps must be a multiple of num_steps "
-                         f"{config.num_steps}, got {steps}")
-    n_envs = carry.obs.shape[0]
-    if (why := batch_error(config, n_envs)) is not None:
-        raise ValueError(why)
+    devices = check_chunk("ppo", config, steps, carry.obs.shape[0], batch_error)
     if (teacher is None) != (config.distill_steps == 0):
         raise ValueError("distill_steps > 0 needs a teacher, and a teacher needs distill_steps > 0")
     reads = None if teacher is None else teacher.params["actor"][0]["w"].shape[0]
     if reads is not None and reads != env.obs_size + env.privileged_size:
         raise ValueError(f"the teacher's actor reads {reads} values, not the observation and privileged "
                          f"rows' {env.obs_size} + {env.privileged_size}")
-    devices = device_count(n_envs)
-    if devices > 1 and (n_envs // devices * config.num_steps) % config.num_minibatches:
-        raise ValueError(f"{n_envs} environments split over {devices} devices: each device's "
-                         f"{n_envs // devices * config.num_steps} samples do not split into "
-                         f"{config.num_minibatches} minibatches")
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = _split(one, env, carry, teacher, info_keys, devices)
+        one = _split(one, carry, teacher, info_keys, devices)
     carry, records = jax.lax.scan(lambda c, _: one(c, teacher), carry, length=steps // config.num_steps)
+    return carry, flatten_steps(records, info_keys)
+
+
+def check_chunk(algo: str, config: PPOConfig, steps: int, n_envs: int, batch_error) -> int:
+    """How many devices a chunk of ``steps`` env steps of ``n_envs`` environments splits over
+    (:func:`device_count`), after checking that it is whole iterations and that ``batch_error``
+    (the learner's: ``(config, n) → reason or None``) accepts both ``n_envs`` and each device's
+    share; a ``ValueError`` that names ``algo`` otherwise."""
+    if steps % config.num_steps:
+        raise ValueError(f"a {algo} chunk is whole iterations: steps must be a multiple of num_steps "
+                         f"{config.num_steps}, got {steps}")
+    devices = device_count(n_envs)
+    for n, where in ((n_envs, ""), (n_envs // devices, f" (each of {devices} devices' share)")):
+        if (why := batch_error(config, n)) is not None:
+            raise ValueError(why + where)
+    return devices
+
+
+def flatten_steps(records: dict[str, Array], info_keys: tuple[str, ...]) -> dict[str, Array]:
+    """A chunk's records with the step records' (iterations, T, N) axes merged into (steps, N);
+    the per-iteration losses keep theirs."""
     step_keys = (*STEP_RECORDS, *info_keys)
-    return carry, {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
+    return {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
 
 
-def _split(one, env: FunctionalEnv, carry: Carry, teacher: TrainState | None, info_keys: tuple[str, ...],
-           devices: int):
-    """``one`` (:func:`update` with the env bound) over ``devices`` devices with ``shard_map``:
-    the carry's env-axis leaves and the step records split, everything else (the teacher
-    too) replicated."""
+def split_over_devices(one, carry, extra: tuple, info_keys: tuple[str, ...], devices: int):
+    """``one(carry, *extra, axis_name=AXIS)`` over ``devices`` devices with ``shard_map``: the
+    carry's env-axis leaves and the step records split, the carry's ``agent``, ``key`` and ``t``
+    and every ``extra`` argument replicated. Shared by :mod:`ppo` and :mod:`ppo_gru`."""
     env_axis, whole = PartitionSpec(AXIS), PartitionSpec()
-    carry_spec = Carry(agent=jax.tree.map(lambda _: whole, carry.agent),
-                       env_state=jax.tree.map(lambda _: env_axis, carry.env_state), obs=env_axis,
-                       key=whole, t=whole, episode_return=env_axis, episode_length=env_axis)
-    records = jax.eval_shape(one, carry, teacher)[1]
+    carry_spec = type(carry)(*(
+        jax.tree.map(lambda _, s=whole if name in ("agent", "key", "t") else env_axis: s, leaf)
+        for name, leaf in zip(type(carry)._fields, carry, strict=True)))
+    records = jax.eval_shape(one, carry, *extra)[1]
     step_keys = (*STEP_RECORDS, *info_keys)
     record_spec = {k: PartitionSpec(None, AXIS) if k in step_keys else whole for k in records}
     mesh = Mesh(np.asarray(jax.local_devices()[:devices]), (AXIS,))
-    teacher_spec = () if teacher is None else (jax.tree.map(lambda _: whole, teacher),)
+    extra_spec = tuple(jax.tree.map(lambda _: whole, e) for e in extra)
     # check_vma off: the env's inner scans start from constant carries (see world.sharding).
-    split = jax.shard_map(lambda c, *t: one(c, *t, axis_name=AXIS), mesh=mesh,
-                          in_specs=(carry_spec, *teacher_spec), out_specs=(carry_spec, record_spec),
-                          check_vma=False)
-    return lambda c, t: split(c) if t is None else split(c, t)
+    return jax.shard_map(lambda c, *e: one(c, *e, axis_name=AXIS), mesh=mesh,
+                         in_specs=(carry_spec, *extra_spec), out_specs=(carry_spec, record_spec),
+                         check_vma=False)
+
+
+def _split(one, carry: Carry, teacher: TrainState | None, info_keys: tuple[str, ...], devices: int):
+    """``one`` (:func:`update` with the env bound) over ``devices`` devices, the teacher (where
+    there is one) replicated: :func:`split_over_devices`."""
+    if teacher is None:
+        split = split_over_devices(one, carry, (), info_keys, devices)
+        return lambda c, t: split(c)
+    split = split_over_devices(one, carry, (teacher,), info_keys, devices)
+    return lambda c, t: split(c, t)

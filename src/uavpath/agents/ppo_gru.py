@@ -41,7 +41,6 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, PartitionSpec
 
 from uavpath.agents import networks, ppo
 from uavpath.agents.functional import FunctionalEnv
@@ -230,10 +229,7 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
     n_total = n_envs if axis_name is None else n_envs * jax.lax.psum(1, axis_name)
     env_step = env.batched_step()
     params = c.agent.params
-    key, k_roll, k_epochs = jax.random.split(c.key, 3)
-    if axis_name is not None:  # each device its own environments' noise and shuffles
-        k_roll = jax.random.fold_in(k_roll, jax.lax.axis_index(axis_name))
-        k_epochs = jax.random.fold_in(k_epochs, jax.lax.axis_index(axis_name))
+    key, k_roll, k_epochs = ppo.iteration_keys(c.key, axis_name)
 
     def env_step_fn(carry, k):
         stats, obs, env_state, h, ep_return, ep_length = carry
@@ -248,17 +244,11 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
         done = terminated | truncated
         h_final = memory_step(params, h, ppo.normalize(stats, info["final_obs"]))
         v = ppo.value(params, jnp.concatenate([h, h_final]))
-        ep_return, ep_length = ep_return + reward, ep_length + 1
         step = ppo._Step(x, None, None, u, ppo.log_prob(mean, params["log_std"], u), v[:n_envs],
                          v[n_envs:], cfg.reward_scale * reward, terminated, done)
-        record = {
-            "reward": reward, "terminated": terminated, "truncated": truncated,
-            "episode_return": jnp.where(done, ep_return, jnp.nan),
-            "episode_length": jnp.where(done, ep_length, 0),
-            **{k: info[k] for k in info_keys},
-        }
-        carry = (stats, obs2, env_state, jnp.where(done[:, None], 0.0, h),
-                 jnp.where(done, 0.0, ep_return), jnp.where(done, 0, ep_length))
+        record, ep_return, ep_length = ppo.step_record(reward, terminated, truncated, info, info_keys,
+                                                       ep_return, ep_length)
+        carry = (stats, obs2, env_state, jnp.where(done[:, None], 0.0, h), ep_return, ep_length)
         return carry, (step, record)
 
     start = (c.agent.obs_stats, c.obs, c.env_state, c.hidden, c.episode_return, c.episode_length)
@@ -308,13 +298,9 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
 def init_carry(env: FunctionalEnv, config: PPOGRUConfig, seed: int, n_envs: int = 1) -> Carry:
     """Fresh agent, zero hidden states and ``n_envs`` freshly reset environments, in one jitted call."""
-    k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
-    obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
-    return Carry(
-        agent=init(k_agent, config, env.obs_size, env.action_size), env_state=env_state, obs=obs,
-        hidden=init_hidden(config, n_envs), key=k_loop, t=jnp.zeros((), jnp.int32),
-        episode_return=jnp.zeros(n_envs, jnp.float32), episode_length=jnp.zeros(n_envs, jnp.int32),
-    )
+    k_agent, fields = ppo.fresh_envs(env, seed, n_envs)
+    return Carry(agent=init(k_agent, config, env.obs_size, env.action_size),
+                 hidden=init_hidden(config, n_envs), **fields)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
@@ -323,32 +309,9 @@ def train_chunk(env: FunctionalEnv, config: PPOGRUConfig, carry: Carry, steps: i
     """``steps / num_steps`` iterations as one jitted ``lax.scan``, the environments split over
     the local devices (:func:`uavpath.agents.ppo.device_count`); the records of
     :func:`uavpath.agents.ppo.train_chunk`."""
-    if steps % config.num_steps:
-        raise ValueError(f"a ppo-gru chunk is whole iterations: steps must be a multiple of num_steps "
-                         f"{config.num_steps}, got {steps}")
-    n_envs = carry.obs.shape[0]
-    devices = ppo.device_count(n_envs)
-    for n, where in ((n_envs, ""), (n_envs // devices, f" (each of {devices} devices' share)")):
-        if (why := batch_error(config, n)) is not None:
-            raise ValueError(why + where)
+    devices = ppo.check_chunk("ppo-gru", config, steps, carry.obs.shape[0], batch_error)
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = _split(one, carry, info_keys, devices)
+        one = ppo.split_over_devices(one, carry, (), info_keys, devices)
     carry, records = jax.lax.scan(lambda c, _: one(c), carry, length=steps // config.num_steps)
-    step_keys = (*ppo.STEP_RECORDS, *info_keys)
-    return carry, {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
-
-
-def _split(one, carry: Carry, info_keys: tuple[str, ...], devices: int):
-    """``one`` over ``devices`` devices with ``shard_map``, as ppo's: the env-axis leaves (the
-    hidden states among them) and the step records split, the agent, key and count replicated."""
-    env_axis, whole = PartitionSpec(ppo.AXIS), PartitionSpec()
-    spec = Carry(*(jax.tree.map(lambda _, s=whole if name in ("agent", "key", "t") else env_axis: s, leaf)
-                   for name, leaf in zip(Carry._fields, carry, strict=True)))
-    step_keys = (*ppo.STEP_RECORDS, *info_keys)
-    records = jax.eval_shape(one, carry)[1]
-    record_spec = {k: PartitionSpec(None, ppo.AXIS) if k in step_keys else whole for k in records}
-    mesh = Mesh(np.asarray(jax.local_devices()[:devices]), (ppo.AXIS,))
-    # check_vma off: the env's inner scans start from constant carries (see world.sharding).
-    return jax.shard_map(functools.partial(one, axis_name=ppo.AXIS), mesh=mesh, in_specs=(spec,),
-                         out_specs=(spec, record_spec), check_vma=False)
+    return carry, ppo.flatten_steps(records, info_keys)
