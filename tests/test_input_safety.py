@@ -392,6 +392,31 @@ def test_sizes_that_cannot_fit_in_memory_are_refused_with_what_they_need():
         check_memory(2000, "x", "a buffer", available=1000)
 
 
+
+def test_ppo_memory_counts_privileged_rows_teacher_labels_and_the_gru():
+    # ppo.toml's 32 x 1056 samples; each of a rollout's two copies (stored, shuffled) grows by
+    # 4 x 6 privileged floats with critic_obstacles = 4 and by 4 label floats with a teacher;
+    # ppo-gru keeps a 128-float hidden state per sample.
+    def parts(preset):
+        cfg = train.RunConfig.from_toml(f"research/presets/{preset}.toml")
+        return {k: n for k, (_, n) in train.memory_estimate(cfg, cfg.agent_config()).items()}
+
+    ppo, critic, dagger, gru = (parts(p) for p in ("ppo", "ppo-critic", "ppo-dagger", "ppo-gru"))
+    samples = 32 * 1056
+    assert critic["agent.num_steps"] - ppo["agent.num_steps"] == 2 * samples * 24 * 4
+    assert dagger["agent.num_steps"] - critic["agent.num_steps"] == 2 * samples * 4 * 4
+    assert gru["agent.num_steps"] - ppo["agent.num_steps"] == samples * 128 * 4
+    assert gru["agent.num_minibatches"] - ppo["agent.num_minibatches"] == 3 * samples // 8 * 4 * 128 * 4
+    # parameters x 4 (weights, two Adam moments, gradients) x 4 bytes; 53 observation values
+    # (paper 36, LIDAR rates 14, position 3): ppo's actor 53-64-64-4 and critic 53-64-64-1 (the
+    # critic's first layer reads 24 more values with critic_obstacles = 4); ppo-gru's shared
+    # encoder 53-64-64, three GRU blocks of 64 + 128 inputs and a bias to 128, heads 128 -> 4 + 1
+    trunk = 53 * 64 + 64 + 64 * 64 + 64
+    assert ppo["agent.hidden"] == 16 * (2 * trunk + 64 * 4 + 4 + 64 + 1)
+    assert critic["agent.hidden"] - ppo["agent.hidden"] == 16 * 24 * 64
+    assert gru["agent.hidden"] == 16 * (trunk + 3 * (64 + 128 + 1) * 128 + 129 * 5)
+
+
 # --------------------------------------------------------------------------- issue 33
 
 

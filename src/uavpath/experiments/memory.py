@@ -8,7 +8,7 @@ from typing import Any
 
 from uavpath.agents import loop, ppo, td3
 from uavpath.world.env import ACTION_SIZE
-from uavpath.world.observation import ObsLayout
+from uavpath.world.observation import OBSTACLE_FEATURES, ObsLayout
 
 F32 = 4  # bytes
 
@@ -52,18 +52,28 @@ def memory_estimate(cfg: Any, agent: loop.Config) -> dict[str, tuple[str, int]]:
 
 
 def _ppo_memory(cfg: Any, agent: ppo.PPOConfig, obs: int) -> dict[str, tuple[str, int]]:
-    """:func:`memory_estimate` of a ppo run: one iteration's rollout (per sample the normalised
-    observation, the action, seven scalars and, shuffled, a copy; activations of both networks
-    forward and backward for a minibatch), the networks (parameters, two Adam moments,
-    gradients) and a chunk's records."""
+    """:func:`memory_estimate` of a ppo or ppo-gru run: one iteration's rollout (per sample the
+    normalised observation, the critic's privileged rows, a DAgger teacher's label, the action,
+    seven scalars and, shuffled, a copy; a ppo-gru run also keeps each sample's hidden state for
+    the epochs' replay), the activations of a minibatch forward and backward (a GRU's: its state
+    and three gates per sample), the networks (parameters, two Adam moments, gradients) and a
+    chunk's records."""
     samples = agent.num_steps * cfg.n_envs
-    rollout = 2 * samples * (obs + ACTION_SIZE + 7) * F32
-    batch = 3 * samples // agent.num_minibatches * 2 * sum(agent.hidden) * F32
-    layers = _params((obs, *agent.hidden))
-    networks = 4 * (2 * layers + agent.hidden[-1] * (ACTION_SIZE + 1)) * F32
+    privileged = OBSTACLE_FEATURES * int(cfg.env.get("critic_obstacles", 0))
+    label = ACTION_SIZE if agent.distill_steps else 0
+    gru = getattr(agent, "gru_size", 0)
+    rollout = 2 * samples * (obs + privileged + label + ACTION_SIZE + 7) * F32 + samples * gru * F32
+    minibatch = samples // agent.num_minibatches
+    batch = 3 * minibatch * (2 * sum(agent.hidden) + 4 * gru) * F32
+    if gru:  # a shared encoder, the GRU's three blocks, linear heads
+        n_params = (_params((obs, *agent.hidden)) + 3 * (agent.hidden[-1] + gru + 1) * gru
+                    + (gru + 1) * (ACTION_SIZE + 1))
+    else:  # separate actor and critic
+        n_params = (_params((obs, *agent.hidden, ACTION_SIZE))
+                    + _params((obs + privileged, *agent.hidden, 1)))
     return {
         "agent.num_steps": ("a rollout", rollout),
-        "agent.hidden": ("the networks", networks),
+        "agent.hidden": ("the networks", 4 * n_params * F32),
         "agent.num_minibatches": ("a minibatch", batch),
         "chunk": ("a chunk's records", _records(cfg)),
     }
