@@ -59,7 +59,13 @@ def test_cold_then_warm_start_in_a_fresh_home(tmp_path):
     assert entries, "the cold start wrote no compiled program"
     folder, warm = run_fresh(tmp_path)
     assert warm == cold  # a cached program gives the same result
-    assert sorted(p.name for p in cache.iterdir()) == entries  # all found, none compiled anew
+    after = sorted(p.name for p in cache.iterdir())
+    assert set(entries) <= set(after)
+    # None compiled anew: a cached program found again writes no second entry. A program that
+    # compiled in under 0.2 s cold (not cached) may take longer on a loaded machine and be
+    # written now; a second entry of a cached program's name would be one not found.
+    program = lambda name: name.split("-", 1)[0]  # noqa: E731  e.g. "jit_reset_flat-<key>-cache"
+    assert not {program(n) for n in after if n not in entries} & {program(n) for n in entries}
     assert [p.name for p in tmp_path.iterdir()] == [".cache"]  # nothing in the working folder
 
 
