@@ -84,7 +84,9 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "sac-utd3": "sac-weighted", "sac-batch256": "sac-weighted",
              "sac-e8-privileged": "sac-e8", "sac-demos": "sac-weighted", "sac-small": "sac-weighted",
              "sac-gamma995": "sac-weighted", "sac-small-lr3e4": "sac-small", "sac-tiny": "sac-small",
-             "sac-average": "sac-small", "sac-per": "sac-small"}
+             "sac-average": "sac-small", "sac-per": "sac-small", "ppo": "sac-small",
+             "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo"), "ppo-critic": "ppo",
+             "ppo-gru": "ppo"}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
