@@ -64,8 +64,10 @@ def test_cold_then_warm_start_in_a_fresh_home(tmp_path):
     # None compiled anew: a cached program found again writes no second entry. A program that
     # compiled in under 0.2 s cold (not cached) may take longer on a loaded machine and be
     # written now; a second entry of a cached program's name would be one not found.
-    program = lambda name: name.split("-", 1)[0]  # noqa: E731  e.g. "jit_reset_flat-<key>-cache"
-    assert not {program(n) for n in after if n not in entries} & {program(n) for n in entries}
+    def programs(names):  # "jit_reset_flat-<key>-cache" -> "jit_reset_flat"
+        return {name.split("-", 1)[0] for name in names}
+
+    assert not programs(set(after) - set(entries)) & programs(entries)
     assert [p.name for p in tmp_path.iterdir()] == [".cache"]  # nothing in the working folder
 
 

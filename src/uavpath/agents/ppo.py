@@ -549,10 +549,11 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     if reads is not None and reads != env.obs_size + env.privileged_size:
         raise ValueError(f"the teacher's actor reads {reads} values, not the observation and privileged "
                          f"rows' {env.obs_size} + {env.privileged_size}")
+    extra = () if teacher is None else (teacher,)  # update's arguments after the carry
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = _split(one, carry, teacher, info_keys, devices)
-    carry, records = jax.lax.scan(lambda c, _: one(c, teacher), carry, length=steps // config.num_steps)
+        one = split_over_devices(one, carry, extra, info_keys, devices)
+    carry, records = jax.lax.scan(lambda c, _: one(c, *extra), carry, length=steps // config.num_steps)
     return carry, flatten_steps(records, info_keys)
 
 
@@ -596,12 +597,3 @@ def split_over_devices(one, carry, extra: tuple, info_keys: tuple[str, ...], dev
                          in_specs=(carry_spec, *extra_spec), out_specs=(carry_spec, record_spec),
                          check_vma=False)
 
-
-def _split(one, carry: Carry, teacher: TrainState | None, info_keys: tuple[str, ...], devices: int):
-    """``one`` (:func:`update` with the env bound) over ``devices`` devices, the teacher (where
-    there is one) replicated: :func:`split_over_devices`."""
-    if teacher is None:
-        split = split_over_devices(one, carry, (), info_keys, devices)
-        return lambda c, t: split(c)
-    split = split_over_devices(one, carry, (teacher,), info_keys, devices)
-    return lambda c, t: split(c, t)
