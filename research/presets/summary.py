@@ -12,7 +12,8 @@ the held-out worlds of its own seed) and prints Markdown:
    on the seeds both have: mean SR over the eight scenarios per preset, and the difference
    with a bootstrap 95 % interval over seeds (:func:`uavpath.experiments.stats.difference`,
    scenarios as tasks);
-3. seed by seed, what model selection chose (``selected`` against ``best``).
+3. seed by seed, E6 and E8 of the presets measured against ``sac-small`` beside its same seed;
+4. seed by seed, what model selection chose (``selected`` against ``best``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,10 @@ from scipy import stats as scipy_stats
 from uavpath.experiments import paper, stats
 
 SCENARIOS = [f"E{i}" for i in range(1, 9)]
-GOALS = {**{s: 95.0 for s in SCENARIOS[:4]}, **{s: 90.0 for s in SCENARIOS[4:]}}
+# Issue 31's SR goals for the five-seed mean: 95 % on E1-E4, 90 % on E5-E8, lowered to
+# 0.95 x `seen`'s SR where that is below 94.7 % (docs/results/baselines.md: E6, E7, E8).
+GOALS = {**{s: 95.0 for s in SCENARIOS[:4]}, "E5": 90.0, "E6": 0.95 * 82.25, "E7": 0.95 * 94.0,
+         "E8": 0.95 * 64.5}
 
 
 def load(folder: Path) -> dict[str, dict[int, dict]]:
@@ -70,8 +74,12 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
                  + f" | {sr.mean(1).min():.1f} |")
     lines.append("| CR mean | " + " | ".join(f"{m:.1f}" for m in cr.mean(0)) + f" | {cr.mean():.1f} |")
     met = [e for j, e in enumerate(SCENARIOS) if mean[j] >= GOALS[e]]
-    lines += ["", f"Mean SR meets the goal (≥ 95 % on E1–E4, ≥ 90 % on E5–E8) on: "
-              f"{', '.join(met) if met else 'none'}.", ""]
+    itd3 = np.array([paper.PUBLISHED["itd3"][e]["SR"] for e in SCENARIOS])
+    above = [s for s, row in zip(which, sr) if np.all(row > itd3)]
+    lines += ["", "Mean SR meets the goal (≥ 95 % on E1–E4, 90 % on E5, 0.95 × `seen` on E6–E8: "
+              + ", ".join(f"{GOALS[e]:.1f}" for e in SCENARIOS[5:]) + f") on: {', '.join(met) if met else 'none'}. "
+              f"Seeds above the paper's I-TD3 on every scenario: {len(above)} of {len(which)}"
+              + (f" ({', '.join(map(str, above))})" if above else "") + ".", ""]
     return lines
 
 
@@ -115,6 +123,25 @@ def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
         seeds = ", ".join(map(str, common))
         lines.append(f"| {preset} | {reference} | {seeds} | " + " | ".join(f"{m:.1f}" for m in sr.mean(0))
                      + f" | {sr.mean():.1f} | {d} |")
+    return lines
+
+
+def against_sac_small(runs: dict[str, dict[int, dict]]) -> list[str]:
+    """Seed by seed, E6 and E8 of each preset measured against ``sac-small`` (:data:`REFERENCE`)
+    beside ``sac-small``'s same seed: issue 31's goal is a recipe above it on both."""
+    lines = ["Against `sac-small` on the same seeds (held-out worlds of that seed, 2000 episodes each): "
+             "SR on E6 and E8, and the mean over E1–E8, preset − `sac-small`.", "",
+             "| preset | seed | E6 | E6 − sac-small | E8 | E8 − sac-small | mean − sac-small |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    base = runs.get("sac-small", {})
+    for preset in sorted(runs):
+        references = REFERENCE.get(preset, "best")
+        if "sac-small" not in ((references,) if isinstance(references, str) else references):
+            continue
+        for seed in sorted(set(runs[preset]) & set(base)):
+            sr, ref = matrix(runs[preset], [seed])[0], matrix(base, [seed])[0]
+            lines.append(f"| {preset} | {seed} | {sr[5]:.2f} | {sr[5] - ref[5]:+.2f} | {sr[7]:.2f} | "
+                         f"{sr[7] - ref[7]:+.2f} | {sr.mean() - ref.mean():+.2f} |")
     return lines
 
 
@@ -206,6 +233,7 @@ def main() -> None:
         if preset in runs:
             lines += per_preset(preset, runs[preset])
     lines += ablations(runs)
+    lines += ["", *against_sac_small(runs)]
     lines += ["", *selection(folder)]
     lines += ["", *steadiness(folder)]
     print("\n".join(lines))
