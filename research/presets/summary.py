@@ -75,9 +75,10 @@ def per_preset(preset: str, seeds: dict[int, dict]) -> list[str]:
     lines.append("| CR mean | " + " | ".join(f"{m:.1f}" for m in cr.mean(0)) + f" | {cr.mean():.1f} |")
     met = [e for j, e in enumerate(SCENARIOS) if mean[j] >= GOALS[e]]
     itd3 = np.array([paper.PUBLISHED["itd3"][e]["SR"] for e in SCENARIOS])
-    above = [s for s, row in zip(which, sr) if np.all(row > itd3)]
+    above = [s for s, row in zip(which, sr, strict=True) if np.all(row > itd3)]
     lines += ["", "Mean SR meets the goal (≥ 95 % on E1–E4, 90 % on E5, 0.95 × `seen` on E6–E8: "
-              + ", ".join(f"{GOALS[e]:.1f}" for e in SCENARIOS[5:]) + f") on: {', '.join(met) if met else 'none'}. "
+              + ", ".join(f"{GOALS[e]:.1f}" for e in SCENARIOS[5:])
+              + f") on: {', '.join(met) if met else 'none'}. "
               f"Seeds above the paper's I-TD3 on every scenario: {len(above)} of {len(which)}"
               + (f" ({', '.join(map(str, above))})" if above else "") + ".", ""]
     return lines
@@ -93,8 +94,8 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "sac-e8-privileged": "sac-e8", "sac-demos": "sac-weighted", "sac-small": "sac-weighted",
              "sac-gamma995": "sac-weighted", "sac-small-lr3e4": "sac-small", "sac-tiny": "sac-small",
              "sac-average": "sac-small", "sac-per": "sac-small", "ppo": "sac-small",
-             "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo"), "ppo-critic": "ppo",
-             "ppo-gru": "ppo"}
+             "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo"),
+             "ppo-critic": ("sac-small", "ppo"), "ppo-gru": ("sac-small", "ppo")}
 
 
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
