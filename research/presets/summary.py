@@ -13,7 +13,9 @@ the held-out worlds of its own seed) and prints Markdown:
    with a bootstrap 95 % interval over seeds (:func:`uavpath.experiments.stats.difference`,
    scenarios as tasks);
 3. seed by seed, E6 and E8 of the presets measured against ``sac-small`` beside its same seed;
-4. seed by seed, what model selection chose (``selected`` against ``best``).
+4. run by run, the ``ppo*`` presets' training: env steps, chunk rates, chunks' wall time, the
+   env step validation selected;
+5. seed by seed, what model selection chose (``selected`` against ``best``).
 """
 
 from __future__ import annotations
@@ -27,13 +29,15 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as scipy_stats
 
-from uavpath.experiments import paper, stats
+from uavpath.experiments import benchmark, paper, stats
 
 SCENARIOS = [f"E{i}" for i in range(1, 9)]
+SEEN = Path(__file__).resolve().parents[2] / "docs/results/baselines/seen.json"
 # Issue 31's SR goals for the five-seed mean: 95 % on E1-E4, 90 % on E5-E8, lowered to
 # 0.95 x `seen`'s SR where that is below 94.7 % (docs/results/baselines.md: E6, E7, E8).
-GOALS = {**{s: 95.0 for s in SCENARIOS[:4]}, "E5": 90.0, "E6": 0.95 * 82.25, "E7": 0.95 * 94.0,
-         "E8": 0.95 * 64.5}
+_seen = {e: r["SR"] for e, r in json.loads(SEEN.read_text())["scenarios"].items()}
+GOALS = {**{e: 95.0 for e in SCENARIOS[:4]},
+         **{e: 90.0 if _seen[e] >= 94.7 else 0.95 * _seen[e] for e in SCENARIOS[4:]}}
 
 
 def load(folder: Path) -> dict[str, dict[int, dict]]:
@@ -98,6 +102,12 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "ppo-critic": ("sac-small", "ppo"), "ppo-gru": ("sac-small", "ppo")}
 
 
+def references(preset: str) -> tuple[str, ...]:
+    """The presets ``preset`` is measured against (:data:`REFERENCE`, else ``best``)."""
+    found = REFERENCE.get(preset, "best")
+    return (found,) if isinstance(found, str) else found
+
+
 def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
     """Each preset against its reference (:data:`REFERENCE`, else ``best``) on the seeds both have."""
     lines = ["Ablations: each preset against the preset it changes (in one ingredient, or in two for "
@@ -109,8 +119,7 @@ def ablations(runs: dict[str, dict[int, dict]]) -> list[str]:
              "|---|---|---|" + "---:|" * 10]
     pairs = []
     for preset in sorted(p for p in runs if p != "best"):
-        references = REFERENCE.get(preset, "best")
-        pairs += [(preset, r) for r in ((references,) if isinstance(references, str) else references)]
+        pairs += [(preset, r) for r in references(preset)]
     for preset, reference in pairs:
         common = sorted(set(runs[preset]) & set(runs.get(reference, {})))
         if not common:
@@ -136,13 +145,33 @@ def against_sac_small(runs: dict[str, dict[int, dict]]) -> list[str]:
              "|---|---:|---:|---:|---:|---:|---:|"]
     base = runs.get("sac-small", {})
     for preset in sorted(runs):
-        references = REFERENCE.get(preset, "best")
-        if "sac-small" not in ((references,) if isinstance(references, str) else references):
+        if "sac-small" not in references(preset):
             continue
         for seed in sorted(set(runs[preset]) & set(base)):
             sr, ref = matrix(runs[preset], [seed])[0], matrix(base, [seed])[0]
             lines.append(f"| {preset} | {seed} | {sr[5]:.2f} | {sr[5] - ref[5]:+.2f} | {sr[7]:.2f} | "
                          f"{sr[7] - ref[7]:+.2f} | {sr.mean() - ref.mean():+.2f} |")
+    return lines
+
+
+def training(folder: Path, prefix: str = "ppo") -> list[str]:
+    """Run by run, for the presets named ``prefix*``: env steps trained, the chunks' rate
+    (``metrics.jsonl``'s ``env_steps_per_s``, the compiling first chunk left out), the wall time
+    of those chunks (:func:`uavpath.experiments.benchmark.train_wall`: no set-up, validation or
+    checkpoints) and the env step whose weights validation selected."""
+    lines = ["Training, run by run: chunk rates in env steps/s (the first, compiling chunk left out), "
+             "wall time of the chunks (no validations or checkpoints), the env step validation selected.",
+             "", "| run | env steps | rate median | rate min–max | chunks' wall (min) | selected at |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for run in sorted(folder.glob(f"{prefix}*-s*/metrics.jsonl")):
+        run = run.parent
+        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        rate = np.array([r["env_steps_per_s"] for r in rows[1:]])
+        chosen = [r for r in map(json.loads, (run / "validation.jsonl").read_text().splitlines())
+                  if r.get("best")]
+        lines.append(f"| {run.name} | {rows[-1]['env_step']:,} | {np.median(rate):,.0f} | "
+                     f"{rate.min():,.0f}–{rate.max():,.0f} | {benchmark.train_wall(run)[-1][1] / 60:.1f} | "
+                     f"{chosen[-1]['env_step'] / 1e6:.1f} M |")
     return lines
 
 
@@ -235,6 +264,7 @@ def main() -> None:
             lines += per_preset(preset, runs[preset])
     lines += ablations(runs)
     lines += ["", *against_sac_small(runs)]
+    lines += ["", *training(folder)]
     lines += ["", *selection(folder)]
     lines += ["", *steadiness(folder)]
     print("\n".join(lines))

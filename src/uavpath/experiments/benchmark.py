@@ -336,7 +336,7 @@ def _train_and_test(trial: Trial, out: Path) -> dict[str, Any]:
     return {
         "trial": trial.id, "algo": trial.algo, "train_scenario": bench.train_scenario, "seed": trial.seed,
         "status": "done", "env_steps": _env_step(run_dir), "episodes": train.summary(run_dir)["episodes"],
-        "train_wall_s": _train_wall(run_dir)[-1][1], "resumed": resumed,
+        "train_wall_s": train_wall(run_dir)[-1][1], "resumed": resumed,
         "eval_wall_s": time.perf_counter() - start,
         "eval": results["scenarios"], "q_bias": results["q_bias"], "eval_seed": results["eval_seed"],
         "curve": curve, "figures": figures, "cores": _cores(),
@@ -378,7 +378,7 @@ def _reached_threshold(bench: BenchmarkConfig) -> Callable[[int, list[dict[str, 
 
 def _curve(trial: Trial, run_dir: Path) -> list[dict[str, Any]]:
     """The learning curve of a finished run: per validation row, its env step, the episodes
-    finished by then, the training wall seconds of the chunks by then (:func:`_train_wall`)
+    finished by then, the training wall seconds of the chunks by then (:func:`train_wall`)
     and the greedy SR (%) on the training scenario's validation worlds (the same worlds at
     every point: common random numbers, so the curve's changes come from the policy)."""
     import numpy as np
@@ -389,12 +389,12 @@ def _curve(trial: Trial, run_dir: Path) -> list[dict[str, Any]]:
     path = run_dir / validation.VALIDATION_FILE
     rows = files.read_jsonl(path) if path.is_file() else []
     ends = read_episodes(run_dir)["env_step"]
-    wall = dict(_train_wall(run_dir))
+    wall = dict(train_wall(run_dir))
     return [{"env_step": r["env_step"], "episode": int(np.sum(ends <= r["env_step"])),
              "train_wall_s": wall[r["env_step"]], "SR": r["SR"][trial.bench.train_scenario]} for r in rows]
 
 
-def _train_wall(run_dir: Path) -> list[tuple[int, float]]:
+def train_wall(run_dir: Path) -> list[tuple[int, float]]:
     """``(env step, training wall seconds to it)`` after each chunk, from ``metrics.jsonl``'s
     env steps per second: the jitted chunks (the first one's compiling included) and their
     logging, not the set-up, the validations or the checkpoints. A resumed run's chunks
