@@ -98,7 +98,7 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "sac-e8-privileged": "sac-e8", "sac-demos": "sac-weighted", "sac-small": "sac-weighted",
              "sac-gamma995": "sac-weighted", "sac-small-lr3e4": "sac-small", "sac-tiny": "sac-small",
              "sac-average": "sac-small", "sac-per": "sac-small", "ppo": "sac-small",
-             "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo"),
+             "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo-critic"),
              "ppo-critic": ("sac-small", "ppo"), "ppo-gru": ("sac-small", "ppo")}
 
 
