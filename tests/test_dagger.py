@@ -176,3 +176,17 @@ def test_the_dagger_presets():
                               for n in ("ppo", "ppo-teacher", "ppo-dagger"))
     assert teachers.check(dagger, teacher, "T") == 4 and dagger.agent_config().distill_steps > 0
     assert dataclasses.replace(teacher, env=plain.env) == plain
+
+
+def test_the_dagger_preset_distils_from_the_committed_teacher(monkeypatch):
+    # ppo-dagger.toml's default teacher is results/best/ppo-teacher-s1 (its selected.npz is
+    # committed): it loads, fits the student's world, and its weights are the recorded ones.
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)
+    student = train.RunConfig.from_toml("research/presets/ppo-dagger.toml")
+    assert student.teacher == "results/best/ppo-teacher-s1"
+    found = teachers.load(student, train.load_run)
+    assert found.record["file"] == "selected.npz" and found.record["obs_obstacles"] == 4
+    assert found.record["sha256"].startswith("ae36bf8c")
+    recorded = json.loads((root / "results/best/ppo-dagger-s1/teacher.json").read_text())
+    assert recorded["sha256"] == found.record["sha256"]
