@@ -99,7 +99,7 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "sac-gamma995": "sac-weighted", "sac-small-lr3e4": "sac-small", "sac-tiny": "sac-small",
              "sac-average": "sac-small", "sac-per": "sac-small", "ppo": "sac-small",
              "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo-critic"),
-             "ppo-dagger-round1": "sac-small",
+             "ppo-dagger-round1": "sac-small", "ppo-dagger-150m": ("sac-small", "ppo-dagger"),
              "ppo-critic": ("sac-small", "ppo"), "ppo-gru": ("sac-small", "ppo")}
 
 
