@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as scipy_stats
 
+from uavpath import files
 from uavpath.experiments import benchmark, paper, stats
 
 SCENARIOS = [f"E{i}" for i in range(1, 9)]
@@ -166,10 +167,9 @@ def training(folder: Path, prefix: str = "ppo") -> list[str]:
              "|---|---:|---:|---:|---:|---:|"]
     for run in sorted(folder.glob(f"{prefix}*-s*/metrics.jsonl")):
         run = run.parent
-        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        rows = files.read_jsonl(run / "metrics.jsonl")
         rate = np.array([r["env_steps_per_s"] for r in rows[1:]])
-        chosen = [r for r in map(json.loads, (run / "validation.jsonl").read_text().splitlines())
-                  if r.get("best")]
+        chosen = [r for r in files.read_jsonl(run / "validation.jsonl") if r.get("best")]
         lines.append(f"| {run.name} | {rows[-1]['env_step']:,} | {np.median(rate):,.0f} | "
                      f"{rate.min():,.0f}–{rate.max():,.0f} | {benchmark.train_wall(run)[-1][1] / 60:.1f} | "
                      f"{chosen[-1]['env_step'] / 1e6:.1f} M |")
@@ -189,7 +189,7 @@ def selection(folder: Path) -> list[str]:
         if not last_path.exists():
             continue
         chosen, last = json.loads(path.read_text()), json.loads(last_path.read_text())
-        rows = [json.loads(x) for x in (path.parent / "validation.jsonl").read_text().splitlines()]
+        rows = files.read_jsonl(path.parent / "validation.jsonl")
         at = {r["env_step"]: r["score"][0] for r in rows}
         a, b = last["scenarios"], chosen["scenarios"]
         mean = lambda ev: np.mean([ev[e]["SR"] for e in SCENARIOS])  # noqa: E731
@@ -212,7 +212,7 @@ def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-avera
         for path in sorted(folder.glob(f"{preset}-s*/validation.jsonl")):
             if not re.fullmatch(rf"{re.escape(preset)}-s\d+", path.parent.name):
                 continue
-            rows = [json.loads(x) for x in path.read_text().splitlines()]
+            rows = files.read_jsonl(path)
             score = np.array([r["score"][0] for r in rows if r["env_step"] >= after])
             if len(score) < 2:
                 continue
