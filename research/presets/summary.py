@@ -160,19 +160,27 @@ def training(folder: Path, prefix: str = "ppo") -> list[str]:
     """Run by run, for the presets named ``prefix*``: env steps trained, the chunks' rate
     (``metrics.jsonl``'s ``env_steps_per_s``, the compiling first chunk left out), the wall time
     of those chunks (:func:`uavpath.experiments.benchmark.train_wall`: no set-up, validation or
-    checkpoints) and the env step whose weights validation selected."""
+    checkpoints), the env step whose weights validation selected, the validation mean SR there
+    and at the last validation (a run that fell apart late shows here), and the policy's
+    entropy and approximate KL of the last iteration."""
     lines = ["Training, run by run: chunk rates in env steps/s (the first, compiling chunk left out), "
-             "wall time of the chunks (no validations or checkpoints), the env step validation selected.",
-             "", "| run | env steps | rate median | rate min–max | chunks' wall (min) | selected at |",
-             "|---|---:|---:|---:|---:|---:|"]
+             "wall time of the chunks (no validations or checkpoints), the env step validation selected, "
+             "validation mean SR (200 episodes a scenario) there and at the end, the last iteration's "
+             "entropy and approximate KL.",
+             "", "| run | env steps | rate median | rate min–max | chunks' wall (min) | selected at | "
+             "validation SR selected / end | entropy | approx KL |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for run in sorted(folder.glob(f"{prefix}*-s*/metrics.jsonl")):
         run = run.parent
         rows = files.read_jsonl(run / "metrics.jsonl")
         rate = np.array([r["env_steps_per_s"] for r in rows[1:]])
-        chosen = [r for r in files.read_jsonl(run / "validation.jsonl") if r.get("best")]
+        validations = files.read_jsonl(run / "validation.jsonl")
+        chosen = [r for r in validations if r.get("best")][-1]
         lines.append(f"| {run.name} | {rows[-1]['env_step']:,} | {np.median(rate):,.0f} | "
                      f"{rate.min():,.0f}–{rate.max():,.0f} | {benchmark.train_wall(run)[-1][1] / 60:.1f} | "
-                     f"{chosen[-1]['env_step'] / 1e6:.1f} M |")
+                     f"{chosen['env_step'] / 1e6:.1f} M | {chosen['score'][0]:.1f} / "
+                     f"{validations[-1]['score'][0]:.1f} | {rows[-1]['entropy']:.2f} | "
+                     f"{rows[-1]['approx_kl']:.4f} |")
     return lines
 
 
