@@ -79,19 +79,19 @@ def test_ablation_and_sac_small_tables_pair_the_same_seeds(summary, tmp_path):
 def test_training_table_shows_rates_wall_selection_and_a_late_collapse(summary, tmp_path):
     run = tmp_path / "ppo-x-s0"
     run.mkdir()
-    # chunks of 1000 env steps: a compiling first chunk at 100/s, then 1000, 2000 and 4000/s
+    # chunks of 1 M env steps: a compiling first chunk at 100/s, then 1000, 2000 and 4000/s
     rates = [100.0, 1000.0, 2000.0, 4000.0]
-    metrics = [{"env_step": 1000 * (i + 1), "env_steps_per_s": r, "entropy": 1.5 - i,
+    metrics = [{"env_step": 1_000_000 * (i + 1), "env_steps_per_s": r, "entropy": 1.5 - i,
                 "approx_kl": 0.01 * (i + 1)} for i, r in enumerate(rates)]
     (run / "metrics.jsonl").write_text("".join(json.dumps(m) + "\n" for m in metrics))
-    validations = [{"env_step": 2000, "score": [90.0, 40.0]},
-                   {"env_step": 3000, "score": [93.0, 45.0], "best": True},
-                   {"env_step": 4000, "score": [70.0, 30.0]}]  # fell apart after the selection
+    validations = [{"env_step": 2_000_000, "score": [90.0, 40.0]},
+                   {"env_step": 3_000_000, "score": [93.0, 45.0], "best": True},
+                   {"env_step": 4_000_000, "score": [70.0, 30.0]}]  # fell apart after the selection
     (run / "validation.jsonl").write_text("".join(json.dumps(v) + "\n" for v in validations))
     row = next(line for line in summary.training(tmp_path) if line.startswith("| ppo-x-s0 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    wall_min = (10.0 + 1.0 + 0.5 + 0.25) / 60  # each chunk's 1000 steps at its rate, compiling one included
-    assert cells == ["ppo-x-s0", "4,000", "2,000", "1,000–4,000", f"{wall_min:.1f}", "0.0 M",
+    wall_min = (10_000 + 1000 + 500 + 250) / 60  # each chunk's 1 M steps at its rate, compiling one included
+    assert cells == ["ppo-x-s0", "4,000,000", "2,000", "1,000–4,000", f"{wall_min:.1f}", "3.0 M",
                      "93.0 / 70.0", "-1.50", "0.0400"]
 
 
