@@ -101,6 +101,7 @@ REFERENCE = {"selected": "best", "rear": "selected", "weighted": "selected", "la
              "sac-average": "sac-small", "sac-per": "sac-small", "ppo": "sac-small",
              "ppo-teacher": "sac-small", "ppo-dagger": ("sac-small", "ppo-critic"),
              "ppo-dagger-round1": "sac-small", "ppo-dagger-150m": ("sac-small", "ppo-dagger"),
+             "ppo-dagger-e6e8": ("sac-small", "ppo-dagger"),
              "ppo-critic": ("sac-small", "ppo"), "ppo-gru": ("sac-small", "ppo")}
 
 
