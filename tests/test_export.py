@@ -52,6 +52,8 @@ def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36):
                                      rng.uniform(0.1, 4, obs_size).astype(np.float32), np.float32(100))
         params = {**agent.params, "actor": draw(agent.params["actor"])}
         return dataclasses.replace(agent, params=params, obs_stats=obs_stats)
+    if not hasattr(agent, "actor"):  # ppo-gru's shared trunk: left at zeros
+        return agent
     return dataclasses.replace(agent, actor=draw(agent.actor))
 
 
@@ -59,7 +61,7 @@ def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = N
              agent: dict | None = None) -> Path:
     """A run folder of ``algo`` whose checkpoint holds a :func:`random_agent`, without training;
     ``agent`` adds learner options."""
-    learner = {"num_minibatches": 1} if algo == "ppo" else {"replay": {"capacity": 64}}
+    learner = {"num_minibatches": 1} if algo.startswith("ppo") else {"replay": {"capacity": 64}}
     cfg = train.RunConfig(algo=algo, scenario="E0", steps=1000, episodes=None, progress=False,
                           agent={"hidden": HIDDEN, **learner, **(agent or {})}, env=env or {})
     agent_cfg = cfg.agent_config()

@@ -504,7 +504,7 @@ def test_the_shipped_manifest_is_covered_by_its_hash(tmp_path):
 
 @pytest.mark.parametrize(
     ("change", "message"),
-    [(lambda m: m.update(version=99), "format version 99; this uavpath reads version 2"),
+    [(lambda m: m.update(version=99), "format version 99; this uavpath reads versions 2, 3"),
      (lambda m: m.pop("files"), "field 'files' must be a table \\(lacks it\\)"),
      (lambda m: m.pop("env"), "field 'env' must be a table \\(lacks it\\)"),
      (lambda m: m.pop("config"), "field 'config'"),

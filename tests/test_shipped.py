@@ -4,6 +4,7 @@ mismatched files, a fixed episode of the shipped actor, and `--policy best` / `e
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -65,6 +66,46 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
     (tmp_path / "best" / shipped.MANIFEST).write_text(json.dumps(shipped.seal(manifest)))
     with pytest.raises(shipped.ShippedError, match=r"expected float32 \(16, 4\)"):
         shipped.load(tmp_path / "best")
+
+
+def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
+    # make_run gives ppo random observation statistics, so a shipped actor that skipped or
+    # garbled the normalisation would fly other actions.
+    run = make_run(tmp_path / "ppo", "ppo", env={"lidar_rate": True})
+    shipped.ship(run, fake_evaluation("ppo"), "p", out_dir=tmp_path / "best")
+    best = shipped.load(tmp_path / "best")
+    assert best.manifest["algo"] == "ppo" and best.manifest["version"] == 3
+    _, agent_cfg, agent, _ = evaluate.load_run(run)
+    obs = np.random.default_rng(2).uniform(-1, 1, (64, 50)).astype(np.float32)
+    want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
+    np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
+    x = np.clip((obs - agent.obs_stats.mean) / np.sqrt(agent.obs_stats.var + 1e-8), -10, 10)
+    for layer in agent.params["actor"][:-1]:
+        x = np.tanh(x @ layer["w"] + layer["b"])
+    last = agent.params["actor"][-1]
+    np.testing.assert_allclose(np.asarray(want), np.clip(x @ last["w"] + last["b"], -1, 1), atol=1e-5)
+    # Its statistics missing, of the wrong size or negative: refused, naming the array.
+    for name, value in (("obs_mean", None), ("obs_var", np.zeros(3, np.float32)),
+                        ("obs_var", -np.ones(50, np.float32))):
+        with np.load(tmp_path / "best" / shipped.WEIGHTS) as npz:
+            arrays = dict(npz)
+        arrays.pop(name) if value is None else arrays.update({name: value})
+        out = tmp_path / f"bad-{name}-{0 if value is None else value.size}"
+        out.mkdir()
+        np.savez(out / shipped.WEIGHTS, **arrays)
+        manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
+        data = (out / shipped.WEIGHTS).read_bytes()
+        manifest["files"][shipped.WEIGHTS]["sha256"] = hashlib.sha256(data).hexdigest()
+        (out / shipped.MANIFEST).write_text(json.dumps(shipped.seal(manifest)))
+        with pytest.raises(shipped.ShippedError, match=rf"{name}|negative"):
+            shipped.load(out)
+
+
+def test_a_recurrent_run_is_not_shipped(tmp_path):
+    run = make_run(tmp_path / "gru", "ppo-gru")
+    with pytest.raises(shipped.ShippedError, match="recurrent policy.*uavpath export RUN --onnx"):
+        shipped.ship(run, fake_evaluation("ppo-gru"), "p", out_dir=tmp_path / "b")
+    assert not (tmp_path / "b").exists()
 
 
 def test_ship_refuses_a_foreign_evaluation(tmp_path):
@@ -169,6 +210,18 @@ def test_export_best_writes_the_shipped_actor_as_onnx(tmp_path):
     assert manifest["shipped"] == "best" and manifest["input"]["shape"] == ["N", 53]
     assert manifest["weights_sha256"] == best.manifest["files"][shipped.WEIGHTS]["sha256"]
     obs = export.random_observations(best.make_params("E1"), 1000, seed=5)
+    got = export.run_onnx(path.read_bytes(), obs)
+    assert np.max(np.abs(got - np.asarray(best.actor(obs)))) <= 1e-5
+
+
+@needs_extra
+def test_export_of_a_shipped_ppo_actor_folds_in_its_normalisation(tmp_path):
+    run = make_run(tmp_path / "ppo", "ppo")
+    shipped.ship(run, fake_evaluation("ppo"), "p", out_dir=tmp_path / "best")
+    best = shipped.load(tmp_path / "best")
+    path = tmp_path / "best.onnx"
+    export.export_shipped(best, path)
+    obs = export.random_observations(best.make_params("E1"), 1000, seed=6)
     got = export.run_onnx(path.read_bytes(), obs)
     assert np.max(np.abs(got - np.asarray(best.actor(obs)))) <= 1e-5
 

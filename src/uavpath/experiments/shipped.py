@@ -6,7 +6,11 @@ it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
 * ``actor.npz``: the actor MLP, ``layer{i}.w (in, out)`` and ``layer{i}.b (out,)`` in float32.
   Of a TD3-family learner π(s) = tanh(MLP(s)) (:func:`uavpath.agents.networks.actor_apply`); of
   ``sac`` the last layer gives (μ, raw log σ) and π(s) = tanh(μ(s)), SAC's greedy action
-  (:func:`uavpath.agents.sac.act`), so both are π(s) = tanh(MLP(s)[:4]);
+  (:func:`uavpath.agents.sac.act`), so both are π(s) = tanh(MLP(s)[:4]) with ReLU layers. Of
+  ``ppo`` also ``obs_mean`` and ``obs_var (obs_size,)``, its running observation statistics,
+  and π(s) = clip(MLP(x), −1, 1) with tanh layers on x = :func:`uavpath.agents.ppo.normalize`
+  (s), the mean of its Gaussian (:func:`uavpath.agents.ppo.act`, greedy). A recurrent policy
+  (``ppo-gru``) is not shipped: it has no ``obs -> action`` face;
 * ``manifest.json``: the preset, the run's config (its ``env`` table: the observation the actor
   expects), the training command and commit, the seed and env steps, the evaluation table it
   was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``; and
@@ -16,7 +20,7 @@ it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
 :func:`ship` writes both from a run folder and its ``uavpath evaluate --json`` file
 (``research/presets/ship.py``); :func:`load` reads them back and refuses files that do not match
 their manifest (hash, layer shapes, observation size), a manifest whose hash does not match,
-of another :data:`VERSION`, or lacking a field, with a one-line :class:`ShippedError`.
+of a version not in :data:`READS`, or lacking a field, with a one-line :class:`ShippedError`.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ import jax
 import numpy as np
 
 from uavpath import baselines, files
-from uavpath.agents import networks
+from uavpath.agents import networks, ppo
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
@@ -41,7 +45,9 @@ from uavpath.world.config import EnvConfig
 DIR = Path(__file__).resolve().parent / "policies" / "best"
 WEIGHTS, MANIFEST = "actor.npz", "manifest.json"
 FORMAT = "uavpath-shipped-policy"
-VERSION = 2  # 2: the manifest carries the SHA-256 of its own fields
+VERSION = 3  # 2: the manifest carries the SHA-256 of its own fields; 3: a ppo actor may be shipped
+READS = (2, 3)  # a version-2 manifest is of a tanh(MLP) actor, read as before
+STATS = ("obs_mean", "obs_var")  # a ppo actor's observation statistics in actor.npz
 # The fields load reads, with their types; a manifest lacking one is refused naming it.
 REQUIRED = {"algo": str, "config": dict, "env": dict, "obs_size": int, "env_steps_trained": int,
             "files": dict}
@@ -55,11 +61,16 @@ class ShippedError(UserError):
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class Actor:
-    """π(s) = tanh(MLP(s)[:4]) as a rollout policy: ``obs (E, obs_size) -> action (E, 4)``."""
+    """The greedy policy as a rollout policy, ``obs (E, obs_size) -> action (E, 4)``:
+    π(s) = tanh(MLP(s)[:4]), or with ``obs_stats`` (a ppo actor) clip(MLP(normalize(s)), −1, 1)."""
 
     params: Any  # list of {"w": (in, out), "b": (out,)}
+    obs_stats: ppo.RunningStats | None = None  # a ppo actor's observation statistics
 
     def __call__(self, obs: jax.Array) -> jax.Array:
+        if self.obs_stats is not None:  # ppo.act's greedy branch, on the same functions
+            mean = ppo.policy_mean({"actor": self.params}, ppo.normalize(self.obs_stats, obs))
+            return jax.numpy.clip(mean, -1.0, 1.0)
         # The whole last layer, then its first 4 outputs: SAC's act computes μ the same way, so
         # the shipped actor flies exactly as its run did (a 4-column matmul may round differently).
         return jax.numpy.tanh(networks.mlp_apply(self.params, obs)[..., : core.ACTION_SIZE])
@@ -83,22 +94,38 @@ class Shipped:
         return core.make_params(scenario, **self.env)
 
 
-def _weights_bytes(params: Any) -> bytes:
+def _weights_bytes(params: Any, obs_stats: ppo.RunningStats | None = None) -> bytes:
     arrays = {}
     for i, layer in enumerate(params):
         arrays[f"layer{i}.w"] = np.asarray(layer["w"], np.float32)
         arrays[f"layer{i}.b"] = np.asarray(layer["b"], np.float32)
+    if obs_stats is not None:
+        arrays["obs_mean"] = np.asarray(obs_stats.mean, np.float32)
+        arrays["obs_var"] = np.asarray(obs_stats.var, np.float32)
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
 
 
-def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path) -> list[dict[str, np.ndarray]]:
+def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path,
+                  stats: bool = False) -> tuple[list[dict[str, np.ndarray]], ppo.RunningStats | None]:
+    """The layers, and with ``stats`` (a ppo actor) its observation statistics, of ``data``."""
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except Exception as exc:  # a damaged zip or array header
         raise ShippedError(f"{source}: not a readable weights file ({exc})") from None
+    obs_stats = None
+    if stats:
+        found = {k: arrays.pop(k, None) for k in STATS}
+        for name, a in found.items():
+            if a is None or a.dtype != np.float32 or a.shape != (obs_size,) or not np.all(np.isfinite(a)):
+                got = "lacks it" if a is None else f"got {a.dtype} {a.shape}"
+                raise ShippedError(f"{source}: a ppo actor needs {name}, finite float32 "
+                                   f"({obs_size},) ({got})")
+        if np.any(found["obs_var"] < 0):
+            raise ShippedError(f"{source}: obs_var holds negative variances")
+        obs_stats = ppo.RunningStats(found["obs_mean"], found["obs_var"], np.zeros((), np.float32))
     n = len(arrays) // 2
     if n < 1 or sorted(arrays) != sorted(f"layer{i}.{p}" for i in range(n) for p in "wb"):
         raise ShippedError(f"{source}: expected arrays layer0.w, layer0.b, ..., got {sorted(arrays)}")
@@ -113,7 +140,7 @@ def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path) -> lis
             raise ShippedError(f"{source}: layer {i} holds NaN or infinite weights")
         layers.append({"w": w, "b": b})
         width = out
-    return layers
+    return layers, obs_stats
 
 
 def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: str | Path = DIR,
@@ -127,12 +154,18 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
     manifest.
     """
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
+    if cfg.algo == "ppo-gru":
+        raise ShippedError(f"{run_dir}: a recurrent policy (ppo-gru) carries a memory, which the shipped "
+                           "format has no place for; export it with `uavpath export RUN --onnx` instead")
     if evaluation.get("env_steps_trained") != meta.get("env_step") or evaluation.get("algo") != cfg.algo:
         raise ShippedError(f"the evaluation is of {evaluation.get('algo')} at "
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
                            f"{meta.get('env_step')}")
     run = rundir.read_manifest(run_dir)
-    data = _weights_bytes(agent.actor)
+    if cfg.algo == "ppo":
+        data = _weights_bytes(agent.params["actor"], agent.obs_stats)
+    else:
+        data = _weights_bytes(agent.actor)
     params = core.make_params(cfg.scenarios[0], **cfg.env)
     manifest = {
         "format": FORMAT,
@@ -185,9 +218,9 @@ def _check_manifest(manifest: Any, source: Path) -> None:
     match its fields, or that lacks a field :func:`load` reads."""
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise ShippedError(f"{source}: not a {FORMAT} manifest")
-    if manifest.get("version") != VERSION:
+    if manifest.get("version") not in READS or isinstance(manifest.get("version"), bool):
         raise ShippedError(f"{source}: format version {manifest.get('version')!r}; this uavpath reads "
-                           f"version {VERSION} (ship the policy again with this version)")
+                           f"versions {', '.join(map(str, READS))} (ship the policy again with this version)")
     if manifest.get("sha256") != _manifest_hash(manifest):
         raise ShippedError(f"{source}: its fields do not match its SHA-256: the manifest was changed or "
                            "damaged (ship the policy again rather than editing it)")
@@ -228,8 +261,12 @@ def load(directory: str | Path = DIR) -> Shipped:
     if manifest.get("obs_size") != obs_size:
         raise ShippedError(f"{directory / MANIFEST}: obs_size {manifest.get('obs_size')}, but its env "
                            f"options {env} give {obs_size}")
-    layers = _read_weights(data, obs_size, _outputs(manifest.get("algo", "")), directory / WEIGHTS)
-    return Shipped(Actor(jax.tree.map(jax.numpy.asarray, layers)), env, manifest)
+    is_ppo = manifest["algo"] == "ppo"
+    if is_ppo and manifest["version"] < 3:
+        raise ShippedError(f"{directory / MANIFEST}: a ppo actor needs format version 3, "
+                           f"got {manifest['version']}")
+    layers, obs_stats = _read_weights(data, obs_size, _outputs(manifest["algo"]), directory / WEIGHTS, is_ppo)
+    return Shipped(Actor(*jax.tree.map(jax.numpy.asarray, (layers, obs_stats))), env, manifest)
 
 
 def evaluate_shipped(best: Shipped, scenarios: list[str], episodes: int = 2000, seed: int = 0,
