@@ -99,6 +99,11 @@ def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
         (out / shipped.MANIFEST).write_text(json.dumps(shipped.seal(manifest)))
         with pytest.raises(shipped.ShippedError, match=rf"{name}|negative"):
             shipped.load(out)
+    # A version-2 manifest is of a tanh(MLP) actor: a ppo one claiming it is refused.
+    manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
+    (tmp_path / "best" / shipped.MANIFEST).write_text(json.dumps(shipped.seal({**manifest, "version": 2})))
+    with pytest.raises(shipped.ShippedError, match="a ppo actor needs format version 3, got 2"):
+        shipped.load(tmp_path / "best")
 
 
 def test_a_recurrent_run_is_not_shipped(tmp_path):
