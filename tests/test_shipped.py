@@ -84,20 +84,24 @@ def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
         x = np.tanh(x @ layer["w"] + layer["b"])
     last = agent.params["actor"][-1]
     np.testing.assert_allclose(np.asarray(want), np.clip(x @ last["w"] + last["b"], -1, 1), atol=1e-5)
-    # Its statistics missing, of the wrong size or negative: refused, naming the array.
-    for name, value in (("obs_mean", None), ("obs_var", np.zeros(3, np.float32)),
-                        ("obs_var", -np.ones(50, np.float32))):
+    # Its statistics missing, of the wrong size or negative: refused, naming the array (the
+    # folders' names do not, so the message must).
+    need = r"needs {}, finite float32 \(50,\) \({}\)"
+    cases = (("obs_mean", None, need.format("obs_mean", "lacks it")),
+             ("obs_var", np.zeros(3, np.float32), need.format("obs_var", r"got float32 \(3,\)")),
+             ("obs_var", -np.ones(50, np.float32), "obs_var holds negative variances"))
+    for i, (name, value, message) in enumerate(cases):
         with np.load(tmp_path / "best" / shipped.WEIGHTS) as npz:
             arrays = dict(npz)
         arrays.pop(name) if value is None else arrays.update({name: value})
-        out = tmp_path / f"bad-{name}-{0 if value is None else value.size}"
+        out = tmp_path / f"bad-{i}"
         out.mkdir()
         np.savez(out / shipped.WEIGHTS, **arrays)
         manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
         data = (out / shipped.WEIGHTS).read_bytes()
         manifest["files"][shipped.WEIGHTS]["sha256"] = hashlib.sha256(data).hexdigest()
         (out / shipped.MANIFEST).write_text(json.dumps(shipped.seal(manifest)))
-        with pytest.raises(shipped.ShippedError, match=rf"{name}|negative"):
+        with pytest.raises(shipped.ShippedError, match=message):
             shipped.load(out)
     # A version-2 manifest is of a tanh(MLP) actor: a ppo one claiming it is refused.
     manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
