@@ -33,12 +33,14 @@ needs_extra = pytest.mark.skipif(
 )
 
 
-def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36):
+def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36, privileged_size: int = 0):
     """An agent in the shapes ``init`` gives, its actor (and averaged actor, if it keeps one)
     uniform in ±scale/√fan_in (three times PyTorch's default, so that the tanh saturates in
-    part), the rest zeros: made with numpy, so no JAX program is compiled for it."""
+    part), the rest zeros: made with numpy, so no JAX program is compiled for it. A ppo critic
+    reading ``privileged_size`` more values is wider by as many inputs."""
+    extra = (privileged_size,) if privileged_size else ()  # only ppo's init takes it
     template = jax.eval_shape(
-        lambda: loop.algorithm(agent_cfg).init(jax.random.PRNGKey(0), agent_cfg, obs_size, 4)
+        lambda: loop.algorithm(agent_cfg).init(jax.random.PRNGKey(0), agent_cfg, obs_size, 4, *extra)
     )
     agent = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     rng = np.random.default_rng(seed)
@@ -68,10 +70,12 @@ def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = N
     run = rundir.create(folder, "")
     rundir.write_manifest(run, cfg.to_dict(), cfg.seed, ["test_export"])
     # Zeros in the checkpoint's shapes (no environment reset), with the agent in them.
-    template = jax.eval_shape(lambda: loop.init_carry(train.make_env(cfg), agent_cfg, cfg.seed, 1))
+    env = train.make_env(cfg)
+    template = jax.eval_shape(lambda: loop.init_carry(env, agent_cfg, cfg.seed, 1))
     carry = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     obs_size = template.obs.shape[-1]
-    carry = carry._replace(agent=random_agent(agent_cfg, seed=len(algo), obs_size=obs_size))
+    carry = carry._replace(agent=random_agent(agent_cfg, seed=len(algo), obs_size=obs_size,
+                                              privileged_size=env.privileged_size))
     checkpoint.save(run / checkpoint.CHECKPOINT_FILE, carry, {"env_step": env_step, "config": cfg.to_dict()})
     return run
 

@@ -70,11 +70,13 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
 
 def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
     # make_run gives ppo random observation statistics, so a shipped actor that skipped or
-    # garbled the normalisation would fly other actions.
-    run = make_run(tmp_path / "ppo", "ppo", env={"lidar_rate": True})
+    # garbled the normalisation would fly other actions. Its asymmetric critic's option is
+    # training only: the shipped actor is flown without it, the manifest's config keeps it.
+    run = make_run(tmp_path / "ppo", "ppo", env={"lidar_rate": True, "critic_obstacles": 2})
     shipped.ship(run, fake_evaluation("ppo"), "p", out_dir=tmp_path / "best")
     best = shipped.load(tmp_path / "best")
     assert best.manifest["algo"] == "ppo" and best.manifest["version"] == 3
+    assert best.env == {"lidar_rate": True} and best.manifest["config"]["env"]["critic_obstacles"] == 2
     _, agent_cfg, agent, _ = evaluate.load_run(run)
     obs = np.random.default_rng(2).uniform(-1, 1, (64, 50)).astype(np.float32)
     want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
@@ -179,11 +181,14 @@ def test_load_refuses_damaged_or_mismatched_files(shipped_dir, tmp_path):
 def test_the_package_ships_its_best_agent_with_its_evaluation():
     best = shipped.load()
     m = best.manifest
-    # The manifest records the preset's path at the commit that trained it (now research/presets/).
-    assert m["name"] == "best" and m["algo"] == "sac" and m["preset"] == "benchmarks/best/sac-small.toml"
-    assert m["config"]["scenario"] == "E1,E2,E3,E4,E5,E6,E6,E7,E8,E8,E8"
+    # The manifest records the research preset's path; packaged as --preset ppo-dagger.
+    assert m["name"] == "best" and m["algo"] == "ppo"
+    assert m["preset"] == "research/presets/ppo-dagger-e6e8.toml"
+    assert m["config"]["scenario"] == "E1,E2,E3,E4,E5,E6,E6,E6,E7,E8,E8,E8,E8"
+    # Its critic read the nearest obstacles in training; the actor is flown on the observation.
+    assert m["config"]["env"]["critic_obstacles"] == 4
     assert best.env == {"lidar_rate": True, "obs_position": True} and m["obs_size"] == 53
-    assert m["hidden"] == [128, 128] and m["env_steps_trained"] == 5_610_000
+    assert m["hidden"] == [64, 64] and m["env_steps_trained"] == 55_910_400
     assert set(m["evaluation"]["scenarios"]) == {f"E{i}" for i in range(1, 9)}
     assert m["git"]["commit"] and m["command"][1] == "train"
 
@@ -197,7 +202,7 @@ def test_the_shipped_agent_flies_a_fixed_episode_of_e6_to_the_goal():
     assert len(episode.infos) == FIXED_EPISODE_STEPS
 
 
-FIXED_EPISODE_STEPS = 57  # the shipped agent's E6 seed-0 episode (exact: same weights, same floats)
+FIXED_EPISODE_STEPS = 68  # the shipped agent's E6 seed-0 episode (exact: same weights, same floats)
 
 
 def test_cli_evaluates_the_shipped_agent_on_the_baselines_worlds(tmp_path):

@@ -11,9 +11,10 @@ it as ONNX. It lives in ``uavpath/experiments/policies/best/`` (package data):
   and π(s) = clip(MLP(x), −1, 1) with tanh layers on x = :func:`uavpath.agents.ppo.normalize`
   (s), the mean of its Gaussian (:func:`uavpath.agents.ppo.act`, greedy). A recurrent policy
   (``ppo-gru``) is not shipped: it has no ``obs -> action`` face;
-* ``manifest.json``: the preset, the run's config (its ``env`` table: the observation the actor
-  expects), the training command and commit, the seed and env steps, the evaluation table it
-  was shipped with, the versions that wrote it and the SHA-256 of ``actor.npz``; and
+* ``manifest.json``: the preset, the run's config, ``env`` (the env options the actor is flown
+  with: the config's, less :data:`TRAINING_ONLY`), the training command and commit, the seed
+  and env steps, the evaluation table it was shipped with, the versions that wrote it and the
+  SHA-256 of ``actor.npz``; and
   ``sha256``, the SHA-256 of every other field (sorted, compact JSON: :func:`seal`), so that
   no field (say ``env.lidar_range``, which changes what the actor sees) changes unnoticed.
 
@@ -48,6 +49,9 @@ FORMAT = "uavpath-shipped-policy"
 VERSION = 3  # 2: the manifest carries the SHA-256 of its own fields; 3: a ppo actor may be shipped
 READS = (2, 3)  # a version-2 manifest is of a tanh(MLP) actor, read as before
 STATS = ("obs_mean", "obs_var")  # a ppo actor's observation statistics in actor.npz
+# Env options of training only, which no observation holds (ppo's asymmetric critic): the
+# manifest's config keeps them, its ``env`` (what the actor is flown with) does not.
+TRAINING_ONLY = ("critic_obstacles",)
 # The fields load reads, with their types; a manifest lacking one is refused naming it.
 REQUIRED = {"algo": str, "config": dict, "env": dict, "obs_size": int, "env_steps_trained": int,
             "files": dict}
@@ -166,7 +170,8 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
         data = _weights_bytes(agent.params["actor"], agent.obs_stats)
     else:
         data = _weights_bytes(agent.actor)
-    params = core.make_params(cfg.scenarios[0], **cfg.env)
+    env = {k: v for k, v in cfg.env.items() if k not in TRAINING_ONLY}
+    params = core.make_params(cfg.scenarios[0], **env)
     manifest = {
         "format": FORMAT,
         "version": VERSION,
@@ -175,7 +180,7 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
         "preset": preset,
         "algo": cfg.algo,
         "config": cfg.to_dict(),
-        "env": dict(cfg.env),
+        "env": env,
         "obs_size": core.obs_size(params),
         "action_size": core.ACTION_SIZE,
         "hidden": list(agent_cfg.hidden),
