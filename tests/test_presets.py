@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -11,6 +12,7 @@ from uavpath.agents import PRESETS as ALGOS
 from uavpath.experiments import presets, shipped, train
 from uavpath.validate import ConfigError
 
+REPO = Path(__file__).resolve().parents[1]
 PAPER = ("ddpg", "td3", "sac", "itd3", "td3-per", "td3-mean")  # benchmarks/paper.toml's algos
 
 
@@ -18,11 +20,12 @@ def test_presets_lists_every_preset_in_one_line_each(capsys):
     assert cli.main(["presets"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == presets.names()
-    assert lines[0].startswith("sac-mixture ") and "recommended" in lines[0]
-    assert set(PAPER) <= set(presets.names()) <= {*ALGOS, presets.RECOMMENDED}
+    assert lines[0].startswith("ppo-dagger ") and "recommended" in lines[0]
+    assert set(PAPER) <= set(presets.names()) <= {*ALGOS, *presets.RECIPES}
+    assert presets.RECOMMENDED in presets.RECIPES and set(presets.RECIPES) <= set(presets.names())
 
 
-@pytest.mark.parametrize("name", sorted(set(presets.names()) - {presets.RECOMMENDED}))
+@pytest.mark.parametrize("name", sorted(set(presets.names()) - set(presets.RECIPES)))
 def test_a_paper_preset_is_its_algorithm_under_the_paper_protocol(name):
     """Section V-C and Table 1: trained on E1 for 2000 episodes with the learner preset's constants."""
     cfg = train.RunConfig.from_toml(presets.path(name))
@@ -30,14 +33,34 @@ def test_a_paper_preset_is_its_algorithm_under_the_paper_protocol(name):
     assert cfg.agent_config() == ALGOS[name]
 
 
+RECIPE_KEYS = ("algo", "scenario", "steps", "episodes", "n_envs", "chunk", "validate_every",
+               "validate_episodes", "agent", "env")
+
+
 def test_the_recommended_preset_is_the_recipe_of_the_shipped_agent():
-    """What the shipped agent's manifest recorded of its run, but the budget: its note says it
-    was started at 4 000 000 steps and resumed to the preset's 6 500 000."""
-    cfg = train.RunConfig.from_toml(presets.path(presets.RECOMMENDED))
+    """What the shipped agent's manifest recorded of its run, but the teacher: the run named a
+    folder of this repository, the preset leaves it to --teacher."""
+    cfg = train.RunConfig.from_toml(presets.path(presets.RECOMMENDED), teacher="runs/teacher")
     recorded = json.loads((shipped.DIR / shipped.MANIFEST).read_text())
-    assert "6500000" in recorded["note"] and cfg.steps == 6_500_000 and cfg.episodes is None
-    for key in ("algo", "scenario", "n_envs", "chunk", "validate_every", "validate_episodes", "agent", "env"):
+    for key in RECIPE_KEYS:
         assert cfg.to_dict()[key] == recorded["config"][key], key
+    assert recorded["config"]["teacher"] == "results/best/ppo-teacher-s1"
+
+
+def test_the_teacher_preset_is_the_recipe_of_the_shipped_agents_teacher():
+    """results/best/ppo-teacher-s1 (committed beside its weights) was trained from it."""
+    teacher_run = REPO / "results" / "best" / "ppo-teacher-s1" / "run.json"
+    if not teacher_run.is_file():
+        pytest.skip("not a checkout of the repository (results/ is not in the package)")
+    recorded = json.loads(teacher_run.read_text())["config"]
+    cfg = train.RunConfig.from_toml(presets.path("ppo-teacher"))
+    for key in RECIPE_KEYS:
+        assert cfg.to_dict()[key] == recorded[key], key
+
+
+def test_the_recommended_preset_without_a_teacher_says_how_to_get_one(capsys):
+    assert cli.main(["train", "--preset", presets.RECOMMENDED, "--steps", "1000"]) == 2
+    assert "--preset ppo-teacher" in capsys.readouterr().err
 
 
 def test_train_preset_runs_it_with_the_command_line_overrides(tmp_path, monkeypatch):

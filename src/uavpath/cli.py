@@ -309,8 +309,8 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     recipe = parser.add_mutually_exclusive_group()
     recipe.add_argument("--config", help="TOML file with [run], [agent] and [env] tables")
     recipe.add_argument("--preset", help="a named recipe shipped in the package (`uavpath presets` "
-                        "lists them): the paper's algorithms at Table 1's settings, or sac-mixture, the "
-                        "recommended one")
+                        "lists them): the paper's algorithms at Table 1's settings, or ppo-dagger, the "
+                        "recommended one (with --teacher, a run of ppo-teacher)")
     parser.add_argument("--out", help="run folder (default runs/<algo>-<scenario>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its checkpoint")
     parser.add_argument("--n-envs", type=_positive, help="environments stepped together (1)")

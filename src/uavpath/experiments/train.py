@@ -167,9 +167,9 @@ class RunConfig:
             raise ConfigError("teacher", f"must be a run folder, got {short_repr(self.teacher)}")
         distill = getattr(agent, "distill_steps", 0)
         if (self.teacher is None) != (distill == 0):
-            raise ConfigError("teacher", "a teacher (--teacher RUN_DIR) and agent.distill_steps > 0 "
-                              f"(ppo only) go together: got teacher {short_repr(self.teacher)}, "
-                              f"distill_steps {distill}")
+            raise ConfigError("teacher", "a teacher (--teacher RUN_DIR, e.g. a run of `uavpath train "
+                              "--preset ppo-teacher`) and agent.distill_steps > 0 (ppo only) go "
+                              f"together: got teacher {short_repr(self.teacher)}, distill_steps {distill}")
         if not isinstance(agent, ppo.PPOConfig):
             return
         if self.chunk % agent.num_steps:

@@ -7,8 +7,9 @@ prints. Two kinds:
 * the paper's algorithms under its protocol (section V-C, Table 1): ``ddpg``, ``td3``, ``sac``,
   ``itd3`` and the two ablations of I-TD3 (``td3-per``, ``td3-mean``), plus ``itd3-rank`` (eq. 11
   read literally), each trained on E1 for 2000 episodes with Table 1's constants;
-* ``sac-mixture``, the recommended recipe: the one the agent shipped in the package
-  (``--policy best``) was trained with.
+* the recipes trained on all eight scenarios: ``ppo-dagger``, the recommended one, that of the
+  agent shipped in the package (``--policy best``), distilled from a run of ``ppo-teacher``
+  (``--teacher RUN_DIR``); and ``sac-mixture``, the best off-policy recipe.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from pathlib import Path
 from uavpath.validate import ConfigError, read_toml
 
 DIR = Path(__file__).resolve().parent
-RECOMMENDED = "sac-mixture"
+RECOMMENDED = "ppo-dagger"
+RECIPES = ("ppo-dagger", "ppo-teacher", "sac-mixture")  # the presets not of the paper
 
 
 def names() -> list[str]:
