@@ -29,17 +29,31 @@ def observations(params, n: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).uniform(low, high, (n, low.size)).astype(np.float32)
 
 
-def test_the_shipped_agent_flies_tanh_of_its_first_four_outputs():
+def numpy_ppo_actor(arrays, obs: np.ndarray) -> np.ndarray:
+    """A ppo actor in float64: observations normalised by the stored statistics and clipped to
+    ±10, tanh hidden layers, a linear output clipped to [-1, 1] (its Gaussian's mean)."""
+    n = sum(1 for k in arrays if k.endswith(".w"))
+    x = np.clip((obs - arrays["obs_mean"]) / np.sqrt(arrays["obs_var"].astype(np.float64) + 1e-8), -10, 10)
+    for i in range(n):
+        x = x @ arrays[f"layer{i}.w"].astype(np.float64) + arrays[f"layer{i}.b"].astype(np.float64)
+        if i < n - 1:
+            x = np.tanh(x)
+    return np.clip(x, -1.0, 1.0)
+
+
+def test_the_shipped_agent_flies_the_clipped_mean_of_its_normalised_observation():
     policy = uavpath.load_policy("best")
     best = shipped.load()
+    assert best.manifest["algo"] == "ppo"
     assert policy.env == best.env == {"lidar_rate": True, "obs_position": True}
     obs = observations(core.make_params("E6", **policy.env), 64)
     with np.load(shipped.DIR / shipped.WEIGHTS) as npz:
-        layers = [{"w": npz[f"layer{i}.w"], "b": npz[f"layer{i}.b"]} for i in range(len(npz.files) // 2)]
-    want = np.tanh(numpy_mlp(layers, obs)[:, :4])
+        want = numpy_ppo_actor(dict(npz), obs)
     got = np.asarray(jax.jit(policy.jax)(obs))
     np.testing.assert_allclose(got, want, atol=1e-5)
-    np.testing.assert_array_equal(policy.numpy(obs), got)
+    # jit of policy.jax folds the weights in as constants, policy.numpy takes them as
+    # arguments: XLA may round the normalisation a float32 ulp apart (6e-7 measured).
+    np.testing.assert_allclose(policy.numpy(obs), got, atol=2e-6)
     one = jax.vmap(policy.jax)(obs[:8, None, :])[:, 0]  # batched over a leading axis too
     np.testing.assert_allclose(np.asarray(one), got[:8], atol=1e-6)
     assert policy.numpy(obs[0]).shape == (4,) and policy.numpy(obs).dtype == np.float32

@@ -18,9 +18,8 @@ run() { echo "+ uavpath $*" >&2; "$UAVPATH" "$@"; }
 
 # README: the first command (written there to episode.gif): the shipped agent in E6
 run render E6 --policy best --every 2 --fps 8 --gif docs/images/e6-best.gif
-# README: the shipped agent in E8 (every obstacle moving at 20 m/s), seed 1: its seed-0 episode
-# ends in a collision after 18 steps (its E8 SR is 73.35 %)
-run render E8 --policy best --seed 1 --every 2 --fps 8 --gif docs/images/e8-best.gif
+# README: the shipped agent in E8 (every obstacle moving at 20 m/s), seed 0
+run render E8 --policy best --every 2 --fps 8 --gif docs/images/e8-best.gif
 # docs/environment.md: the scripted goal-seeking policy for contrast
 run render E6 --policy goal --seed 21 --every 2 --fps 8 --gif docs/images/e6.gif
 # docs/environment.md: "E4, a static scenario" (the reset state; default size 800x600)

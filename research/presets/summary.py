@@ -231,12 +231,18 @@ def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-avera
     return lines
 
 
+# The README's recipe rows: the research preset of each packaged one (same settings), its row.
+RECIPES = (("ppo-dagger-e6e8", "**the recommended recipe**, `--preset ppo-dagger`"),
+           ("sac-small", "the best off-policy recipe, `--preset sac-mixture`"))
+
+
 def readme_table(root: Path = Path(".")) -> list[str]:
     """The README's table: greedy SR per scenario and its mean over E1-E8, means over seeds only.
 
     Rows: the baselines (docs/results/baselines/*.json, ``seen`` among them), the paper's I-TD3
-    (Tables 2-3), our itd3 under the paper's protocol (results/paper, every finished seed) and the recommended
-    recipe ``sac-small`` (results/best, every seed, each on its own seed's worlds)."""
+    (Tables 2-3), our itd3 under the paper's protocol (results/paper, every finished seed), the recommended
+    recipe and the best off-policy one (:data:`RECIPES`: results/best, every seed, each on its own seed's
+    worlds)."""
     rows = []
     for name, what in (("goal", "`goal`, straight at the goal"),
                        ("reactive", "`reactive`, a LIDAR rule policy"),
@@ -250,10 +256,11 @@ def readme_table(root: Path = Path(".")) -> list[str]:
     if evals:
         rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seeds)",
                      [np.mean([ev[e]["SR"] for ev in evals]) for e in SCENARIOS]))
-    runs = load(root / "results/best").get("sac-small", {})
-    if runs:
-        sr = matrix(runs, sorted(runs)).mean(0)
-        rows.append((f"**the recommended recipe** ({len(runs)} seeds)", list(sr)))
+    best = load(root / "results/best")
+    for preset, what in RECIPES:
+        runs = best.get(preset, {})
+        if runs:
+            rows.append((f"{what} ({len(runs)} seeds)", list(matrix(runs, sorted(runs)).mean(0))))
     lines = ["| SR (%), mean over seeds | " + " | ".join(SCENARIOS) + " | mean |",
              "|---|" + "---:|" * (len(SCENARIOS) + 1)]
     for what, cells in rows:
