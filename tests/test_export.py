@@ -80,6 +80,18 @@ def make_run(folder: Path, algo: str, env_step: int = 1234, env: dict | None = N
     return run
 
 
+def numpy_ppo_actor(layers, obs_mean, obs_var, obs: np.ndarray) -> np.ndarray:
+    """A ppo actor's greedy action in float64, the reference for its JAX and ONNX faces:
+    observations normalised by the running statistics and clipped to ±10, tanh hidden layers,
+    a linear output clipped to [-1, 1] (its Gaussian's mean)."""
+    x = np.clip((obs - obs_mean) / np.sqrt(np.asarray(obs_var, np.float64) + 1e-8), -10, 10)
+    for i, layer in enumerate(layers):
+        x = x @ np.asarray(layer["w"], np.float64) + np.asarray(layer["b"], np.float64)
+        if i < len(layers) - 1:
+            x = np.tanh(x)
+    return np.clip(x, -1.0, 1.0)
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     """``{algo: (run_dir, onnx path, manifest)}`` for td3, sac and ppo."""

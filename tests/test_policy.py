@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
-from test_export import make_run
+from test_export import make_run, numpy_ppo_actor
 
 import uavpath
 from uavpath.experiments import evaluate, shipped
@@ -29,18 +29,6 @@ def observations(params, n: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).uniform(low, high, (n, low.size)).astype(np.float32)
 
 
-def numpy_ppo_actor(arrays, obs: np.ndarray) -> np.ndarray:
-    """A ppo actor in float64: observations normalised by the stored statistics and clipped to
-    ±10, tanh hidden layers, a linear output clipped to [-1, 1] (its Gaussian's mean)."""
-    n = sum(1 for k in arrays if k.endswith(".w"))
-    x = np.clip((obs - arrays["obs_mean"]) / np.sqrt(arrays["obs_var"].astype(np.float64) + 1e-8), -10, 10)
-    for i in range(n):
-        x = x @ arrays[f"layer{i}.w"].astype(np.float64) + arrays[f"layer{i}.b"].astype(np.float64)
-        if i < n - 1:
-            x = np.tanh(x)
-    return np.clip(x, -1.0, 1.0)
-
-
 def test_the_shipped_agent_flies_the_clipped_mean_of_its_normalised_observation():
     policy = uavpath.load_policy("best")
     best = shipped.load()
@@ -48,7 +36,9 @@ def test_the_shipped_agent_flies_the_clipped_mean_of_its_normalised_observation(
     assert policy.env == best.env == {"lidar_rate": True, "obs_position": True}
     obs = observations(core.make_params("E6", **policy.env), 64)
     with np.load(shipped.DIR / shipped.WEIGHTS) as npz:
-        want = numpy_ppo_actor(dict(npz), obs)
+        n = sum(k.endswith(".w") for k in npz.files)  # beside the layers: obs_mean, obs_var
+        layers = [{"w": npz[f"layer{i}.w"], "b": npz[f"layer{i}.b"]} for i in range(n)]
+        want = numpy_ppo_actor(layers, npz["obs_mean"], npz["obs_var"], obs)
     got = np.asarray(jax.jit(policy.jax)(obs))
     np.testing.assert_allclose(got, want, atol=1e-5)
     # jit of policy.jax folds the weights in as constants, policy.numpy takes them as

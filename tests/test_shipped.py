@@ -12,7 +12,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from test_export import make_run, needs_extra
+from test_export import make_run, needs_extra, numpy_ppo_actor
 
 from uavpath import cli
 from uavpath.agents import loop, sac
@@ -81,11 +81,8 @@ def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
     obs = np.random.default_rng(2).uniform(-1, 1, (64, 50)).astype(np.float32)
     want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
-    x = np.clip((obs - agent.obs_stats.mean) / np.sqrt(agent.obs_stats.var + 1e-8), -10, 10)
-    for layer in agent.params["actor"][:-1]:
-        x = np.tanh(x @ layer["w"] + layer["b"])
-    last = agent.params["actor"][-1]
-    np.testing.assert_allclose(np.asarray(want), np.clip(x @ last["w"] + last["b"], -1, 1), atol=1e-5)
+    reference = numpy_ppo_actor(agent.params["actor"], agent.obs_stats.mean, agent.obs_stats.var, obs)
+    np.testing.assert_allclose(np.asarray(want), reference, atol=1e-5)
     # Its statistics missing, of the wrong size or negative: refused, naming the array (the
     # folders' names do not, so the message must).
     need = r"needs {}, finite float32 \(50,\) \({}\)"
