@@ -232,7 +232,7 @@ def steadiness(folder: Path, presets: tuple[str, ...] = ("sac-small", "sac-avera
 
 
 # The README's recipe rows: the research preset of each packaged one (same settings), its row.
-RECIPES = (("ppo-dagger-e6e8", "**the recommended recipe**, `--preset ppo-dagger`"),
+README_RECIPES = (("ppo-dagger-e6e8", "**the recommended recipe**, `--preset ppo-dagger`"),
            ("sac-small", "the best off-policy recipe, `--preset sac-mixture`"))
 
 
@@ -241,8 +241,8 @@ def readme_table(root: Path = Path(".")) -> list[str]:
 
     Rows: the baselines (docs/results/baselines/*.json, ``seen`` among them), the paper's I-TD3
     (Tables 2-3), our itd3 under the paper's protocol (results/paper, every finished seed), the recommended
-    recipe and the best off-policy one (:data:`RECIPES`: results/best, every seed, each on its own seed's
-    worlds)."""
+    recipe and the best off-policy one (:data:`README_RECIPES`: results/best, every seed, each on its own
+    seed's worlds)."""
     rows = []
     for name, what in (("goal", "`goal`, straight at the goal"),
                        ("reactive", "`reactive`, a LIDAR rule policy"),
@@ -257,7 +257,7 @@ def readme_table(root: Path = Path(".")) -> list[str]:
         rows.append((f"our `itd3`, the paper's protocol ({len(evals)} seeds)",
                      [np.mean([ev[e]["SR"] for ev in evals]) for e in SCENARIOS]))
     best = load(root / "results/best")
-    for preset, what in RECIPES:
+    for preset, what in README_RECIPES:
         runs = best.get(preset, {})
         if runs:
             rows.append((f"{what} ({len(runs)} seeds)", list(matrix(runs, sorted(runs)).mean(0))))
