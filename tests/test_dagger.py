@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import test_files_links
 
 from uavpath import cli
 from uavpath.agents import functional, ppo
@@ -154,6 +155,7 @@ def test_uavpath_train_with_a_teacher(tmp_path, capsys):
     record = json.loads((student / teachers.TEACHER_FILE).read_text())
     assert record["sha256"] == hashlib.sha256((first / "checkpoint.npz").read_bytes()).hexdigest()
     assert record["run_dir"] == str(first.resolve()) and record["obs_obstacles"] == 2
+    test_files_links.only_owned(student)
     rows = [json.loads(line) for line in (student / "metrics.jsonl").read_text().splitlines()]
     assert [r["env_step"] for r in rows] == [80, 160]
     assert rows[0]["distill_loss"] is not None and rows[0]["policy_loss"] is None

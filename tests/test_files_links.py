@@ -17,6 +17,7 @@ import pytest
 
 from uavpath import cli, files
 from uavpath.experiments import benchmark, checkpoint, export, rundir, train, validation
+from uavpath.experiments import teacher as teachers
 from uavpath.experiments.episodes import COMPRESSED_FILE, EPISODES_FILE
 from uavpath.experiments.report.figures import FIGURES_DIR
 from uavpath.experiments.resume_checks import METRICS_FILE
@@ -64,9 +65,28 @@ def one_line_error(capsys, code: int) -> str:
 def test_the_owned_names_are_those_the_modules_write():
     assert {checkpoint.CHECKPOINT_FILE, EPISODES_FILE, COMPRESSED_FILE, METRICS_FILE,
             validation.VALIDATION_FILE, validation.SELECTED_FILE, validation.SCHEMA1_FILE, rundir.MANIFEST,
-            rundir.LOCK_FILE} <= rundir.RUN_FILES
+            rundir.LOCK_FILE, teachers.TEACHER_FILE} <= rundir.RUN_FILES
     assert {benchmark.BENCHMARK_FILE, benchmark.TRIALS_DIR, benchmark.BASELINES_DIR, FIGURES_DIR,
             rundir.LOCK_FILE} <= rundir.RESULTS_FILES
+
+
+def only_owned(run_dir: Path) -> None:
+    """Every entry a run of ``uavpath train`` wrote in ``run_dir`` is one the run owns
+    (``rundir.RUN_FILES``), so no output option can replace it; called on a finished run of
+    each learner (here and in test_ppo_run, test_ppo_gru_run and test_dagger)."""
+    written = {p.name for p in Path(run_dir).iterdir()}
+    assert written <= rundir.RUN_FILES, f"not in rundir.RunFile: {sorted(written - rundir.RUN_FILES)}"
+
+
+def test_a_finished_run_writes_only_what_the_run_owns(run, tmp_path, capsys):
+    only_owned(run)
+    sac = dict(TINY, algo="sac", validate_every=1, validate_episodes=2, snapshot_every=2)
+    sac_run = train.run(train.RunConfig(**sac), out=tmp_path / "sac")
+    assert cli.main(["plot", str(sac_run)]) == 0
+    capsys.readouterr()
+    assert {"snapshots", "selected.npz", "validation.jsonl", "training.png"} <= {
+        p.name for p in sac_run.iterdir()}
+    only_owned(sac_run)
 
 
 # --------------------------------------------------------------------------- 1: owned files
@@ -86,6 +106,10 @@ OWNED = [  # (id, argv given the run folder r and a results folder b)
     ("evaluate-json-onto-benchmark-record",
      lambda r, b: ["evaluate", "--policy", "goal", "--scenarios", "E0", "--episodes", "2", "--json",
                    f"{b}/benchmark.json"]),
+    ("evaluate-json-onto-teacher-record",  # a DAgger student's record of its teacher (issue 44)
+     lambda r, b: ["evaluate", "--policy", "goal", "--scenarios", "E0", "--episodes", "2", "--json",
+                   f"{r}/teacher.json"]),
+    ("export-manifest-onto-teacher-record", lambda r, b: ["export", "best", "--onnx", f"{r}/teacher"]),
     ("show-out-into-trials", lambda r, b: ["show", "E0", "--out", f"{b}/trials/x-E1-s0/result.json"]),
 ]
 

@@ -12,6 +12,7 @@ import gymnasium
 import jax
 import numpy as np
 import pytest
+import test_files_links
 import test_ppo_run
 from test_ppo_run import leaves
 
@@ -50,6 +51,7 @@ def test_the_run_folder_holds_a_recurrent_agent(straight):
     _, agent_cfg, agent, meta = evaluate.load_run(straight)
     assert meta["checkpoint"] == "selected" and isinstance(agent, ppo.TrainState)
     assert agent.params["gru"]["uh"].shape == (8, 8) and rollout.Greedy(agent_cfg, agent).recurrent
+    test_files_links.only_owned(straight)
 
 
 def test_resume_equals_uninterrupted(straight, tmp_path):

@@ -9,6 +9,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+import test_files_links
 
 from uavpath import cli
 from uavpath.agents import ppo
@@ -51,6 +52,7 @@ def test_the_run_folder_holds_ppo_logs_checkpoint_and_selected(straight):
     _, _, agent, meta = evaluate.load_run(straight)
     assert meta["checkpoint"] == "selected" and isinstance(agent, ppo.TrainState)
     assert int(agent.obs_stats.count) > 0  # the normaliser travels with the greedy actor
+    test_files_links.only_owned(straight)
 
 
 def test_resume_equals_uninterrupted(straight, tmp_path):

@@ -412,10 +412,10 @@ def _plot_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _plot(args: argparse.Namespace) -> int:
     """Reward curve and success rate per 100 episodes of a run."""
-    from uavpath.experiments import episodes, plot
+    from uavpath.experiments import episodes, plot, rundir
 
     _run_dir(args.run_dir, check_checkpoint=False)  # the plot reads the episode log only
-    _output_file(args.out or str(Path(args.run_dir) / "training.png"), "--out", ["training.png"])
+    _output_file(args.out or str(Path(args.run_dir) / rundir.RunFile.PLOT), "--out", [rundir.RunFile.PLOT])
     try:
         out = plot.plot_run(args.run_dir, args.out)
     except FileNotFoundError as exc:

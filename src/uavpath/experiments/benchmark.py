@@ -56,9 +56,9 @@ from uavpath.validate import (
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
-BENCHMARK_FILE = "benchmark.json"
-TRIALS_DIR = "trials"
-BASELINES_DIR = "baselines"
+BENCHMARK_FILE = rundir.ResultsFile.RECORD
+TRIALS_DIR = rundir.ResultsFile.TRIALS
+BASELINES_DIR = rundir.ResultsFile.BASELINES
 CORES_ENV = "UAVPATH_WORKER_CORES"  # the cores a worker child pins itself to (core_groups)
 PAPER_SUCCESS_RATE = 82.55  # the paper's I-TD3 success rate on E1 (Table 2)
 MAX_SEEDS = 10_000  # per benchmark
@@ -533,7 +533,7 @@ def _spawn(job: tuple, cores: frozenset[int] | None = None):
     spec, algo, seed, results_dir = job
     out = trial_dir(results_dir, Trial(BenchmarkConfig(**_tuples(spec)), algo, seed).id)
     out.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(Path(results_dir) / ".jax-cache")}
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(Path(results_dir) / rundir.ResultsFile.JAX_CACHE)}
     env.pop(CORES_ENV, None)
     if cores is not None:
         env[CORES_ENV] = ",".join(map(str, sorted(cores)))

@@ -57,13 +57,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath.experiments.rundir import utc_now, versions
+from uavpath.experiments.rundir import RunFile, utc_now, versions
 from uavpath.files import atomic_writer
 from uavpath.validate import UserError
 
 FORMAT = "uavpath-checkpoint"
 FORMAT_VERSION = 2  # 2: the SHA-256 covers the header too
-CHECKPOINT_FILE = "checkpoint.npz"
+CHECKPOINT_FILE = RunFile.CHECKPOINT
 _HEADER = "__header__.npy"
 _PY_SCALARS = {bool: "bool", int: "int", float: "float"}  # exact types: np.float64 is a float
 

@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from uavpath import files
+from uavpath.experiments.rundir import RunFile
 from uavpath.validate import UserError
 
-EPISODES_FILE = "episodes.csv"
-COMPRESSED_FILE = "episodes.csv.gz"
+EPISODES_FILE = RunFile.EPISODES
+COMPRESSED_FILE = RunFile.EPISODES_COMPRESSED
 EPISODE_FIELDS = ("episode", "env_step", "return", "length", "outcome")
 OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 _LEVEL = 6  # zlib's default: within 1 % of level 9's size on these logs, and about a fifth faster

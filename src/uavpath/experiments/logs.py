@@ -22,6 +22,7 @@ from uavpath.agents import loop
 from uavpath.experiments import resume_checks
 from uavpath.experiments.episodes import EPISODE_FIELDS, EPISODES_FILE
 from uavpath.experiments.resume_checks import METRICS_FILE
+from uavpath.experiments.rundir import RunFile
 
 INFO_KEYS = ("success", "collision", "out_of_bounds")  # the outcome flags of a step's info
 
@@ -42,7 +43,7 @@ class Logs:
             files.atomic_write_text(self.episodes_csv, ",".join(EPISODE_FIELDS) + "\n")
         self.episodes = episodes_logged
         self.metrics = metrics_logged
-        self.tb = _tensorboard(run_dir / "tb", resume_step)
+        self.tb = _tensorboard(run_dir / RunFile.TENSORBOARD, resume_step)
 
     def add_episodes(self, rows: list[tuple]) -> None:
         """Append ``episodes.csv`` rows (:func:`episode_rows`)."""

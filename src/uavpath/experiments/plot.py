@@ -12,6 +12,7 @@ from matplotlib.figure import Figure
 
 from uavpath import files
 from uavpath.experiments.episodes import read_episodes
+from uavpath.experiments.rundir import RunFile
 
 
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:
@@ -72,7 +73,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, window: int = 1
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    out = Path(out) if out else run_dir / "training.png"
+    out = Path(out) if out else run_dir / RunFile.PLOT
     with files.atomic_writer(out, binary=True) as f:
         fig.savefig(f, format="png")
     return out

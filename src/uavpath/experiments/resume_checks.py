@@ -36,7 +36,7 @@ REMOVED = {"speed_ramp": 0, "demo_episodes": 0, "demo_scenarios": "", "demo_rati
            "agent.reset_every": 0, "agent.noise_color": 0.0, "agent.actor_average": 0.0,
            "env.lidar_rear": False}
 REMOVED_AFTER = "a4bd09e"
-METRICS_FILE = "metrics.jsonl"
+METRICS_FILE = rundir.RunFile.METRICS
 
 
 def migrate(config: dict[str, Any], source: str | None = None) -> dict[str, Any]:

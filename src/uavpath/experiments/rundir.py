@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import enum
 import importlib.metadata
 import json
 import os
@@ -35,20 +36,51 @@ try:
 except ImportError:  # pragma: no cover - not on POSIX: no locking
     fcntl = None
 
-MANIFEST = "run.json"
 # The layout of a run folder, run.json's "schema" (none: 1). 2: the settings pruned in 0.2 are
 # gone and the model-selected weights are selected.npz (best.npz before); older folders load
 # through uavpath.experiments.resume_checks.migrate.
 SCHEMA = 2
-LOCK_FILE = ".lock"
-# What uavpath itself writes in a run folder (train, plot) and in a results folder (benchmark,
-# report): no output option may name one of these (check_not_owned). Kept in step with the
-# modules' constants by tests/test_files_links.py.
-RUN_FILES = frozenset({MANIFEST, LOCK_FILE, "checkpoint.npz", "episodes.csv", "episodes.csv.gz",
-                       "metrics.jsonl", "validation.jsonl", "selected.npz", "best.npz", "training.png", "tb",
-                       "snapshots"})
-RESULTS_FILES = frozenset({"benchmark.json", LOCK_FILE, "trials", "baselines", "report.md", "report.html",
-                           "figures", ".jax-cache"})
+
+
+class RunFile(enum.StrEnum):
+    """Every name uavpath writes in a run folder (``train``, ``plot``). The modules that write
+    them take their names from here, so :data:`RUN_FILES`, the names no output option may
+    name (:func:`check_not_owned`), is derived from what a run writes and cannot miss one
+    (``tests/test_files_links.py`` also checks a finished run of each learner against it)."""
+
+    MANIFEST = "run.json"
+    LOCK = ".lock"
+    CHECKPOINT = "checkpoint.npz"
+    EPISODES = "episodes.csv"
+    EPISODES_COMPRESSED = "episodes.csv.gz"  # the episode log of a finished run
+    METRICS = "metrics.jsonl"
+    VALIDATION = "validation.jsonl"
+    SELECTED = "selected.npz"
+    SELECTED_SCHEMA1 = "best.npz"  # selected.npz's name in run folders of schema 1
+    TEACHER = "teacher.json"  # a DAgger student's record of its teacher's weights
+    PLOT = "training.png"
+    TENSORBOARD = "tb"
+    SNAPSHOTS = "snapshots"
+
+
+class ResultsFile(enum.StrEnum):
+    """Every name uavpath writes in a results folder (``benchmark``, ``report``), as
+    :class:`RunFile` is for a run folder."""
+
+    RECORD = "benchmark.json"
+    LOCK = ".lock"
+    TRIALS = "trials"
+    BASELINES = "baselines"
+    REPORT_MD = "report.md"
+    REPORT_HTML = "report.html"
+    FIGURES = "figures"
+    JAX_CACHE = ".jax-cache"
+
+
+MANIFEST = RunFile.MANIFEST
+LOCK_FILE = RunFile.LOCK
+RUN_FILES = frozenset(RunFile)
+RESULTS_FILES = frozenset(ResultsFile)
 _VERSIONED = ("uavpath", "jax", "jaxlib", "numpy", "optax", "gymnasium")
 
 
@@ -170,7 +202,7 @@ def check_not_owned(path: str | Path, option: str, may_replace: Iterable[str] = 
     for folder in p.parents:
         rel = p.relative_to(folder)
         for marker, names, what in ((MANIFEST, RUN_FILES, "run folder"),
-                                    ("benchmark.json", RESULTS_FILES, "results folder")):
+                                    (ResultsFile.RECORD, RESULTS_FILES, "results folder")):
             if rel.parts[0] in names and rel.as_posix() not in allowed and (folder / marker).is_file():
                 raise RunDirError(
                     f"option {option}: {path} is {rel.as_posix()} of the {what} {folder}, which "

@@ -26,7 +26,7 @@ from uavpath.experiments import checkpoint, rundir, validation
 from uavpath.validate import ConfigError, UserError
 from uavpath.world.config import EnvConfig
 
-TEACHER_FILE = "teacher.json"
+TEACHER_FILE = rundir.RunFile.TEACHER
 
 
 @dataclass(frozen=True)

@@ -549,7 +549,7 @@ def _snapshots(r: _Run, rows: list[tuple]) -> None:
         policy = greedy_policy(r.agent_cfg, r.carry.agent)
         params = first_params(cfg)
         episode = render.rollout(params, key, policy, int(params.max_steps))
-        path = r.run_dir / "snapshots" / f"episode_{ep + 1:06d}.png"
+        path = r.run_dir / rundir.RunFile.SNAPSHOTS / f"episode_{ep + 1:06d}.png"
         render.save_picture(path, params, episode.states[-1], trail=episode.trail,
                             title=f"{cfg.algo} on {cfg.scenario} · after {ep + 1} episodes · "
                                   f"{render.outcome(episode).replace('_', ' ')}")

@@ -24,12 +24,13 @@ import numpy as np
 
 from uavpath import files
 from uavpath.experiments import checkpoint, resume_checks, rollout
+from uavpath.experiments.rundir import RunFile
 from uavpath.world import env as core
 
 VALIDATION_SEED_OFFSET = 2_000_000  # not training's seed, not the test's seed + 1 000 000
-SELECTED_FILE = "selected.npz"
-SCHEMA1_FILE = "best.npz"  # its name in run folders of schema 1 (uavpath.experiments.rundir.SCHEMA)
-VALIDATION_FILE = "validation.jsonl"
+SELECTED_FILE = RunFile.SELECTED
+SCHEMA1_FILE = RunFile.SELECTED_SCHEMA1  # its name in run folders of schema 1 (rundir.SCHEMA)
+VALIDATION_FILE = RunFile.VALIDATION
 
 
 def validate(agent_cfg, agent, scenarios: list[str], env: dict[str, Any], seed: int,

@@ -21,8 +21,9 @@ from uavpath.experiments import stats
 from uavpath.experiments.plot import moving_average, success_per_block
 from uavpath.experiments.report.results import Trial, learning_curve
 from uavpath.experiments.report.text import algo_name
+from uavpath.experiments.rundir import ResultsFile
 
-FIGURES_DIR = "figures"
+FIGURES_DIR = ResultsFile.FIGURES
 _PALETTE = {"ddpg": "#1f77b4", "td3": "#ff7f0e", "sac": "#2ca02c", "itd3": "#d62728",
             "td3-per": "#9467bd", "td3-mean": "#8c564b", "itd3-rank": "#e377c2"}
 _SPARE_COLOURS = ("#17becf", "#bcbd22", "#7f7f7f", "#000000")

@@ -34,6 +34,7 @@ from uavpath.experiments.report.results import (
     trial_bias,
 )
 from uavpath.experiments.report.text import algo_name, ci_text
+from uavpath.experiments.rundir import ResultsFile
 
 DEFAULT_THRESHOLD = paper.TABLE2["itd3"]["E1"]["SR"]  # 82.55: I-TD3's published SR on E1
 _METRIC_TITLES = {"AR": "AR (average return)", "LR": "LR (%, timeouts)", "CR": "CR (%, crashes)",
@@ -476,7 +477,7 @@ def write(results_dir: str | Path, out_dir: str | Path | None = None, reps: int 
     """
     out = Path(out_dir) if out_dir is not None else Path(results_dir)
     doc = build(results_dir, out, reps)
-    md, page = out / "report.md", out / "report.html"
+    md, page = out / ResultsFile.REPORT_MD, out / ResultsFile.REPORT_HTML
     files.atomic_write_text(md, doc.markdown())
     files.atomic_write_text(page, doc.html(out))
     return md, page
