@@ -107,7 +107,7 @@ SHORT = ["--chunk", "1", "--steps", "2", "--no-progress"]  # were a bad config a
 CASES = [
     # --- run folders: evaluate, plot, show, render, train --resume
     ("evaluate-missing", lambda b: ["evaluate", f"{b}/nonexistent"], 2, "nonexistent: no such folder"),
-    ("evaluate-file", lambda b: ["evaluate", f"{b}/afile"], 2, "afile: a file"),
+    ("evaluate-file", lambda b: ["evaluate", f"{b}/afile"], 2, "afile: a regular file"),
     ("evaluate-no-manifest", lambda b: ["evaluate", f"{b}/empty"], 2, "no run.json"),
     ("evaluate-garbage-manifest", lambda b: ["evaluate", f"{b}/garbage-manifest"], 2, "run.json"),
     ("evaluate-list-manifest", lambda b: ["evaluate", f"{b}/list-manifest"], 2, "run.json"),
@@ -331,7 +331,8 @@ def test_the_report_extra_message_names_the_readme_command(monkeypatch, capsys):
     monkeypatch.setattr(builtins, "__import__", no_report)
     assert cli.main(["report", "somewhere"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("pip install") == 1 and 'pip install -e ".[report]"' in err and "rliable" in err
+    # the wheel's install, and the clone's
+    assert 'pip install "uavpath[report]"' in err and 'pip install -e ".[report]"' in err and "rliable" in err
 
 
 def test_help_says_the_defaults_and_the_evaluation_seed(capsys):

@@ -167,6 +167,18 @@ def test_uavpath_train_with_a_teacher(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not those the run was distilled from" in err and len(err.strip().splitlines()) == 1
     assert {p: p.read_bytes() for p in Path(student).rglob("*") if p.is_file()} == before
+    record_text = (student / teachers.TEACHER_FILE).read_text()
+    for damaged, says in (("[1, 2]", "must hold a JSON object, got list"), ("3", "got int"),
+                          ('"text"', "got str"), ('{"run_dir": "x"}', "lacks the field 'file'"),
+                          (record_text.replace('"sha256": "', '"sha256": ["'), "not valid JSON"),
+                          (json.dumps({**record, "sha256": 5}), "field 'sha256' must be a string")):
+        (student / teachers.TEACHER_FILE).write_text(damaged)  # a teacher record damaged by hand
+        before = {p: p.read_bytes() for p in Path(student).rglob("*") if p.is_file()}
+        assert cli.main(["train", "--resume", str(student), "--teacher", str(first), "--steps", "240",
+                         "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert f"{teachers.TEACHER_FILE}: " in err and says in err and len(err.strip().splitlines()) == 1, err
+        assert {p: p.read_bytes() for p in Path(student).rglob("*") if p.is_file()} == before
     assert cli.main(["train", "--config", str(config), "--out", str(tmp_path / "no-teacher"),
                      "--no-progress"]) == 2
     assert "go together" in capsys.readouterr().err

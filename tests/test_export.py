@@ -1,5 +1,5 @@
-"""`uavpath export`: the greedy policy as ONNX equals JAX's, its manifest, the CLI's errors, and
-the flying loop of docs/evaluation.md.
+"""`uavpath export`: the greedy policy as ONNX equals JAX's, its manifest and the CLI's errors
+(the flying loop of docs/evaluation.md runs in tests/test_docs.py).
 
 Run folders are made without training (:func:`random_agent` in a checkpoint), which costs a
 checkpoint write instead of a compile; jax2onnx's first export in a process takes seconds
@@ -240,49 +240,6 @@ def test_missing_extra_is_one_line_naming_the_install(tmp_path, capsys, monkeypa
     assert cli.main(["export", str(tmp_path), "--onnx", str(tmp_path / "p.onnx")]) == 2
     err = _one_line_error(capsys)
     assert "'export' extra (missing: onnxruntime)" in err and 'pip install -e ".[export]"' in err
-
-
-def docs_loop() -> str:
-    """The Python block of docs/evaluation.md's "Exporting a policy" section."""
-    text = (ROOT / "docs" / "evaluation.md").read_text()
-    section = text.split("## Exporting a policy", 1)[1].split("\n## ", 1)[0]
-    (code,) = re.findall(r"```python\n(.*?)```", section, re.S)
-    return code
-
-
-@needs_extra
-def test_docs_loop_flies_e1_with_the_exported_policy(exported, tmp_path, monkeypatch, capsys):
-    import gymnasium
-
-    code = docs_loop()
-    assert len(code.strip().splitlines()) <= 12
-    (tmp_path / "policy.onnx").write_bytes(exported["td3"][1].read_bytes())
-    monkeypatch.chdir(tmp_path)
-    steps = []
-    make = gymnasium.make
-
-    def short_make(env_id, **kwargs):  # the loop as written, cut to a few steps
-        env = make(env_id, max_episode_steps=5, **kwargs)
-        step = env.step
-
-        def counted_step(action):
-            steps.append(np.asarray(action))
-            return step(action)
-
-        env.step = counted_step
-        return env
-
-    monkeypatch.setattr(gymnasium, "make", short_make)
-    exec(compile(code, "docs/evaluation.md", "exec"), {"__name__": "docs_loop"})
-    assert 1 <= len(steps) <= 5
-    assert all(a.shape == (4,) and a.dtype == np.float32 and np.all(np.abs(a) <= 1) for a in steps)
-    assert "'success':" in capsys.readouterr().out
-
-
-def test_docs_loop_is_in_the_docs():
-    code = docs_loop()
-    assert 'onnxruntime.InferenceSession("policy.onnx")' in code
-    assert 'gymnasium.make("uavpath/E1-v0")' in code
 
 
 @needs_extra

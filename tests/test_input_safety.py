@@ -505,13 +505,13 @@ def test_the_shipped_manifest_is_covered_by_its_hash(tmp_path):
 @pytest.mark.parametrize(
     ("change", "message"),
     [(lambda m: m.update(version=99), "format version 99; this uavpath reads versions 2, 3"),
-     (lambda m: m.pop("files"), "field 'files' must be a table \\(lacks it\\)"),
-     (lambda m: m.pop("env"), "field 'env' must be a table \\(lacks it\\)"),
+     (lambda m: m.pop("files"), "lacks the field 'files'"),
+     (lambda m: m.pop("env"), "lacks the field 'env'"),
      (lambda m: m.pop("config"), "field 'config'"),
      (lambda m: m.pop("env_steps_trained"), "field 'env_steps_trained'"),
-     (lambda m: m.update(obs_size="53"), "field 'obs_size' must be an integer \\(got str\\)"),
+     (lambda m: m.update(obs_size="53"), "field 'obs_size' must be an integer, got str '53'"),
      (lambda m: m["env"].update(colour="red"), "field 'env.colour': unknown key"),
-     (lambda m: m.update(files={}), "sha256 of actor.npz")],
+     (lambda m: m.update(files={}), "lacks the field 'files.actor.npz'")],
     ids=["version", "no-files", "no-env", "no-config", "no-steps", "obs-size-str", "unknown-env-key",
          "empty-files"],
 )

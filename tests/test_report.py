@@ -318,5 +318,5 @@ def test_missing_benchmark_json_is_a_clear_error(tmp_path):
     with pytest.raises(report.ReportError, match="no benchmark.json"):
         report.write(tmp_path)
     (tmp_path / "benchmark.json").write_text(json.dumps([1, 2]))
-    with pytest.raises(report.ReportError, match="not readable JSON"):
+    with pytest.raises(report.ReportError, match="benchmark.json: must hold a JSON object, got list"):
         report.load(tmp_path)

@@ -99,8 +99,16 @@ def test_read_manifest_errors_name_the_file(tmp_path):
     with pytest.raises(RunDirError, match=f"{tmp_path}.*not a run folder"):
         rundir.read_manifest(tmp_path)
     (tmp_path / "run.json").write_text('{"config": ')
-    with pytest.raises(RunDirError, match="run.json is not a readable JSON manifest"):
+    with pytest.raises(RunDirError, match="run.json: not valid JSON"):
         rundir.read_manifest(tmp_path)
+    for text, key in (("[1, 2]", "must hold a JSON object, got list"),
+                      ('{"config": {}}', "lacks the field 'seed'"),
+                      ('{"config": [], "seed": 0}', "field 'config' must be a JSON object, got list"),
+                      ('{"config": {}, "seed": true}', "field 'seed' must be an integer, got bool"),
+                      ('{"config": {}, "seed": 0, "resumes": 3}', "field 'resumes' must be a list")):
+        (tmp_path / "run.json").write_text(text)
+        with pytest.raises(RunDirError, match=f"run.json: {re.escape(key)}"):
+            rundir.read_manifest(tmp_path)
 
 
 def test_check_resume_accepts_same_config(run):

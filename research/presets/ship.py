@@ -9,10 +9,9 @@ into the manifest and writes ``src/uavpath/experiments/policies/best/{actor.npz,
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from uavpath.experiments import shipped
+from uavpath.experiments import evaluate, shipped
 
 
 def main() -> None:
@@ -21,7 +20,7 @@ def main() -> None:
     parser.add_argument("--preset", default="research/presets/td3-mixture.toml")
     parser.add_argument("--note", default="")
     args = parser.parse_args()
-    evaluation = json.loads((Path(args.run_dir) / "eval.json").read_text())
+    evaluation = evaluate.read_json(Path(args.run_dir) / "eval.json")
     m = shipped.ship(args.run_dir, evaluation, args.preset, note=args.note)
     sha = m["files"][shipped.WEIGHTS]["sha256"]
     print(f"shipped {args.run_dir} ({m['algo']}, seed {m['seed']}, {m['env_steps_trained']} env steps) "

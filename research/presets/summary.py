@@ -30,13 +30,13 @@ import numpy as np
 from scipy import stats as scipy_stats
 
 from uavpath import files
-from uavpath.experiments import benchmark, paper, stats
+from uavpath.experiments import benchmark, evaluate, paper, stats
 
 SCENARIOS = [f"E{i}" for i in range(1, 9)]
 SEEN = Path(__file__).resolve().parents[2] / "docs/results/baselines/seen.json"
 # Issue 31's SR goals for the five-seed mean: 95 % on E1-E4, 90 % on E5-E8, lowered to
 # 0.95 x `seen`'s SR where that is below 94.7 % (docs/results/baselines.md: E6, E7, E8).
-_seen = {e: r["SR"] for e, r in json.loads(SEEN.read_text())["scenarios"].items()}
+_seen = {e: r["SR"] for e, r in evaluate.read_json(SEEN)["scenarios"].items()}
 GOALS = {**{e: 95.0 for e in SCENARIOS[:4]},
          **{e: 90.0 if _seen[e] >= 94.7 else 0.95 * _seen[e] for e in SCENARIOS[4:]}}
 
@@ -45,7 +45,7 @@ def load(folder: Path) -> dict[str, dict[int, dict]]:
     runs: dict[str, dict[int, dict]] = defaultdict(dict)
     for path in sorted(folder.glob("*-s*/eval.json")):
         preset, seed = re.fullmatch(r"(.+)-s(\d+)", path.parent.name).groups()
-        runs[preset][int(seed)] = json.loads(path.read_text())["scenarios"]
+        runs[preset][int(seed)] = evaluate.read_json(path)["scenarios"]
     return runs
 
 
@@ -197,7 +197,7 @@ def selection(folder: Path) -> list[str]:
         last_path = folder / f"best-s{seed}" / "eval.json"
         if not last_path.exists():
             continue
-        chosen, last = json.loads(path.read_text()), json.loads(last_path.read_text())
+        chosen, last = evaluate.read_json(path), evaluate.read_json(last_path)
         rows = files.read_jsonl(path.parent / "validation.jsonl")
         at = {r["env_step"]: r["score"][0] for r in rows}
         a, b = last["scenarios"], chosen["scenarios"]
@@ -248,7 +248,7 @@ def readme_table(root: Path = Path(".")) -> list[str]:
                        ("reactive", "`reactive`, a LIDAR rule policy"),
                        ("oracle", "`oracle`, space-time A* knowing every obstacle's motion"),
                        ("seen", "`seen`, the oracle's planner around the obstacles its LIDAR has hit")):
-        ev = json.loads((root / f"docs/results/baselines/{name}.json").read_text())["scenarios"]
+        ev = evaluate.read_json(root / f"docs/results/baselines/{name}.json")["scenarios"]
         rows.append((what, [ev[e]["SR"] for e in SCENARIOS]))
     rows.append(("I-TD3, the paper's Tables 2–3", [paper.PUBLISHED["itd3"][e]["SR"] for e in SCENARIOS]))
     trials = sorted((root / "results/paper/trials").glob("itd3-E1-s*/result.json"))

@@ -27,7 +27,11 @@ def load_policy(source: str | Path) -> Policy:
     """The greedy policy of a run folder, or of the agent shipped in the package for ``"best"``:
     ``policy.jax`` (jittable, ``obs (..., n) -> action (..., 4)``), ``policy.numpy`` (the same on
     numpy arrays) and ``policy.env`` (the env options its observation needs:
-    ``uavpath.world.env.make_params(scenario, **policy.env)``). See :mod:`uavpath.experiments.policy`."""
+    ``uavpath.world.env.make_params(scenario, **policy.env)``). A source that is not a run
+    folder or ``"best"`` raises a :class:`~uavpath.validate.UserError` naming it; an observation
+    of the wrong size (or, given to ``numpy`` or ``step``, holding NaN or infinity) a
+    ``uavpath.experiments.policy.PolicyError``, a ``ValueError`` naming the size expected
+    (``policy.obs_size``). See :mod:`uavpath.experiments.policy`."""
     from uavpath.experiments import policy  # here: importing uavpath must stay light
 
     return policy.load(source)

@@ -11,7 +11,7 @@
     uavpath export RUN_DIR --onnx policy.onnx                   # greedy policy as ONNX (+ .json)
     uavpath render E6 --policy best --gif best.gif              # the agent shipped in the package
     uavpath export best --onnx best.onnx
-    uavpath benchmark benchmarks/paper.toml --out results/paper [--workers N | --ray-address A]
+    uavpath benchmark paper --out runs/paper [--workers N | --ray-address A]  # or a benchmark TOML
     uavpath report results/paper                                # report.md, report.html
 
 Scenario arguments are preset names (``E0`` … ``E8``) or paths to scenario TOML files. Each
@@ -36,8 +36,17 @@ from pathlib import Path
 
 import jax
 
-from uavpath import baselines
-from uavpath.validate import ConfigError, UserError, check_memory, check_output_file, check_output_folder
+import uavpath
+from uavpath import baselines, files
+from uavpath.validate import (
+    ConfigError,
+    UserError,
+    check_memory,
+    check_output_file,
+    check_output_folder,
+    extra_hint,
+    require_extra,
+)
 from uavpath.world import compile_cache, env, render
 from uavpath.world.catalog import get
 from uavpath.world.scenario import PRESETS, Scenario
@@ -51,8 +60,23 @@ class UsageError(UserError):
     """A problem with the command's arguments or inputs, reported as one line."""
 
 
+def _nonempty(text: str) -> str:
+    """Every text argument (argparse's type of an option without one): an empty value
+    (``--preset=``, ``--json ""``) is an error, never read as "not given" or as the current folder."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a value, got an empty one")
+    return text
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse, but a bad argument is one line (``PROG: error: ...``) and exit status 2."""
+    """argparse, but a bad argument is one line (``PROG: error: ...``) and exit status 2, an
+    empty value is refused (:func:`_nonempty`), and an option is never abbreviated (``--episod``
+    is an error, not ``--episodes``)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+        self.register("type", None, _nonempty)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
@@ -147,7 +171,7 @@ def _run_dir(path: str, option: str = "RUN_DIR", check_checkpoint: bool = True) 
     if not p.exists():
         raise UsageError(f"{option} {path}: no such folder")
     if not p.is_dir():
-        raise UsageError(f"{option} {path}: a file, not a run folder of `uavpath train`")
+        raise UsageError(f"{option} {path}: {files.kind(p)}, not a run folder of `uavpath train`")
     if not (p / "run.json").exists():
         raise UsageError(f"{option} {path}: not a run folder of `uavpath train` (it has no run.json)")
     train.manifest_config(p)
@@ -359,7 +383,9 @@ def _train(args: argparse.Namespace) -> int:
     elif args.config or args.preset:
         from uavpath.experiments import presets
 
-        cfg = train.RunConfig.from_toml(args.config or presets.path(args.preset), **overrides)
+        source = args.config or presets.path(args.preset)
+        cfg = train.RunConfig.from_toml(source, **overrides)
+        _note_overrides(f"the preset {args.preset}" if args.preset else str(source), source, overrides)
     else:
         cfg = train.RunConfig(**overrides)
     if not args.resume:
@@ -376,7 +402,7 @@ def _train(args: argparse.Namespace) -> int:
     if planned is not None and planned <= starts:
         _warn_no_learning(f"the budget of {cfg.steps} env steps", starts)
     try:
-        run_dir = train.run(cfg, out=args.out, resume=args.resume, command=sys.argv)
+        run_dir = train.run(cfg, out=args.out, resume=args.resume, command=sys.argv, preset=args.preset)
     except train.TrainingDiverged as exc:
         print(f"uavpath train: {exc}", file=sys.stderr)
         return 1
@@ -386,6 +412,20 @@ def _train(args: argparse.Namespace) -> int:
     print(f"{run_dir}: {s['episodes']} episodes, {s['env_steps']} env steps, "
           f"success rate of the last 100: {100 * s['success_rate_last_100']:.1f} %")
     return 0
+
+
+def _note_overrides(what: str, source: str | Path, overrides: dict) -> None:
+    """Say which options replace a value that the ``[run]`` table of ``source`` sets (``--preset
+    td3 --algo sac`` trains SAC: a note, not a surprise)."""
+    from uavpath.validate import read_toml
+
+    table = read_toml(source).get("run", {})
+    for key, value in overrides.items():  # the budget and the seed are the run's, not the recipe's
+        if key in table and value is not None and value != table[key] and key not in (
+                "progress", "seed", "steps", "episodes"):
+            option = "--" + key.replace("_", "-")
+            print(f"uavpath train: note: {option} {value} overrides {what}'s {key} = {table[key]!r}",
+                  file=sys.stderr)
 
 
 def _warn_no_learning(what: str, starts: int) -> None:
@@ -514,8 +554,8 @@ def _export(args: argparse.Namespace) -> int:
     shipped = args.run_dir == "best" and not Path("best").is_dir()
     if not shipped:
         _run_dir(args.run_dir)
-    for path in (args.onnx, str(export.manifest_path(args.onnx))):  # both files it writes
-        _output_file(path, "--onnx")
+    _output_file(args.onnx, "--onnx")  # first: "." or "/" is a folder, and has no name to add .json to
+    _output_file(str(export.manifest_path(args.onnx)), "--onnx")  # the manifest it writes beside it
     if shipped:
         m = export.export_shipped(_shipped(), args.onnx)
     else:
@@ -531,13 +571,15 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _benchmark_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="benchmark TOML (e.g. benchmarks/paper.toml, benchmarks/smoke.toml)")
+    parser.add_argument("file", metavar="NAME|FILE", help="a benchmark shipped in the package (paper: the "
+                        "paper's protocol at ten seeds, hours of trials; smoke: a minute), or a benchmark "
+                        "TOML file")
     parser.add_argument("--out", required=True, help="results folder (rerun it to resume)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_positive, help="trials run at once here (default: CPUs)")
     where.add_argument("--ray-address", metavar="ADDR",
                        help="run trials as Ray tasks on this cluster ('auto', host:port, or 'local')")
-    parser.add_argument("--report", nargs="?", const="", metavar="DIR",
+    parser.add_argument("--report", nargs="?", const=True, metavar="DIR",  # True: into the results folder
                         help="then write the report (into DIR, default the results folder)")
 
 
@@ -545,10 +587,15 @@ def _benchmark(args: argparse.Namespace) -> int:
     """Train and test every (algorithm, seed) trial of a benchmark file."""
     from uavpath.experiments import benchmark
 
-    bench = benchmark.BenchmarkConfig.from_toml(args.file)
+    bench = benchmark.BenchmarkConfig.from_toml(benchmark.benchmark_file(args.file))
     check_output_folder(args.out, "--out")
-    if args.report:
+    if isinstance(args.report, str):
         check_output_folder(args.report, "--report")
+    # the extras it will need, before the first trial (the paper's file runs for hours)
+    if args.report is not None:
+        require_extra("report", "--report")
+    if args.ray_address:
+        require_extra("ray", "--ray-address")
     from uavpath.experiments import checkpoint
 
     # one writer per results folder, until the report is written; SIGTERM ends it as SIGINT does
@@ -597,7 +644,7 @@ def _run_benchmark(args: argparse.Namespace, bench) -> int:
     print(f"{len(states) - len(failed)} of {len(states)} trials done" +
           (f"; failed: {', '.join(failed)} (see trials/<id>/error.json; rerun to retry)" if failed else ""))
     if args.report is not None:
-        _write_report(args.out, args.report or None)
+        _write_report(args.out, None if args.report is True else args.report)
     return 1 if failed else 0
 
 
@@ -617,7 +664,7 @@ def _write_report(results_dir: str, out: str | None) -> None:
         missing = _missing_module(exc)
         raise UsageError(
             f"the report needs the 'report' extra{f' (missing: {missing})' if missing else ''}; "
-            'install it with: pip install -e ".[report]"'
+            f"install it with: {extra_hint('report')}"
         ) from None
     except (FileNotFoundError, ValueError, RuntimeError) as exc:  # report.ReportError is a RuntimeError
         raise UsageError(str(exc)) from None
@@ -662,7 +709,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="uavpath", description="UAV path planning in 3-D worlds with moving obstacles."
     )
+    parser.add_argument("--version", action="version", version=f"uavpath {uavpath.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.type = str  # argparse converts the command's arguments with it too: the subparser checks them
     for name, command in COMMANDS.items():
         p = sub.add_parser(name, help=command.help, description=command.help)
         command.add_arguments(p)

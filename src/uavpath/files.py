@@ -7,6 +7,11 @@
   its newline is on disk: :func:`read_jsonl` ignores a last line without one (torn by a
   crash), and the next :func:`append_jsonl` cuts such a fragment off before appending.
 
+:func:`read_json` reads back a JSON record that uavpath wrote (``run.json``, ``teacher.json``,
+a shipped or exported manifest, ``eval.json``, ``result.json``...) and checks its shape
+(:func:`check_shape`) in one place: a file that is not JSON, or whose key is missing or of
+another kind, is a :class:`DamagedFile` naming the file and the key, in one line.
+
 Nothing here writes through a symbolic link or onto a special file: a file updated in place
 (:func:`open_in_place`: a log, a lock) is opened with ``O_NOFOLLOW`` and must be a regular
 file, and :func:`atomic_writer` replaces only a regular file, never a link, device, pipe,
@@ -25,7 +30,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from uavpath.validate import UserError
+from uavpath.validate import UserError, short_repr
 
 
 class NotARegularFile(UserError, OSError):
@@ -40,6 +45,16 @@ def _kind(mode: int) -> str:
         if test(mode):
             return name
     return "not a regular file"
+
+
+def kind(path: str | Path) -> str:
+    """What ``path`` is, for messages: ``"a regular file"``, ``"a folder"``, ``"a character
+    device"`` (``/dev/zero``), ``"a pipe (FIFO)"``..., or ``"missing"``; links are followed."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return "missing"
+    return "a regular file" if stat.S_ISREG(mode) else _kind(mode)
 
 
 def check_replaceable(path: str | Path) -> None:
@@ -185,3 +200,64 @@ def read_jsonl(path: str | Path) -> list[Any]:
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}:{number}: not a JSON record ({e.msg})") from e
     return records
+
+
+# --------------------------------------------------------------------------- JSON records read back
+
+
+class DamagedFile(UserError, ValueError):
+    """A JSON file uavpath wrote is not what it wrote: not JSON, not an object, or a key missing
+    or of another kind. The message names the file and the key."""
+
+
+# A shape: {key: kind}, where a kind is a type, a tuple of types or a nested shape (a dict); a
+# key ending in "?" may be absent. int never admits a bool; float admits an int.
+Shape = dict[str, Any]
+_KIND_NAMES = {dict: "a JSON object", list: "a list", str: "a string", int: "an integer",
+               float: "a number", bool: "true or false", type(None): "null"}
+
+
+def _is(value: Any, kind: type) -> bool:
+    if kind is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, kind)
+
+
+def check_shape(data: Any, shape: Shape, source: str | Path, prefix: str = "") -> dict[str, Any]:
+    """``data`` itself if it is a JSON object with every key of ``shape`` of its kind, else a
+    :class:`DamagedFile` for ``source`` naming the (dotted) key."""
+    if not isinstance(data, dict):
+        where = f"field '{prefix}' must be" if prefix else "must hold"
+        raise DamagedFile(f"{source}: {where} a JSON object, got {type(data).__name__} "
+                          f"{short_repr(data)}: it was not written by uavpath, or was damaged")
+    for name, kind in shape.items():
+        key = name.removesuffix("?")
+        dotted = f"{prefix}.{key}" if prefix else key
+        if key not in data:
+            if name.endswith("?"):
+                continue
+            raise DamagedFile(f"{source}: lacks the field '{dotted}': it was not written by uavpath, "
+                              "or was damaged")
+        value = data[key]
+        if isinstance(kind, dict):
+            check_shape(value, kind, source, dotted)
+            continue
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if not any(_is(value, k) for k in kinds):
+            want = " or ".join(_KIND_NAMES.get(k, k.__name__) for k in kinds)
+            raise DamagedFile(f"{source}: field '{dotted}' must be {want}, got {type(value).__name__} "
+                              f"{short_repr(value)}: it was not written by uavpath, or was damaged")
+    return data
+
+
+def read_json(path: str | Path, shape: Shape | None = None) -> dict[str, Any]:
+    """The JSON object in ``path``, checked against ``shape`` (:func:`check_shape`; none: any
+    object). A file that is not UTF-8 JSON, or not of that shape, is a :class:`DamagedFile`
+    naming it; one that cannot be read (missing, a folder) raises the ``OSError``."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:  # JSONDecodeError is a ValueError
+        raise DamagedFile(f"{path}: not valid JSON ({short_repr(str(e), 120)})") from None
+    return check_shape(data, shape or {}, path)

@@ -128,6 +128,41 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError("<file>", f"cannot be read ({exc.strerror or exc})", str(path)) from None
 
 
+# --------------------------------------------------------------------------- optional dependencies
+
+
+# The modules each optional extra of pyproject.toml brings, as a command needs them
+EXTRAS = {"report": ("rliable", "scipy"), "ray": ("ray",), "export": ("jax2onnx", "onnx", "onnxruntime")}
+
+
+class MissingExtra(UserError, ImportError):
+    """An optional dependency a command needs is not installed; the message names the extra."""
+
+
+def extra_hint(extra: str) -> str:
+    """How to install ``extra``, from a wheel and from a clone."""
+    return f'pip install "uavpath[{extra}]" (in a clone of the repository: pip install -e ".[{extra}]")'
+
+
+def require_extra(extra: str, what: str) -> None:
+    """Raise :class:`MissingExtra` unless every module of ``EXTRAS[extra]`` can be imported;
+    ``what`` needs them (``"--report"``). Checked before any work, so that a benchmark's report
+    is not refused after hours of trials."""
+    import importlib.util
+
+    missing = []
+    for name in EXTRAS[extra]:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError):  # a parent package missing, or a module set to None
+            found = False
+        if not found:
+            missing.append(name)
+    if missing:
+        raise MissingExtra(f"{what} needs the '{extra}' extra (missing: {', '.join(missing)}); install it "
+                           f"with: {extra_hint(extra)}")
+
+
 # --------------------------------------------------------------------------- paths
 
 
@@ -136,8 +171,10 @@ def check_output_file(path: str | Path, name: str) -> Path:
     for option or field ``name``: the path is a folder or exists as anything but a regular
     file (a symbolic link such as ``/dev/stdout``, a device such as ``/dev/null``, a pipe, a
     socket), or its folder is missing, not a folder or not writable. Nothing is created."""
+    if not str(path):
+        raise ConfigError(name, "is empty; give the name of a file to write")
     p = Path(path)
-    if p.is_dir():
+    if p.is_dir() or not p.name:  # "." and "/" are folders; so is "missing/.." once made
         raise ConfigError(name, f"{p} is a folder; give the name of a file to write")
     try:
         mode = os.lstat(p).st_mode
@@ -164,6 +201,8 @@ def check_output_folder(path: str | Path, name: str) -> Path:
     """``path`` as a :class:`Path` if a folder can be used or made there, else a
     :class:`ConfigError` for ``name``: it is a file, or its nearest existing ancestor is not a
     writable folder. Nothing is created."""
+    if not str(path):
+        raise ConfigError(name, "is empty; give the name of a folder")
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ConfigError(name, f"{p} is a file, not a folder")

@@ -121,8 +121,10 @@ def batch_error(config: PPOConfig, n_envs: int) -> str | None:
     """Why ``n_envs`` environments cannot train with ``config`` (None if they can)."""
     samples = config.num_steps * n_envs
     if samples % config.num_minibatches:
+        works = config.num_minibatches // math.gcd(config.num_steps, config.num_minibatches)
         return (f"num_steps · n_envs = {config.num_steps} · {n_envs} = {samples} samples do not split into "
-                f"{config.num_minibatches} equal minibatches")
+                f"{config.num_minibatches} equal minibatches: n_envs must be a multiple of {works} "
+                "(ppo learns from many worlds at once: its presets step 1024 or more)")
     return None
 
 

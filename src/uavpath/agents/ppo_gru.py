@@ -73,7 +73,8 @@ def batch_error(config: PPOGRUConfig, n_envs: int) -> str | None:
     """Why ``n_envs`` environments cannot train with ``config`` (None if they can)."""
     if n_envs % config.num_minibatches:
         return (f"n_envs = {n_envs} environments do not split into {config.num_minibatches} equal "
-                f"minibatches of whole sequences (a recurrent minibatch is a set of environments)")
+                f"minibatches of whole sequences (a recurrent minibatch is a set of environments): n_envs "
+                f"must be a multiple of {config.num_minibatches}")
     return None
 
 

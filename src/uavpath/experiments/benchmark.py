@@ -228,6 +228,21 @@ def _tuples(d: dict[str, Any]) -> dict[str, Any]:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
 
 
+def benchmark_file(name_or_path: str | Path) -> Path:
+    """The benchmark TOML that ``uavpath benchmark NAME_OR_FILE`` reads: a file shipped in the
+    package by name (``paper``, ``smoke``: :func:`uavpath.experiments.presets.benchmark_names`)
+    unless a file of that name exists here, else the path itself."""
+    from uavpath.experiments import presets
+
+    path = Path(name_or_path)
+    if path.exists():
+        return path
+    if str(name_or_path) in presets.benchmark_names():
+        return presets.benchmark_path(str(name_or_path))
+    raise ConfigError("<file>", f"no such file, nor a benchmark of that name shipped in the package "
+                      f"({', '.join(presets.benchmark_names())})", str(name_or_path))
+
+
 # --------------------------------------------------------------------------- a trial
 
 
@@ -563,7 +578,7 @@ def _collect(proc, job: tuple) -> dict[str, Any]:
         state = "failed"
     outcome = {"trial": trial.id, "status": state}
     if state == "failed":
-        outcome["error"] = json.loads((out / ERROR_FILE).read_text())["error"]
+        outcome["error"] = files.read_json(out / ERROR_FILE, {"error": str})["error"]
     return outcome
 
 
@@ -621,9 +636,8 @@ def _stored_benchmark(manifest: Path) -> dict[str, Any]:
     that fields added since the folder was made take their defaults); a damaged record is a
     :class:`uavpath.experiments.rundir.RunDirError` naming it."""
     try:
-        record = json.loads(manifest.read_text(encoding="utf-8"))
-        return json.loads(json.dumps(BenchmarkConfig(**_tuples(check_table(record["config"], "config")))
-                                     .to_dict()))
+        record = files.read_json(manifest, {"config": dict})
+        return json.loads(json.dumps(BenchmarkConfig(**_tuples(record["config"])).to_dict()))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError, KeyError, TypeError) as e:
         # ConfigError and json.JSONDecodeError are ValueErrors
         raise rundir.RunDirError(

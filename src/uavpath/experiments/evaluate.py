@@ -150,5 +150,20 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# An evaluation's JSON (write_json; eval.json of a run, a benchmark's baselines/), as far as its
+# readers need it (uavpath.files.check_shape), and each of its scenarios' figures.
+EVAL_SHAPE = {"scenarios": dict, "algo?": str, "eval_seed?": int}
+SCENARIO_SHAPE = {"SR": float, "CR?": float, "LR?": float, "AR?": float, "episodes?": int}
+
+
 def write_json(path: str | Path, results: dict[str, Any]) -> None:
     files.atomic_write_text(path, json.dumps(results, indent=2) + "\n")
+
+
+def read_json(path: str | Path) -> dict[str, Any]:
+    """An evaluation that :func:`write_json` wrote; a file of another shape is a
+    :class:`uavpath.files.DamagedFile` naming the file and the key."""
+    results = files.read_json(path, EVAL_SHAPE)
+    for name, figures in results["scenarios"].items():
+        files.check_shape(figures, SCENARIO_SHAPE, path, f"scenarios.{name}")
+    return results

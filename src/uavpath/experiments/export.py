@@ -1,27 +1,31 @@
 """A run's greedy policy as an ONNX graph, for flying it without JAX.
 
 ``uavpath export RUN_DIR --onnx policy.onnx`` runs :func:`export_run`. The graph maps
-``observation (N, 36) float32`` to ``action (N, 4) float32`` (``N`` a dynamic batch axis) and
-computes exactly the action ``algo.act(agent, obs, key, explore=False)`` gives: ``tanh`` of the
-actor MLP for the TD3 family (``ddpg``, ``td3``, ``itd3`` and the ablations), ``tanh`` of the
-mean head for ``sac``. The graph is traced from that JAX function by ``jax2onnx`` (the
-weights become initializers), checked by ``onnx.checker``, and run by ``onnxruntime`` on
+``observation (N, n) float32`` to ``action (N, 4) float32`` (``N`` a dynamic batch axis; ``n``
+36, 50 with ``lidar_rate``, 53 with ``obs_position`` too: the manifest's ``input.shape``, and its
+``env`` the options that give it, ``gymnasium.make(id, **manifest["env"])``) and computes exactly
+the action ``algo.act(agent, obs, key, explore=False)`` gives: ``tanh`` of the actor MLP for the
+TD3 family (``ddpg``, ``td3``, ``itd3`` and the ablations), ``tanh`` of the mean head for
+``sac``, the mean clipped to [-1, 1] of the actor on the normalised observation for ``ppo``
+(its running statistics folded into the graph). The graph is traced from that JAX function by
+``jax2onnx`` (the weights become initializers), checked by ``onnx.checker``, and run by ``onnxruntime`` on
 :data:`CHECK_OBSERVATIONS` random observations before anything is written: an export whose
 actions differ from JAX's by more than :data:`TOLERANCE` is refused.
 
 A recurrent policy (``ppo-gru``, :mod:`uavpath.agents.ppo_gru`) carries its memory in and
-out: the graph maps ``(observation (N, 36), hidden (N, H))`` to ``(action (N, 4), next_hidden
+out: the graph maps ``(observation (N, n), hidden (N, H))`` to ``(action (N, 4), next_hidden
 (N, H))``, ``hidden`` zeros at each episode's first step and ``next_hidden`` fed back at the next.
 It is checked on :data:`CHECK_STEPS` steps of :data:`CHECK_OBSERVATIONS` / :data:`CHECK_STEPS`
 episodes, its state fed back, against JAX's actions and states.
 
 Beside the ``.onnx`` file, ``<name>.onnx.json`` records the algorithm, the run, the env steps
-trained, the observation and action layouts, the input and output names, the opset, the
+trained, the env options the observation needs, the observation and action layouts, the input
+and output names, the opset, the
 SHA-256 of the ``.onnx`` file and the versions that wrote it. Both files are written
 atomically (:func:`uavpath.files.atomic_writer`).
 
 ``onnx``, ``onnxruntime`` and ``jax2onnx`` are the ``export`` extra
-(``pip install -e ".[export]"``), imported only when exporting.
+(``pip install "uavpath[export]"``), imported only when exporting.
 """
 
 from __future__ import annotations
@@ -36,8 +40,8 @@ import numpy as np
 
 from uavpath import files
 from uavpath.agents import loop
-from uavpath.experiments import checkpoint, evaluate, rollout, rundir, train
-from uavpath.validate import UserError
+from uavpath.experiments import checkpoint, evaluate, rollout, rundir, shipped, train
+from uavpath.validate import UserError, extra_hint
 from uavpath.world import env as core
 from uavpath.world.observation import ObsLayout
 
@@ -49,7 +53,7 @@ CHECK_OBSERVATIONS = 1000  # random observations the exported graph is checked o
 CHECK_STEPS = 5  # a recurrent graph's: 200 episodes of 5 steps, its state fed back
 TOLERANCE = 1e-5  # largest |ONNX − JAX| accepted on them
 MANIFEST_FORMAT = "uavpath-onnx-policy"
-INSTALL_HINT = 'pip install -e ".[export]"'
+INSTALL_HINT = extra_hint("export")
 
 ACTION_LAYOUT = ["forward", "right", "up", "rotation"]  # each in [-1, 1] (eq. 21)
 
@@ -233,7 +237,8 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
     env_steps = meta.get("env_step")
     about = {"algo": cfg.algo, "run_dir": str(Path(run_dir).resolve()), "seed": cfg.seed,
              "scenario_trained_on": cfg.scenario, "env_steps_trained": env_steps,
-             "checkpoint": meta["checkpoint"], "hidden": list(agent_cfg.hidden)}
+             "checkpoint": meta["checkpoint"], "hidden": list(agent_cfg.hidden),
+             "env": {k: v for k, v in cfg.env.items() if k not in shipped.TRAINING_ONLY}}
     state_size = getattr(agent_cfg, "gru_size", 0)
     if state_size:
         about["gru_size"] = state_size
@@ -249,7 +254,8 @@ def export_shipped(best, onnx_path: str | Path) -> dict[str, Any]:
     m = best.manifest
     about = {"algo": m["algo"], "run_dir": None, "shipped": m["name"], "seed": m["seed"],
              "scenario_trained_on": m["config"]["scenario"], "env_steps_trained": m["env_steps_trained"],
-             "hidden": m["hidden"], "weights_sha256": next(iter(m["files"].values()))["sha256"]}
+             "hidden": m["hidden"], "weights_sha256": next(iter(m["files"].values()))["sha256"],
+             "env": dict(best.env)}
     actor = best.actor
 
     def greedy(obs: jax.Array) -> jax.Array:  # a plain function: jax2onnx hashes what it traces

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import enum
 import importlib.metadata
 import json
 import os
@@ -28,7 +27,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from uavpath.files import NotARegularFile, atomic_write_text, open_in_place
+from uavpath.files import DamagedFile, NotARegularFile, atomic_write_text, kind, open_in_place, read_json
 from uavpath.validate import UserError, short_repr
 
 try:
@@ -42,7 +41,7 @@ except ImportError:  # pragma: no cover - not on POSIX: no locking
 SCHEMA = 2
 
 
-class RunFile(enum.StrEnum):
+class RunFile:
     """Every name uavpath writes in a run folder (``train``, ``plot``). The modules that write
     them take their names from here, so :data:`RUN_FILES`, the names no output option may
     name (:func:`check_not_owned`), is derived from what a run writes and cannot miss one
@@ -63,7 +62,7 @@ class RunFile(enum.StrEnum):
     SNAPSHOTS = "snapshots"
 
 
-class ResultsFile(enum.StrEnum):
+class ResultsFile:
     """Every name uavpath writes in a results folder (``benchmark``, ``report``), as
     :class:`RunFile` is for a run folder."""
 
@@ -79,8 +78,17 @@ class ResultsFile(enum.StrEnum):
 
 MANIFEST = RunFile.MANIFEST
 LOCK_FILE = RunFile.LOCK
-RUN_FILES = frozenset(RunFile)
-RESULTS_FILES = frozenset(ResultsFile)
+def _names(layout: type) -> frozenset[str]:
+    """The names a layout class declares (its upper-case attributes; plain ``str``, so that
+    ``pathlib``'s globbing and every other string use take them as they are)."""
+    return frozenset(v for k, v in vars(layout).items() if k.isupper())
+
+
+RUN_FILES = _names(RunFile)
+# What read_manifest needs of run.json (uavpath.files.check_shape); the schema's range is its own check.
+MANIFEST_SHAPE = {"config": dict, "seed": int, "schema?": int, "preset?": (str, type(None)), "command?": list,
+                  "resumes?": list}
+RESULTS_FILES = _names(ResultsFile)
 _VERSIONED = ("uavpath", "jax", "jaxlib", "numpy", "optax", "gymnasium")
 
 
@@ -320,10 +328,12 @@ def _canonical(config: dict[str, Any]) -> dict[str, Any]:
         ) from e
 
 
-def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, command: Iterable[str]) -> Path:
+def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, command: Iterable[str],
+                   preset: str | None = None) -> Path:
     """Write ``run.json`` atomically and return its path.
 
-    It records the resolved ``config``, ``seed``, the ``command`` line, the UTC start time,
+    It records the resolved ``config``, ``seed``, the named ``preset`` it was made from (``uavpath
+    train --preset NAME``; ``null`` for none), the ``command`` line, the UTC start time,
     host name, platform, Python version, the :func:`versions` of the main packages, the
     JAX backend and devices, and the :func:`git_state` of the source tree.
     """
@@ -333,6 +343,7 @@ def write_manifest(run_dir: str | Path, config: dict[str, Any], seed: int, comma
         "schema": SCHEMA,
         "config": _canonical(config),
         "seed": int(seed),
+        "preset": preset,
         "command": [str(a) for a in command],
         "started": utc_now(),
         "host": socket.gethostname(),
@@ -385,18 +396,17 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     """The parsed ``run.json`` of ``run_dir``; :class:`RunDirError` if missing or invalid."""
     path = Path(run_dir) / MANIFEST
     if not Path(run_dir).is_dir():
-        why = "no such folder" if not Path(run_dir).exists() else "it is a file"
+        what = kind(run_dir)
+        why = "no such folder" if what == "missing" else f"it is {what}"
         raise RunDirError(f"{run_dir} is not a run folder: {why}")
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
+        manifest = read_json(path, MANIFEST_SHAPE)
     except FileNotFoundError:
         raise RunDirError(f"{path} does not exist: {run_dir} is not a run folder") from None
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:  # JSONDecodeError is a ValueError
-        raise RunDirError(f"{path} is not a readable JSON manifest: {str(e)[:200]}") from None
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("config"), dict):
-        raise RunDirError(f"{path} has no 'config' table; it was not written by uavpath")
-    if isinstance(manifest.get("seed"), bool) or not isinstance(manifest.get("seed"), int):
-        raise RunDirError(f"{path} has no integer 'seed'; it was not written by uavpath")
+    except OSError as e:
+        raise RunDirError(f"{path} is not a readable JSON manifest: {e.strerror or e}") from None
+    except DamagedFile as e:  # names the file and the key
+        raise RunDirError(str(e)) from None
     schema = manifest.get("schema", 1)
     if isinstance(schema, bool) or not isinstance(schema, int) or not 1 <= schema <= SCHEMA:
         raise RunDirError(f"{path} has schema {short_repr(schema)}; this uavpath reads schemas 1 to {SCHEMA} "

@@ -54,7 +54,7 @@ STATS = ("obs_mean", "obs_var")  # a ppo actor's observation statistics in actor
 TRAINING_ONLY = ("critic_obstacles",)
 # The fields load reads, with their types; a manifest lacking one is refused naming it.
 REQUIRED = {"algo": str, "config": dict, "env": dict, "obs_size": int, "env_steps_trained": int,
-            "files": dict}
+            "files": {WEIGHTS: {"sha256": str}}}  # the manifest's shape (uavpath.files.check_shape)
 
 
 class ShippedError(UserError):
@@ -229,28 +229,23 @@ def _check_manifest(manifest: Any, source: Path) -> None:
     if manifest.get("sha256") != _manifest_hash(manifest):
         raise ShippedError(f"{source}: its fields do not match its SHA-256: the manifest was changed or "
                            "damaged (ship the policy again rather than editing it)")
-    for key, kind in REQUIRED.items():
-        value = manifest.get(key)
-        if isinstance(value, bool) or not isinstance(value, kind):
-            got = "lacks it" if key not in manifest else f"got {type(value).__name__}"
-            what = {str: "a string", dict: "a table", int: "an integer"}[kind]
-            raise ShippedError(f"{source}: field '{key}' must be {what} ({got})")
-    entry = manifest["files"].get(WEIGHTS)
-    if not isinstance(entry, dict) or not isinstance(entry.get("sha256"), str):
-        raise ShippedError(f"{source}: field 'files' must give the sha256 of {WEIGHTS}")
+    try:
+        files.check_shape(manifest, REQUIRED, source)
+    except files.DamagedFile as exc:  # names the file and the key
+        raise ShippedError(str(exc)) from None
 
 
 def load(directory: str | Path = DIR) -> Shipped:
     """The shipped policy in ``directory`` (default: the package's best agent)."""
     directory = Path(directory)
     try:
-        manifest = json.loads((directory / MANIFEST).read_text())
+        manifest = files.read_json(directory / MANIFEST)
         data = (directory / WEIGHTS).read_bytes()
     except FileNotFoundError as exc:
         missing = Path(exc.filename).name
         raise ShippedError(f"no shipped policy in {directory}: {missing} is missing") from None
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
-        raise ShippedError(f"{directory / MANIFEST}: not valid JSON ({exc})") from None
+    except files.DamagedFile as exc:  # not JSON, or not an object
+        raise ShippedError(str(exc)) from None
     _check_manifest(manifest, directory / MANIFEST)
     want = manifest["files"][WEIGHTS]["sha256"]
     got = hashlib.sha256(data).hexdigest()

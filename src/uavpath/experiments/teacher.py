@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,8 @@ from uavpath.validate import ConfigError, UserError
 from uavpath.world.config import EnvConfig
 
 TEACHER_FILE = rundir.RunFile.TEACHER
+# teacher.json, as write_record writes it (uavpath.files.check_shape)
+RECORD_SHAPE = {"run_dir": str, "file": str, "sha256": str, "env_step": int, "obs_obstacles": int}
 
 
 @dataclass(frozen=True)
@@ -74,11 +77,28 @@ def load(student: Any, load_run: Callable) -> Teacher:
         raise ConfigError("teacher", f"{path}: cannot load a teacher run: {exc}") from None
     k = check(student, cfg, str(path))
     selected = meta["checkpoint"] == "selected"
+    if selected:
+        _warn_if_weak(path, meta["validation"])
     weights = path / (validation.SELECTED_FILE if selected else checkpoint.CHECKPOINT_FILE)
     record = {"run_dir": str(path.resolve()), "file": weights.name,
               "sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
               "env_step": int(meta["env_step"]), "obs_obstacles": k}
     return Teacher(agent=agent, record=record)
+
+
+WEAK_SR = 50.0  # %: below this mean validation SR a teacher is named in a warning
+
+
+def _warn_if_weak(path: Path, row: dict[str, Any]) -> None:
+    """Warn on standard error if the teacher's selected weights flew their validation worlds
+    below :data:`WEAK_SR` (a student imitates them: a teacher at 0 % teaches it to crash)."""
+    rates = row.get("SR") if isinstance(row.get("SR"), dict) else {}
+    rates = {name: sr for name, sr in rates.items() if isinstance(sr, (int, float))}
+    if rates and (mean := sum(rates.values()) / len(rates)) < WEAK_SR:
+        each = ", ".join(f"{name} {sr:.1f}" for name, sr in rates.items())
+        print(f"warning: the teacher {path} flew its validation worlds at a mean success rate of "
+              f"{mean:.1f} % ({each}; env step {row.get('env_step')}): the student learns its actions; "
+              "train the teacher longer first (uavpath train --preset ppo-teacher)", file=sys.stderr)
 
 
 def write_record(run_dir: Path, teacher: Teacher) -> None:
@@ -88,12 +108,15 @@ def write_record(run_dir: Path, teacher: Teacher) -> None:
 
 def check_record(run_dir: Path, teacher: Teacher) -> None:
     """A ``rundir.RunDirError`` unless ``run_dir`` was distilled from ``teacher``'s weights."""
+    path = run_dir / TEACHER_FILE
     try:
-        saved = json.loads((run_dir / TEACHER_FILE).read_text())
-    except (OSError, ValueError) as exc:
-        raise rundir.RunDirError(f"{run_dir / TEACHER_FILE}: cannot read the record of the run's teacher "
-                                 f"({exc})") from None
-    if saved.get("sha256") != teacher.record["sha256"]:
+        saved = files.read_json(path, RECORD_SHAPE)
+    except files.DamagedFile as exc:  # names the file and the key
+        raise rundir.RunDirError(f"cannot resume {run_dir}: {exc}") from None
+    except OSError as exc:
+        raise rundir.RunDirError(f"{path}: cannot read the record of the run's teacher "
+                                 f"({exc.strerror or exc})") from None
+    if saved["sha256"] != teacher.record["sha256"]:
         raise rundir.RunDirError(
             f"cannot resume {run_dir} with the teacher {teacher.record['run_dir']}: its weights "
             f"({teacher.record['sha256'][:12]}) are not those the run was distilled from "

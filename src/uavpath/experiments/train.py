@@ -185,7 +185,8 @@ class RunConfig:
             try:
                 sizes[name] = obs_size(make_params(name, **self.env))
             except ValueError as exc:  # ConfigError is one too: an unknown or invalid scenario
-                raise ConfigError("scenario", getattr(exc, "message", str(exc))) from None
+                # the whole message: it names the scenario's file and key, which the field alone would lose
+                raise ConfigError("scenario", f"in the mixture {self.scenario}: {exc}") from None
         if len(set(sizes.values())) > 1:
             detail = ", ".join(f"{name} {size}" for name, size in sizes.items())
             raise ConfigError("scenario", f"a mixture's scenarios must give observations of one size "
@@ -285,18 +286,28 @@ def planned_steps(cfg: RunConfig) -> int | None:
     return -(-cfg.steps // per_chunk) * per_chunk
 
 
-def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None = None) -> None:
-    """Raise ``rundir.RunDirError`` if ``cfg.steps`` is below the ``taken`` env steps of the run
-    in ``run_dir`` (default: those of its checkpoint's header): a resume never shrinks a run."""
-    if taken is None:
+def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None = None,
+                        finished: int | None = None) -> None:
+    """Raise ``rundir.RunDirError`` if ``cfg.steps`` is below the ``taken`` env steps, or
+    ``cfg.episodes`` below the ``finished`` episodes, of the run in ``run_dir`` (default: those
+    of its checkpoint's header): a resume never shrinks a run's budget."""
+    if taken is None or finished is None:
         saved = checkpoint.latest(run_dir)
-        taken = 0 if saved is None else int(checkpoint.metadata(saved)["env_step"])
+        meta = {} if saved is None else checkpoint.metadata(saved)
+        # a damaged count is resume_checks.check_checkpoint's to report, with the file's name
+        count = lambda key: v if isinstance(v := meta.get(key), int) else 0  # noqa: E731
+        taken = count("env_step") if taken is None else taken
+        finished = count("episodes_logged") if finished is None else finished
     if cfg.steps is not None and cfg.steps < taken:
         raise rundir.RunDirError(
             f"cannot resume {run_dir} with a budget of {cfg.steps} env steps: it has taken {taken} "
             f"already; give --steps {taken} or more"
         )
-
+    if cfg.episodes is not None and cfg.episodes < finished:
+        raise rundir.RunDirError(
+            f"cannot resume {run_dir} with a budget of {cfg.episodes} episodes: it has finished "
+            f"{finished} already; give --episodes {finished} or more"
+        )
 
 
 # ---------------------------------------------------------------------------------------
@@ -339,8 +350,10 @@ class _Run:
 # ---------------------------------------------------------------------------------------
 def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None = None,
         command: list[str] | None = None,
-        until: Callable[[int, list[dict[str, Any]]], bool] | None = None) -> Path:
-    """Train as ``cfg`` says into a new run folder ``out`` (or continue ``resume``).
+        until: Callable[[int, list[dict[str, Any]]], bool] | None = None,
+        preset: str | None = None) -> Path:
+    """Train as ``cfg`` says into a new run folder ``out`` (or continue ``resume``); a new
+    run's ``run.json`` records ``command`` and the name of the ``preset`` ``cfg`` was made from.
 
     ``until(env_step, validation_rows)``, if given, is called after every chunk (after its
     validation, if one was due) with the env steps taken and the validation rows so far
@@ -365,7 +378,7 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
     """
     with checkpoint.GracefulInterrupt() as interrupt, contextlib.ExitStack() as held:
         if resume is None:
-            r = _start(cfg, out, command, interrupt, held)
+            r = _start(cfg, out, command, interrupt, held, preset)
         else:
             r = _restore(cfg, resume, command, held)
         if cfg.validate_every:
@@ -402,7 +415,7 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
 
 
 def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
-           interrupt: checkpoint.GracefulInterrupt, held: contextlib.ExitStack) -> _Run:
+           interrupt: checkpoint.GracefulInterrupt, held: contextlib.ExitStack, preset: str | None) -> _Run:
     """A fresh run: its budget checked, its folder made, locked and given its ``run.json``."""
     agent_cfg = cfg.agent_config()
     planned_steps(cfg)
@@ -413,7 +426,7 @@ def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
                                      "folder was made", interrupt.signum)
     run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
     held.enter_context(rundir.lock(run_dir))
-    rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [])
+    rundir.write_manifest(run_dir, cfg.to_dict(), cfg.seed, command or [], preset)
     if teacher is not None:
         teachers.write_record(run_dir, teacher)
     return _Run(cfg, agent_cfg, env, run_dir, Logs(run_dir, 0, 0, None), None, deque(maxlen=100), [],
@@ -448,7 +461,7 @@ def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
         resume_checks.check_logs(run_dir, episodes_logged, metrics_logged)
         history = resume_checks.check_validation(path, meta, cfg.validate_every)
         resume_step = int(carry.t)
-        check_resume_budget(cfg, run_dir, resume_step)
+        check_resume_budget(cfg, run_dir, resume_step, episodes_logged)
     else:
         print(f"{run_dir} has no checkpoint (it was stopped before its first one): "
               "starting it again from scratch", file=sys.stderr)

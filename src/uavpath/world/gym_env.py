@@ -36,8 +36,8 @@ from uavpath.world.scenario import Scenario
 _OUTCOMES = ("success", "collision", "out_of_bounds", "timeout")
 _TERMS = ("step", "angle", "obstacle", "distance")
 _EXTRAS = ("distance_to_goal", "clearance", "travelled")
-# Packed step output: obs (36; 50 with lidar_rate) | reward, terminated, truncated | outcomes |
-# terms | extras | pos.
+# Packed step output: obs (obs_size: 36; 50 with lidar_rate; 53 with obs_position too) | reward,
+# terminated, truncated | outcomes | terms | extras | pos.
 _N_SCALARS = 3 + len(_OUTCOMES) + len(_TERMS) + len(_EXTRAS)
 
 

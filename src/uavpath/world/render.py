@@ -13,6 +13,7 @@ Colours follow the paper: the start region is blue, the goal region and sphere g
 
 from __future__ import annotations
 
+import io
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -339,11 +340,21 @@ def show_human(params: env.EnvParams, state: env.EnvState, trail: np.ndarray | N
 # Files
 # ---------------------------------------------------------------------------------------
 def _write(path: str | Path, write: Callable[[Any], None]) -> None:
-    """Call ``write(file)`` and move the result into place atomically (parents created)."""
+    """Call ``write(file)`` on a buffer in memory, then write its bytes into place atomically
+    (parents created). The encoder never holds the real file: on a full disk it cannot be left
+    to write into a closed one when it is collected ("Exception ignored ... write to closed
+    file"), and the error names the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with files.atomic_writer(path, binary=True) as f:
-        write(f)
+    buffer = io.BytesIO()
+    write(buffer)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with files.atomic_writer(path, binary=True) as f:
+            f.write(buffer.getbuffer())
+    except OSError as e:
+        if e.filename or not e.errno:  # already names its path, or is uavpath's own NotARegularFile
+            raise
+        raise OSError(e.errno, e.strerror, str(path)) from None
 
 
 def save_picture(

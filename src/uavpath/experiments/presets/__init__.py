@@ -10,6 +10,11 @@ prints. Two kinds:
 * the recipes trained on all eight scenarios: ``ppo-dagger``, the recommended one, that of the
   agent shipped in the package (``--policy best``), distilled from a run of ``ppo-teacher``
   (``--teacher RUN_DIR``); and ``sac-mixture``, the best off-policy recipe.
+
+The benchmark files ship here too, in ``benchmarks/`` (``uavpath benchmark NAME``,
+:func:`benchmark_path`): ``paper``, the paper's protocol at ten seeds, and ``smoke``, every part
+of the pipeline in about a minute. In a clone, ``benchmarks/paper.toml`` and
+``benchmarks/smoke.toml`` are links to them.
 """
 
 from __future__ import annotations
@@ -44,3 +49,20 @@ def summary(name: str) -> str:
         raise ConfigError("preset.summary", "missing: every preset says in one line what it trains",
                           str(path(name)))
     return text
+
+
+BENCHMARKS = DIR / "benchmarks"
+
+
+def benchmark_names() -> list[str]:
+    """The benchmark files shipped in the package (``uavpath benchmark NAME``)."""
+    return sorted(p.stem for p in BENCHMARKS.glob("*.toml"))
+
+
+def benchmark_path(name: str) -> Path:
+    """The TOML file of shipped benchmark ``name``; a ``ConfigError`` naming them if there is none."""
+    if name not in benchmark_names():
+        shipped = ", ".join(benchmark_names())
+        raise ConfigError("benchmark", f"unknown benchmark {name!r} (shipped: {shipped}; or give the path "
+                          "of a benchmark TOML file)")
+    return BENCHMARKS / f"{name}.toml"

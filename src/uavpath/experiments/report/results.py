@@ -9,7 +9,6 @@ sections and the claims read from a trial are here too: :func:`learning_curve`,
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -18,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from uavpath.experiments import paper
+from uavpath import files
+from uavpath.experiments import evaluate, paper
 from uavpath.experiments.benchmark import (
     BASELINES_DIR,
     BENCHMARK_FILE,
@@ -130,11 +130,9 @@ def per_trial(trials: Sequence[Trial], fn: Callable[[Trial], float | None]) -> n
     return np.array([v for v in (fn(t) for t in trials) if v is not None], dtype=np.float64)
 
 
-def _read_json(path: Path) -> dict[str, Any]:
-    data = json.loads(path.read_text(encoding="utf-8"))
-    if not isinstance(data, dict):
-        raise ValueError("not a JSON object")
-    return data
+# result.json and error.json of a trial, as far as the report reads them (uavpath.files.check_shape)
+TRIAL_SHAPES = {"result.json": {"trial?": str, "algo?": str, "seed?": (int, type(None)), "eval?": dict},
+                "error.json": {"trial?": str, "algo?": str, "seed?": (int, type(None)), "error?": str}}
 
 
 def _load_trial(path: Path) -> Trial:
@@ -146,7 +144,7 @@ def _load_trial(path: Path) -> Trial:
         if not file.is_file():
             continue
         try:
-            data = _read_json(file)
+            data = files.read_json(file, TRIAL_SHAPES[name])
         except (OSError, UnicodeDecodeError, ValueError) as e:
             return Trial(path.name, algo, seed, "unfinished", path, error=f"{name} unreadable: {e}")
         algo, seed = str(data.get("algo", algo)), _int_or_none(data.get("seed", seed))
@@ -166,12 +164,14 @@ def load(results_dir: str | Path) -> Results:
     """
     results_dir = Path(results_dir)
     try:
-        bench = _read_json(results_dir / BENCHMARK_FILE)
+        bench = files.read_json(results_dir / BENCHMARK_FILE, {"config": dict})
     except FileNotFoundError:
         raise ReportError(f"{results_dir} has no {BENCHMARK_FILE}: it is not the output folder of "
                           "`uavpath benchmark`") from None
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ReportError(f"{results_dir / BENCHMARK_FILE} is not readable JSON: {e}") from None
+    except files.DamagedFile as e:  # names the file and the key
+        raise ReportError(str(e)) from None
+    except OSError as e:
+        raise ReportError(f"{results_dir / BENCHMARK_FILE} is not readable: {e.strerror or e}") from None
     trials_dir = results_dir / TRIALS_DIR
     folders = sorted(p for p in trials_dir.iterdir() if p.is_dir() and not p.name.startswith(".")
                      ) if trials_dir.is_dir() else []
@@ -191,7 +191,7 @@ def _load_baselines(folder: Path) -> dict[str, dict[str, Any]]:
     out = {}
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         try:
-            out[path.stem] = _read_json(path)
+            out[path.stem] = evaluate.read_json(path)
         except (OSError, UnicodeDecodeError, ValueError):
             continue  # an unreadable reference line is left out, never the report
     return out
