@@ -121,22 +121,62 @@ def test_a_chunk_is_whole_iterations_of_whole_minibatches():
         ppo.train_chunk(env, config, carry, 16)
 
 
-def test_pendulum_learns():
-    """100k steps (16 envs × 64 steps × 100 iterations, five chunks of 20): a random policy
-    scores about −1200 per episode, a good one above −200."""
+PENDULUM = ppo.PPOConfig(num_steps=64, num_minibatches=4, update_epochs=10, gamma=0.95,
+                         learning_rate=1e-3, reward_scale=0.1)
+PENDULUM_CHUNKS = 5  # of 20 iterations: 100k steps a seed (16 envs × 64 steps × 100 iterations)
+
+
+def pendulum_runs(seeds, config=PENDULUM):
+    """Train PPO on Pendulum from each of ``seeds`` at once (``jax.vmap``); returns the final
+    carry, the last chunk's records and each seed's mean return of the episodes that ended in
+    each chunk, shape (seeds, PENDULUM_CHUNKS). Shared with research/benchmarks/pendulum_seeds.py."""
     env = pendulum_env()
-    config = ppo.PPOConfig(num_steps=64, num_minibatches=4, update_epochs=10, gamma=0.95,
-                           learning_rate=1e-3, reward_scale=0.1)
-    carry = ppo.init_carry(env, config, 0, 16)
-    returns = []
-    for _ in range(5):
-        carry, records = ppo.train_chunk(env, config, carry, 20 * 64)
-        ended = np.asarray(records["episode_return"])
-        returns.append(ended[np.isfinite(ended)])
-    assert int(carry.t) == 5 * 20 * 64 * 16 and int(carry.agent.step) == 100
-    assert records["policy_loss"].shape == (20,) and records["reward"].shape == (20 * 64, 16)
-    assert np.mean(returns[0]) < -900
-    assert np.mean(returns[-1]) > -400, [float(np.mean(r)) for r in returns]
+    carry = jax.vmap(lambda seed: ppo.init_carry(env, config, seed, 16))(jnp.asarray(seeds))
+    chunk = jax.jit(jax.vmap(lambda c: ppo.train_chunk(env, config, c, 20 * 64)))
+    means = []
+    for _ in range(PENDULUM_CHUNKS):
+        carry, records = chunk(carry)
+        ended = np.asarray(records["episode_return"]).reshape(len(seeds), -1)
+        assert np.isfinite(ended).sum(axis=1).min() >= 16 * (20 * 64 // 200)  # 6 or 7 an env
+        means.append(np.nanmean(ended, axis=1))
+    return carry, records, np.stack(means, axis=1)
+
+
+def test_pendulum_learns():
+    """Five seeds, 100k steps each: a random policy scores about −1200 per episode, a good one
+    above −200. Asserted: every seed's first chunk is bad, the median seed's last is good.
+
+    Why five and a median: one seed's last chunk is a property of the CPU's rounding as much as
+    of the learner. A one-ulp difference (another vector width, FMA or not) grows into another
+    trajectory within a few iterations, and a few seeds in a hundred end below −400 (seed 0 did
+    on a 2-core AMD EPYC, −483). research/pendulum-test.md measures the median of five over
+    many seed groups and XLA CPU code paths, and checks that it fails for learners that do not learn."""
+    seeds = np.arange(5)
+    carry, records, means = pendulum_runs(seeds)
+    assert np.asarray(carry.t).tolist() == [PENDULUM_CHUNKS * 20 * 64 * 16] * len(seeds)
+    assert np.asarray(carry.agent.step).tolist() == [PENDULUM_CHUNKS * 20] * len(seeds)
+    assert records["policy_loss"].shape == (len(seeds), 20)
+    assert records["reward"].shape == (len(seeds), 20 * 64, 16)
+    table = np.round(means).tolist()  # (seed, chunk), for the messages
+    assert np.max(means[:, 0]) < -900, table
+    assert np.median(means[:, -1]) > -400, table
+
+
+def test_vmapped_seeds_follow_their_single_runs():
+    # the loop's seed axis takes a ppo carry too: shared counters unbatched, no replay
+    from uavpath.agents import loop
+
+    env = pendulum_env()
+    config = ppo.PPOConfig(num_steps=8, num_minibatches=2, update_epochs=2, hidden=(8,))
+    carry = loop.init_seeds(env, config, [3, 5], 4)
+    assert carry.t.shape == () and carry.agent.step.shape == () and carry.obs.shape == (2, 4, 3)
+    out, records = loop.train_chunk_seeds(env, config, carry, 16)
+    assert records["reward"].shape == (16, 2, 4) and records["policy_loss"].shape == (2, 2)
+    for i, seed in enumerate((3, 5)):
+        alone, alone_records = loop.train_chunk(env, config, loop.init_carry(env, config, seed, 4), 16)
+        for a, b in zip(jax.tree.leaves(alone.agent.params), jax.tree.leaves(out.agent.params), strict=True):
+            np.testing.assert_allclose(a, b[i], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(alone_records["reward"], records["reward"][:, i], rtol=1e-4, atol=1e-4)
 
 
 def two_step_env(end: str) -> functional.FunctionalEnv:
