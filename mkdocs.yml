@@ -38,6 +38,7 @@ nav:
   - Reproducing the paper: reproduce.md
   - Benchmarks and reports: benchmark.md
   - Architecture: architecture.md
+  - Add a learner: add-a-learner.md
   - API reference: api.md
 
 markdown_extensions:

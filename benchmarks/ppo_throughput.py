@@ -61,7 +61,7 @@ def worker(envs: int, devices: int, chunks: int, scenario: str) -> None:
     cpu.use_cores(devices)  # before JAX runs anything
     import jax
 
-    from uavpath.agents import ppo
+    from uavpath.agents import onpolicy, ppo
     from uavpath.experiments import train
 
     cfg = train.RunConfig.from_toml(PPO, n_envs=envs, scenario=scenario, validate_every=0)
@@ -75,7 +75,7 @@ def worker(envs: int, devices: int, chunks: int, scenario: str) -> None:
         wall = time.perf_counter()
         carry, records = jax.block_until_ready(ppo.train_chunk(env, agent, carry, steps))
         rates.append(steps * envs / (time.perf_counter() - wall))
-    print(json.dumps({"rates": rates, "env_steps": int(carry.t), "devices": ppo.device_count(envs),
+    print(json.dumps({"rates": rates, "env_steps": int(carry.t), "devices": onpolicy.device_count(envs),
                       "load": load()}))
 
 

@@ -55,7 +55,7 @@ ALLOWED = {
     "baselines": {"base", "world", "baselines"},
     "agents": {"base", "agents", "world"},
     "experiments": {"base", "world", "baselines", "agents", "experiments"},
-    "cli": {"base", "world", "baselines", "agents", "experiments", "root"},
+    "cli": {"base", "world", "baselines", "agents", "experiments", "root", "cli"},
     "root": {"base", "world", "experiments"},  # experiments only inside load_policy
 }
 
@@ -147,3 +147,51 @@ def test_the_check_catches_a_cycle_even_inside_a_function(tmp_path):
     edges = graph()
     edges["uavpath.world.lidar"] |= imports(lidar, set(modules()))
     assert any({"uavpath.world.env", "uavpath.world.lidar"} <= set(c) for c in cycles(edges))
+
+
+# --------------------------------------------------------------------------- the learner table
+
+LEARNER_MODULES = {"td3", "sac", "ppo", "ppo_gru", "onpolicy"}  # modules of uavpath.agents a learner is
+NOT_LEARNERS = {"ReplayConfig", "RunConfig", "EnvConfig", "BenchmarkConfig"}  # configs of other things
+
+
+def learner_lookups(path: Path) -> list[str]:
+    """Where ``path`` finds out which learner runs other than by the table
+    (``uavpath.agents.learners``): ``isinstance`` on a config class (a name ending in ``Config``
+    but those of :data:`NOT_LEARNERS`) and ``hasattr``/``getattr`` on a learner module."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and len(node.args) >= 2):
+            continue
+        second = node.args[1]
+        names = [n for n in ast.walk(second) if isinstance(n, ast.Name | ast.Attribute)]
+        named = {n.id if isinstance(n, ast.Name) else n.attr for n in names}
+        first = node.args[0]
+        learner_config = any(n.endswith("Config") and n not in NOT_LEARNERS for n in named)
+        if node.func.id == "isinstance" and learner_config:
+            found.append(f"{path.name}:{node.lineno}: isinstance on a config class")
+        probed = isinstance(first, ast.Name) and first.id in LEARNER_MODULES
+        if node.func.id in ("hasattr", "getattr") and probed:
+            found.append(f"{path.name}:{node.lineno}: {node.func.id} on a learner module")
+    return found
+
+
+def test_which_learner_runs_is_asked_of_the_learner_table_only():
+    table = SRC / "uavpath" / "agents" / "learners.py"
+    found = [line for path in sorted(SRC.rglob("*.py")) if path != table for line in learner_lookups(path)]
+    assert found == []
+
+
+def test_the_lookup_check_catches_both_kinds(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("def f(c):\n    return isinstance(c, ppo.PPOConfig) or hasattr(ppo_gru, 'init_hidden')\n")
+    assert len(learner_lookups(bad)) == 2
+    good = tmp_path / "good.py"
+    good.write_text("def f(c):\n    return isinstance(c.replay, ReplayConfig) or learners.of(c).recurrent\n")
+    assert learner_lookups(good) == []
+
+
+def test_no_source_file_is_over_the_houses_600_lines():
+    long = {p.relative_to(SRC).as_posix(): n for p in SRC.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 600}
+    assert long == {}

@@ -83,3 +83,12 @@ def test_the_process_exit_status_is_2():
     )
     assert proc.returncode == 2
     assert "nowhere" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_reader_that_leaves_early_is_no_error():
+    # `uavpath scenarios | head -1`: the pipe closes after one line
+    proc = subprocess.Popen([sys.executable, "-m", "uavpath.cli", "scenarios"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, bufsize=0)
+    proc.stdout.close()  # before a line is read: every write after this one breaks the pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 1 and err == ""

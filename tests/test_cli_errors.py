@@ -340,8 +340,46 @@ def test_help_says_the_defaults_and_the_evaluation_seed(capsys):
         with pytest.raises(SystemExit):
             cli.main([command, "-h"])
     out = " ".join(capsys.readouterr().out.split())
-    assert "chunks between checkpoints (10)" in out
+    assert "chunks between checkpoints (default 10)" in out
     assert "S + 1 000 000" in out
+
+
+def test_train_options_are_the_run_configs_fields_with_its_defaults(capsys, monkeypatch):
+    import dataclasses
+
+    from uavpath.cli import training
+    from uavpath.experiments import config
+
+    fields = {f.name: f for f in dataclasses.fields(config.RunConfig)}
+    monkeypatch.setenv("COLUMNS", "1000")  # argparse wraps no help line
+    with pytest.raises(SystemExit):
+        cli.main(["train", "-h"])
+    out = " ".join(capsys.readouterr().out.split())
+    for name, text in training.RUN_OPTIONS.items():  # every option is a field, its default the field's
+        default = fields[name].default
+        shown = " ".join(text.split()) + ("" if default is None else f" (default {default})")
+        assert f"--{name.replace('_', '-')}" in out and shown in out, name
+    # a default changed in the dataclass is the one the help says
+    monkeypatch.setattr(fields["chunk"], "default", 512)
+    with pytest.raises(SystemExit):
+        cli.main(["train", "-h"])
+    assert "env steps per jitted chunk (default 512)" in " ".join(capsys.readouterr().out.split())
+    # and every option reaches the config it names
+    seen = {}
+
+    def record(cfg):  # the first use of the config the options made
+        seen.update(cfg.to_dict())
+        raise SystemExit
+
+    monkeypatch.setattr(config, "planned_steps", record)
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--algo", "td3", "--scenario", "E2", "--seed", "3", "--n-envs", "2", "--chunk",
+                  "50", "--checkpoint-every", "4", "--snapshot-every", "7", "--steps", "900",
+                  "--no-progress"])
+    assert {k: seen[k] for k in training.RUN_OPTIONS if k != "teacher"} == {
+        "algo": "td3", "scenario": "E2", "episodes": None, "steps": 900, "seed": 3, "n_envs": 2, "chunk": 50,
+        "checkpoint_every": 4, "snapshot_every": 7}
+    assert seen["progress"] is False
 
 
 def test_the_process_exit_status_is_2_without_a_traceback(tmp_path):

@@ -199,7 +199,7 @@ def test_the_dagger_preset_distils_from_the_committed_teacher(monkeypatch):
     monkeypatch.chdir(root)
     student = train.RunConfig.from_toml("research/presets/ppo-dagger.toml")
     assert student.teacher == "results/best/ppo-teacher-s1"
-    found = teachers.load(student, train.load_run)
+    found = teachers.load(student)
     assert found.record["file"] == "selected.npz" and found.record["obs_obstacles"] == 4
     assert found.record["sha256"].startswith("ae36bf8c")
     recorded = json.loads((root / "results/best/ppo-dagger-s1/teacher.json").read_text())

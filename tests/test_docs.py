@@ -397,8 +397,8 @@ def test_with_a_repo_url_the_site_links_to_the_repository(site_with_repo_url):
         base = f"{REPO_URL}/{view}/main/"
         to_repo[view] = {unquote(urlsplit(link).path)[len(urlsplit(base).path):] for link in outside
                          if link.startswith(base)}
-    assert {"research/ppo.md", "src/uavpath/cli.py"} <= to_repo["blob"]
-    assert {"src/uavpath/world", "docs/results/baselines"} <= to_repo["tree"]
+    assert {"research/ppo.md", "src/uavpath/agents/learners.py"} <= to_repo["blob"]
+    assert {"src/uavpath/world", "src/uavpath/cli", "docs/results/baselines"} <= to_repo["tree"]
     assert not {p for p in to_repo["blob"] if (ROOT / p).is_dir()}
     to_repo = to_repo["blob"] | to_repo["tree"]
     assert not to_repo - tracked, f"links to paths git does not track: {sorted(to_repo - tracked)}"

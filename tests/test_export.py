@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from uavpath import cli
-from uavpath.agents import PRESETS, loop, ppo
+from uavpath.agents import PRESETS, learners, loop, ppo
 from uavpath.experiments import checkpoint, evaluate, export, rundir, train
 from uavpath.world import env as core
 
@@ -40,7 +40,7 @@ def random_agent(agent_cfg, seed: int, scale: float = 3.0, obs_size: int = 36, p
     reading ``privileged_size`` more values is wider by as many inputs."""
     extra = (privileged_size,) if privileged_size else ()  # only ppo's init takes it
     template = jax.eval_shape(
-        lambda: loop.algorithm(agent_cfg).init(jax.random.PRNGKey(0), agent_cfg, obs_size, 4, *extra)
+        lambda: learners.of(agent_cfg).module.init(jax.random.PRNGKey(0), agent_cfg, obs_size, 4, *extra)
     )
     agent = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     rng = np.random.default_rng(seed)
@@ -117,7 +117,7 @@ def observations(n: int, seed: int) -> np.ndarray:
 def test_onnx_actions_equal_jax_on_1000_observations(exported, algo):
     run, path, _ = exported[algo]
     _, agent_cfg, agent, _ = evaluate.load_run(run)
-    algorithm = loop.algorithm(agent_cfg)
+    algorithm = learners.of(agent_cfg).module
     obs = observations(1000, seed=1)
     want = np.asarray(algorithm.act(agent, obs, jax.random.PRNGKey(5), explore=False))
     got = export.run_onnx(path.read_bytes(), obs)
@@ -132,7 +132,7 @@ def test_onnx_actions_equal_jax_on_1000_observations(exported, algo):
 @pytest.mark.parametrize("algo", sorted(set(PRESETS) - {"ppo-gru"}))  # the recurrent one: test_ppo_gru_run
 def test_every_preset_exports_its_greedy_action(algo):
     cfg = dataclasses.replace(PRESETS[algo], hidden=(8, 8))
-    algorithm = loop.algorithm(cfg)
+    algorithm = learners.of(cfg).module
     agent = random_agent(cfg, seed=3)
     data = export.onnx_model(export.greedy_function(cfg, agent)).SerializeToString()
     obs = observations(1000, seed=2)
@@ -236,7 +236,7 @@ def test_missing_extra_is_one_line_naming_the_install(tmp_path, capsys, monkeypa
     with pytest.raises(export.ExportError, match=re.escape('pip install -e ".[export]"')):
         export.export_run(tmp_path, tmp_path / "p.onnx")
     (tmp_path / "run.json").write_text("{}")  # past the CLI's run-folder check: the extra is first
-    monkeypatch.setattr(cli, "_run_dir", lambda path, option="RUN_DIR": None)
+    monkeypatch.setattr(cli.common, "run_dir", lambda path, option="RUN_DIR": None)
     assert cli.main(["export", str(tmp_path), "--onnx", str(tmp_path / "p.onnx")]) == 2
     err = _one_line_error(capsys)
     assert "'export' extra (missing: onnxruntime)" in err and 'pip install -e ".[export]"' in err

@@ -380,17 +380,33 @@ def test_a_budget_before_learning_starts_warns_and_the_steps_taken_are_reported(
 # --------------------------------------------------------------------------- sizes
 
 
-def test_sizes_that_cannot_fit_in_memory_are_refused_with_what_they_need():
+def test_sizes_that_cannot_fit_in_memory_are_refused_with_what_they_need(tmp_path):
     with pytest.raises(ConfigError, match=r"'agent.replay.capacity'.*replay buffer .*GB.*would need about"):
-        tiny(agent={**TINY["agent"], "replay": {"capacity": 2**31 - 1}})
+        tiny(agent={**TINY["agent"], "replay": {"capacity": 2**31 - 1}}).check_memory()
     with pytest.raises(ConfigError, match=r"'agent.hidden'.*the networks"):
-        tiny(agent={**TINY["agent"], "hidden": [60000, 60000]})
+        train.run(tiny(agent={**TINY["agent"], "hidden": [60000, 60000]}), out=tmp_path / "huge")
+    assert not (tmp_path / "huge").exists()  # refused before the run folder was made
     parts = train.memory_estimate(tiny(), tiny().agent_config())
     assert 0 < sum(n for _, n in parts.values()) < 10**8  # the tiny run needs little
     expected = r"'x': a buffer would need about 2.0 kB of memory; this machine has 1.0 kB"
     with pytest.raises(ConfigError, match=expected):
         check_memory(2000, "x", "a buffer", available=1000)
 
+
+
+def test_a_run_trained_on_a_larger_machine_is_read_here_but_not_resumed(copy, monkeypatch, capsys):
+    """The memory check is training's: a smaller machine evaluates, exports and ships the run."""
+    from uavpath import validate
+
+    monkeypatch.setattr(validate, "memory_bytes", lambda: 1000)  # a machine of 1 kB
+    cfg, _, agent, meta = train.load_run(copy)
+    assert meta["checkpoint"] == "last" and cfg.algo == TINY["algo"]
+    with pytest.raises(ConfigError, match="this machine has 1.0 kB"):
+        train.run(cfg, resume=copy)
+    before = snapshot(copy)
+    assert cli.main(["train", "--resume", str(copy), "--steps", "600"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "would need about" in err and len(err.splitlines()) == 1 and snapshot(copy) == before
 
 
 def test_ppo_memory_counts_privileged_rows_teacher_labels_and_the_gru():

@@ -13,10 +13,10 @@ import json
 from uavpath.world import cpu
 cpu.use_cores(2)
 import dataclasses, jax, numpy as np
-from uavpath.agents import functional, ppo, ppo_gru
+from uavpath.agents import functional, onpolicy, ppo, ppo_gru
 
 env = functional.uavpath_env("E1", max_steps=20, critic_obstacles=2)
-out = {"devices": ppo.device_count(8)}
+out = {"devices": onpolicy.device_count(8)}
 config = ppo.PPOConfig(num_steps=4, num_minibatches=2, update_epochs=1, hidden=(8,))
 teacher = ppo.init(jax.random.PRNGKey(1), config, env.obs_size + env.privileged_size, env.action_size)
 dagger = dataclasses.replace(config, distill_steps=32)

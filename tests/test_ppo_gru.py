@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavpath.agents import functional, loop, ppo, ppo_gru
+from uavpath.agents import functional, learners, ppo, ppo_gru
 from uavpath.validate import ConfigError
 
 CUE_LENGTH = 4
@@ -117,7 +117,11 @@ def test_minibatches_are_whole_environments():
     carry = ppo_gru.init_carry(env, cfg, 0, 6)
     with pytest.raises(ValueError, match="whole sequences"):
         ppo_gru.train_chunk(env, cfg, carry, 4)
-    assert loop.algorithm(cfg) is ppo_gru and loop.algorithm(ppo.PPOConfig()) is ppo
+    # siblings in the learner table: ppo-gru's config is not a ppo config, and takes no distill_steps
+    assert learners.of(cfg).module is ppo_gru and learners.of(ppo.PPOConfig()).module is ppo
+    assert learners.of(cfg).recurrent and not learners.of(cfg).distils
+    assert learners.of(ppo.PPOConfig()).distils
+    assert not isinstance(cfg, ppo.PPOConfig) and not hasattr(cfg, "distill_steps")
 
 
 # Rollouts of 2 steps over 3-step episodes: episodes end inside rollouts and run across them.

@@ -84,7 +84,7 @@ def test_only_ppo_takes_the_option():
         with pytest.raises(ConfigError, match="env.critic_obstacles.*asymmetric critic"):
             train.RunConfig(algo=algo, **run)
     assert train.RunConfig(algo="ppo", agent={"num_minibatches": 1}, **run).env["critic_obstacles"] == 2
-    with pytest.raises(ValueError, match="only ppo's critic"):
+    with pytest.raises(ValueError, match="reads no privileged state"):
         loop.init_carry(functional.uavpath_env("E0", critic_obstacles=2), sac.SACConfig(), 0, 1)
 
 

@@ -15,7 +15,7 @@ import pytest
 from test_export import make_run, needs_extra, numpy_ppo_actor
 
 from uavpath import cli
-from uavpath.agents import loop, sac
+from uavpath.agents import learners, sac
 from uavpath.experiments import evaluate, export, shipped
 from uavpath.world import env as core
 from uavpath.world import render
@@ -45,7 +45,7 @@ def test_ship_then_load_gives_the_runs_greedy_action(shipped_dir):
     assert manifest["config"]["scenario"] == "E0" and manifest["command"] == ["test_export"]
     cfg, agent_cfg, agent, _ = evaluate.load_run(run)
     obs = np.random.default_rng(0).uniform(-1, 1, (64, 50)).astype(np.float32)
-    want = loop.algorithm(agent_cfg).act(agent, obs, None, explore=False)
+    want = learners.of(agent_cfg).module.act(agent, obs, None, explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
     assert core.obs_size(best.make_params("E3")) == 50
 
@@ -57,7 +57,7 @@ def test_a_sac_run_ships_its_greedy_mean_action(tmp_path):
     assert best.manifest["algo"] == "sac"
     _, agent_cfg, agent, _ = evaluate.load_run(run)
     obs = np.random.default_rng(1).uniform(-1, 1, (64, 50)).astype(np.float32)
-    want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
+    want = learners.of(agent_cfg).module.act(agent, obs, jax.random.PRNGKey(0), explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
     np.testing.assert_allclose(np.asarray(want), np.tanh(sac.gaussian_params(agent.actor, obs)[0]), atol=1e-6)
     # SAC's last layer (μ and log σ) under a td3 manifest is refused, not flown.
@@ -79,7 +79,7 @@ def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
     assert best.env == {"lidar_rate": True} and best.manifest["config"]["env"]["critic_obstacles"] == 2
     _, agent_cfg, agent, _ = evaluate.load_run(run)
     obs = np.random.default_rng(2).uniform(-1, 1, (64, 50)).astype(np.float32)
-    want = loop.algorithm(agent_cfg).act(agent, obs, jax.random.PRNGKey(0), explore=False)
+    want = learners.of(agent_cfg).module.act(agent, obs, jax.random.PRNGKey(0), explore=False)
     np.testing.assert_array_equal(np.asarray(best.actor(obs)), np.asarray(want))
     reference = numpy_ppo_actor(agent.params["actor"], agent.obs_stats.mean, agent.obs_stats.var, obs)
     np.testing.assert_allclose(np.asarray(want), reference, atol=1e-5)
@@ -105,7 +105,7 @@ def test_a_ppo_run_ships_its_clipped_mean_on_normalised_observations(tmp_path):
     # A version-2 manifest is of a tanh(MLP) actor: a ppo one claiming it is refused.
     manifest = json.loads((tmp_path / "best" / shipped.MANIFEST).read_text())
     (tmp_path / "best" / shipped.MANIFEST).write_text(json.dumps(shipped.seal({**manifest, "version": 2})))
-    with pytest.raises(shipped.ShippedError, match="a ppo actor needs format version 3, got 2"):
+    with pytest.raises(shipped.ShippedError, match="a ppo actor .* needs format version 3, got 2"):
         shipped.load(tmp_path / "best")
 
 

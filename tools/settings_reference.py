@@ -25,7 +25,6 @@ import re
 import sys
 import textwrap
 import tokenize
-import typing
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,7 +117,9 @@ def _cell(text: str) -> str:
 
 def table(cls: type, skip: tuple[str, ...] = ()) -> list[str]:
     """The Markdown table of ``cls``'s fields; :class:`ValueError` if one has no description."""
-    notes = field_comments(cls)
+    notes = {}  # a field's comment is in the class that declares it: a base's, unless cls says its own
+    for base in reversed([b for b in cls.__mro__ if dataclasses.is_dataclass(b)]):
+        notes.update({k: v for k, v in field_comments(base).items() if v})
     rows = ["| setting | type | default | description |", "|---|---|---|---|"]
     for f in dataclasses.fields(cls):
         if f.name in skip:
@@ -137,12 +138,12 @@ def _doc(cls: type) -> str:
 
 def documented() -> list[type]:
     """The config dataclasses the reference documents, in its order."""
-    from uavpath.agents import loop
+    from uavpath.agents import learners
     from uavpath.agents.replay import ReplayConfig
-    from uavpath.experiments.train import RunConfig
+    from uavpath.experiments.config import RunConfig
     from uavpath.world.config import EnvConfig
 
-    return [RunConfig, *typing.get_args(loop.Config), ReplayConfig, EnvConfig]
+    return [RunConfig, *(learner.config for learner in learners.registered()), ReplayConfig, EnvConfig]
 
 
 def stale_notes() -> list[str]:
@@ -155,9 +156,9 @@ def stale_notes() -> list[str]:
 
 def render() -> str:
     """The text of docs/settings.md."""
-    from uavpath.agents import PRESETS, loop
+    from uavpath.agents import PRESETS, learners
     from uavpath.agents.replay import ReplayConfig
-    from uavpath.experiments.train import RunConfig
+    from uavpath.experiments.config import RunConfig
     from uavpath.world.config import EnvConfig
 
     out = [
@@ -178,11 +179,14 @@ def render() -> str:
         "",
         "`agent` and `env` are the `[agent]` and `[env]` tables below.",
     ]
-    configs = typing.get_args(loop.Config)
-    for cls in configs:
+    configs = [learner.config for learner in learners.registered()]
+    for i, cls in enumerate(configs):
         names = ", ".join(f"`{n}`" for n, preset in PRESETS.items() if type(preset) is cls)
-        # A subclass of another config (ppo-gru's of ppo's) lists only the fields it adds.
-        base = next((b for b in cls.__mro__[1:] if b in configs), None)
+        # Siblings of one base (ppo-gru's and ppo's OnPolicyConfig): the second lists only the
+        # fields it adds to the base the first one's table holds.
+        base = next((b for b in cls.__mro__[1:] if dataclasses.is_dataclass(b)
+                     and any(issubclass(c, b) for c in configs[:i])), None)
+        first = None if base is None else next(c for c in configs[:i] if issubclass(c, base))
         inherited = () if base is None else tuple(f.name for f in dataclasses.fields(base))
         out += [
             "",
@@ -190,8 +194,8 @@ def render() -> str:
             "",
             _doc(cls),
             "The defaults are the class's; each preset name sets some of them (`uavpath.agents.PRESETS`).",
-            *([] if base is None else [f"Every setting of `{base.__qualname__}` above, with the same "
-                                       "defaults, and:"]),
+            *([] if base is None else [f"Every setting of `{base.__qualname__}` (in `{first.__qualname__}` "
+                                       "above), with the same defaults, and:"]),
             "",
             *table(cls, skip=inherited),
         ]

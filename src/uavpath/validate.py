@@ -39,6 +39,9 @@ class ConfigError(UserError, ValueError):
         super().__init__(f"{where}{what}: {message}")
 
 
+MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
+
+
 def check_int(value: Any, name: str, low: int, high: int | None = None) -> None:
     """Raise :class:`ConfigError` for field ``name`` unless ``value`` is an int in [low, high]."""
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -65,12 +68,6 @@ def check_bool(value: Any, name: str) -> None:
     """Raise :class:`ConfigError` unless ``value`` is ``True`` or ``False``."""
     if not isinstance(value, bool):
         raise ConfigError(name, f"must be true or false, got {short_repr(value)}")
-
-
-def check_choice(value: Any, name: str, choices: tuple[str, ...] | list[str]) -> None:
-    """Raise :class:`ConfigError` unless ``value`` is one of the strings ``choices``."""
-    if not isinstance(value, str) or value not in choices:
-        raise ConfigError(name, f"must be one of {', '.join(choices)}, got {short_repr(value)}")
 
 
 def check_table(value: Any, name: str, source: str | None = None) -> dict[str, Any]:

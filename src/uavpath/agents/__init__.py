@@ -11,7 +11,10 @@ bring their own jitted iteration (rollout, GAE, epochs), which the driver's ``in
 ``train_chunk`` hand a :class:`PPOConfig` (or :class:`PPOGRUConfig`) to.
 """
 
-from uavpath.agents import functional, networks, ppo, ppo_gru, replay, sac, td3
+# isort: off
+from uavpath.agents import td3, sac, ppo, ppo_gru  # they register, and list their presets, in this order
+# isort: on
+from uavpath.agents import functional, learners, networks, replay
 from uavpath.agents.loop import Carry, init_carry, train, train_chunk
 from uavpath.agents.ppo import PPOConfig
 from uavpath.agents.ppo_gru import PPOGRUConfig
@@ -19,7 +22,7 @@ from uavpath.agents.replay import ReplayConfig, Transition
 from uavpath.agents.sac import SACConfig
 from uavpath.agents.td3 import TD3Config
 
-PRESETS = {**td3.PRESETS, "sac": SACConfig(), "ppo": PPOConfig(), "ppo-gru": PPOGRUConfig()}
+PRESETS = learners.PRESETS  # every registered learner's presets, by name (a new learner's join it)
 
 __all__ = [
     "PRESETS",

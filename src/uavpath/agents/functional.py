@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 import jax
 import jax.numpy as jnp
@@ -66,7 +66,7 @@ class FunctionalEnv:
         """The privileged state of N environments at once: ``(states, params) -> (N, privileged_size)``."""
         if not self.privileged_size:
             raise ValueError("this environment has no privileged state (privileged_size 0)")
-        return self.vector_privileged or jax.vmap(self.privileged, in_axes=(0, None))
+        return self.vector_privileged or jax.vmap(self.privileged, in_axes=(0, None))  # type: ignore[return-value, type-var]  # why: privileged_size > 0 comes with privileged; vmap rejects None
 
 
 def uavpath_env(scenario: str = "E1", **env_changes: Any) -> FunctionalEnv:
@@ -129,7 +129,7 @@ class _GroupsCall:
         return getattr(self.groups, self.method)(*args)
 
 
-def _batched_only(*args: Any) -> tuple:
+def _batched_only(*args: Any) -> NoReturn:
     raise TypeError("a mixture resets and steps its groups together: use FunctionalEnv.batched_reset() "
                     "and batched_step()")
 

@@ -1,6 +1,11 @@
-"""Training driver: a jitted ``lax.scan`` over environment steps with the env inside.
+"""Training driver: one face for every learner, and the off-policy learners' jitted loop.
 
-Per step (all ``n_envs`` environments advance together under ``vmap``):
+:func:`init_carry` and :func:`train_chunk` hand a config to its learner's own functions
+(:mod:`uavpath.agents.learners`: ``ppo`` and ``ppo_gru`` bring their jitted iterations); the
+off-policy learners (the TD3 family, SAC) register :func:`init_offpolicy` and
+:func:`train_offpolicy`, a jitted ``lax.scan`` over environment steps with the env inside.
+
+Per off-policy step (all ``n_envs`` environments advance together under ``vmap``):
 
 1. act: uniform random in ``[−1, 1]`` for the first ``config.learning_starts`` environment
    steps, the exploring policy after;
@@ -29,12 +34,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath.agents import ppo, ppo_gru, sac, td3
+from uavpath.agents import learners
 from uavpath.agents import replay as replay_lib
 from uavpath.agents.functional import FunctionalEnv
 
 Array = jax.Array
-Config = td3.TD3Config | sac.SACConfig | ppo.PPOConfig | ppo_gru.PPOGRUConfig  # the last is a PPOConfig
+Config = learners.Config
+# Every learner's per-step records of a chunk, (steps, n_envs) each, beside its own metrics
 STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
 
 
@@ -49,32 +55,39 @@ class Carry(NamedTuple):
     episode_length: Array  # (n_envs,) int32
 
 
-def algorithm(config: Config):
-    """The learner module (:mod:`td3`, :mod:`sac`, :mod:`ppo` or :mod:`ppo_gru`) a config belongs to."""
-    if isinstance(config, ppo_gru.PPOGRUConfig):
-        return ppo_gru
-    if isinstance(config, td3.TD3Config):
-        return td3
-    if isinstance(config, sac.SACConfig):
-        return sac
-    if isinstance(config, ppo.PPOConfig):
-        return ppo
-    raise TypeError(f"not a learner config: {type(config).__name__}")
-
-
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
-def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Carry:
-    """Fresh agent, empty replay and ``n_envs`` freshly reset environments, in one jitted
-    call (eagerly, the vmapped reset alone dispatched thousands of operations one by one).
-    A :class:`~uavpath.agents.ppo.PPOConfig` gets :func:`uavpath.agents.ppo.init_carry`'s carry
-    (:func:`uavpath.agents.ppo_gru.init_carry`'s for its recurrent subclass)."""
-    if isinstance(config, ppo.PPOConfig):
-        return algorithm(config).init_carry(env, config, seed, n_envs)
+def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Any:
+    """A fresh run of ``config``'s learner (:func:`uavpath.agents.learners.of`) on ``n_envs``
+    freshly reset environments, in one jitted call (eagerly, the vmapped reset alone dispatched
+    thousands of operations one by one): its whole state, ready to train and checkpoint."""
+    return learners.of(config).init_carry(env, config, seed, n_envs)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
+def train_chunk(
+    env: FunctionalEnv, config: Config, carry: Any, steps: int, info_keys: tuple[str, ...] = (),
+    teacher: Any = None,
+) -> tuple[Any, dict[str, Array]]:
+    """``steps`` vectorised environment steps of ``config``'s learner, as one jitted program;
+    ``config``, ``steps`` and ``info_keys`` are static, ``env.params`` traced.
+
+    Returns the new carry and the records, leading axis ``steps``: :data:`STEP_RECORDS`
+    ``(steps, n_envs)`` (``episode_return`` NaN unless an episode ended at that step,
+    ``episode_length`` 0 unless it ended), the ``info_keys`` entries of the env's info
+    ``(steps, n_envs)`` and the learner's metrics (one row per step off-policy, NaN before
+    learning starts; one per iteration for an on-policy learner). ``teacher`` labels a
+    distilling learner's states (``Learner.distils``)."""
+    return learners.of(config).train_chunk(env, config, carry, steps, info_keys, teacher)
+
+
+def init_offpolicy(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -> Carry:
+    """An off-policy learner's fresh :class:`Carry`: its agent (``module.init``), an empty
+    replay and ``n_envs`` freshly reset environments (traced inside :func:`init_carry`)."""
     if env.privileged_size:
-        raise ValueError(f"{type(config).__name__}: only ppo's critic reads privileged state "
+        raise ValueError(f"{type(config).__name__}: an off-policy critic reads no privileged state "
                          f"(this environment has {env.privileged_size} values of it)")
     k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
-    agent = algorithm(config).init(k_agent, config, env.obs_size, env.action_size)
+    agent = learners.of(config).module.init(k_agent, config, env.obs_size, env.action_size)
     obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
     example = replay_lib.Transition(
         obs=obs[0],
@@ -95,33 +108,16 @@ def init_carry(env: FunctionalEnv, config: Config, seed: int, n_envs: int = 1) -
     )
 
 
-@functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
-def train_chunk(
+def train_offpolicy(
     env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = (),
     teacher: Any = None,
 ) -> tuple[Carry, dict[str, Array]]:
-    """``steps`` vectorised environment steps with learning, as one jitted ``lax.scan``.
-
-    ``config``, ``steps`` and ``info_keys`` are static; ``env.params`` is traced.
-
-    Returns the new carry and per-step records, leading axis ``steps``:
-    ``reward, terminated, truncated (steps, n_envs)``; ``episode_return`` (NaN unless an
-    episode ended at that step) and ``episode_length`` (0 unless it ended) ``(steps, n_envs)``;
-    the ``info_keys`` entries of the env's info ``(steps, n_envs)``; the learner's metrics
-    ``(steps,)`` (NaN before learning starts).
-
-    A :class:`~uavpath.agents.ppo.PPOConfig` runs :func:`uavpath.agents.ppo.train_chunk` instead
-    (whole PPO iterations, the same step records, one metrics row per iteration), labelled by
-    ``teacher`` (a ppo train state) while distilling; its recurrent subclass
-    :func:`uavpath.agents.ppo_gru.train_chunk` (which distils no teacher).
-    """
-    if isinstance(config, ppo_gru.PPOGRUConfig):
-        return ppo_gru.train_chunk(env, config, carry, steps, info_keys)
-    if isinstance(config, ppo.PPOConfig):
-        return ppo.train_chunk(env, config, carry, steps, info_keys, teacher)
+    """``steps`` vectorised environment steps of an off-policy learner with learning, as one
+    ``lax.scan`` (traced inside :func:`train_chunk`): its metrics are ``(steps,)``, NaN before
+    learning starts."""
     if teacher is not None:
         raise ValueError("only ppo distils a teacher (agent.distill_steps)")
-    algo = algorithm(config)
+    algo = learners.of(config).module
     rb = replay_lib.make(config.replay)
     n_envs = carry.obs.shape[0]
     env_step = env.batched_step()
@@ -195,42 +191,44 @@ def train_chunk(
     return jax.lax.scan(one_step, carry, length=steps)
 
 
-def seed_axes(carry: Carry) -> Carry:
-    """``vmap`` axes of a carry holding independent seeds: 0, except the shared counters.
+def seed_axes(config: Config, carry: Any) -> Any:
+    """``vmap`` axes of a carry of ``config``'s learner holding independent seeds: 0, except
+    the shared counters.
 
-    The step counters (``t``, the learner's ``step``, the replay's ``pos``/``size``/``added``)
-    advance identically for every seed, so they stay unbatched (``None``). That keeps the
-    ``lax.cond`` of the warm-up and of the policy delay a real branch under ``vmap``; with
-    batched predicates ``vmap`` turns each into a ``select`` that runs both sides every step.
+    The step counters (``t``, the learner's ``step``, an off-policy replay's
+    ``pos``/``size``/``added``) advance identically for every seed, so they stay unbatched
+    (``None``). That keeps the ``lax.cond`` of the warm-up, of the policy delay and of DAgger's
+    phase a real branch under ``vmap``; with batched predicates ``vmap`` turns each into a
+    ``select`` that runs both sides every step.
     """
     axes = jax.tree.map(lambda _: 0, carry)
-    return axes._replace(
-        t=None,
-        agent=dataclasses.replace(axes.agent, step=None),
-        replay=axes.replay._replace(pos=None, size=None, added=None),
-    )
+    shared = {"t": None, "agent": dataclasses.replace(axes.agent, step=None)}
+    if not learners.of(config).on_policy:  # an on-policy carry has no replay
+        shared["replay"] = axes.replay._replace(pos=None, size=None, added=None)
+    return axes._replace(**shared)
 
 
-def init_seeds(env: FunctionalEnv, config: Config, seeds: Sequence[int], n_envs: int = 1) -> Carry:
+def init_seeds(env: FunctionalEnv, config: Config, seeds: Sequence[int], n_envs: int = 1) -> Any:
     """Independent runs stacked on a leading seed axis, in the layout of :func:`seed_axes`.
 
     Seed ``i`` of the result equals ``init_carry(env, config, seeds[i], n_envs)``.
     """
     stacked = jax.vmap(lambda s: init_carry(env, config, s, n_envs))(jnp.asarray(seeds))
-    axes = seed_axes(stacked)
+    axes = seed_axes(config, stacked)
     return jax.tree.map(lambda x, a: x if a == 0 else x[0], stacked, axes)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk_seeds(
-    env: FunctionalEnv, config: Config, carry: Carry, steps: int, info_keys: tuple[str, ...] = ()
-) -> tuple[Carry, dict[str, Array]]:
-    """:func:`train_chunk` for the seeds of an :func:`init_seeds` carry, vmapped in one program.
+    env: FunctionalEnv, config: Config, carry: Any, steps: int, info_keys: tuple[str, ...] = ()
+) -> tuple[Any, dict[str, Array]]:
+    """:func:`train_chunk` for the seeds of an :func:`init_seeds` carry, vmapped in one program,
+    for any learner.
 
     Records gain a seed axis after the step axis: ``(steps, n_seeds, ...)``. Each seed follows
-    exactly the trajectory it would follow alone.
+    the trajectory it would follow alone (up to the reassociation of batched matmuls).
     """
-    axes = seed_axes(carry)
+    axes = seed_axes(config, carry)
     chunk = jax.vmap(
         lambda c: train_chunk(env, config, c, steps, info_keys), in_axes=(axes,), out_axes=(axes, 1)
     )

@@ -52,68 +52,36 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import sys
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, Generic, NamedTuple, TypeVar
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
-from jax.sharding import Mesh, PartitionSpec
 
-from uavpath.agents import networks
+from uavpath.agents import learners, networks, onpolicy
 from uavpath.agents.functional import FunctionalEnv
-from uavpath.agents.replay import check_hidden
-from uavpath.validate import check_bool, check_int, check_number
+from uavpath.validate import check_int
 
 Array = jax.Array
 OBS_CLIP = 10.0  # normalised observations are clipped to [−10, 10] (SB3's VecNormalize)
 NORM_EPS = 1e-8  # x̂ = (x − mean) / √(var + ε)
-AXIS = "envs"  # the device axis of a split chunk
-STEP_RECORDS = ("reward", "terminated", "truncated", "episode_return", "episode_length")
+# the config a TrainState carries: PPOConfig here, ppo_gru's PPOGRUConfig there
+ConfigT = TypeVar("ConfigT", bound=onpolicy.OnPolicyConfig)
 
 
 @dataclass(frozen=True)
-class PPOConfig:
-    """Hyper-parameters; CleanRL's names. A chunk of training is a whole number of
-    iterations, each ``num_steps`` vectorised steps; ``num_steps · n_envs`` must divide into
-    ``num_minibatches`` equal minibatches (checked where ``n_envs`` is known)."""
+class PPOConfig(onpolicy.OnPolicyConfig):
+    """:class:`~uavpath.agents.onpolicy.OnPolicyConfig` and DAgger's ``distill_steps``;
+    ``num_steps · n_envs`` samples make an iteration's minibatches."""
 
-    num_steps: int = 50  # T: vectorised env steps per rollout (divides the default chunk, 1000)
-    num_minibatches: int = 32  # equal minibatches each epoch splits the T · N samples into
-    update_epochs: int = 4  # passes over each rollout's samples
-    learning_rate: float = 3e-4  # Adam's, for the actor and the critic
-    gamma: float = 0.99  # discount factor
-    gae_lambda: float = 0.95  # λ of GAE (Schulman et al. 2016)
-    clip_coef: float = 0.2  # ε of the surrogate (and of the value clip)
-    clip_vloss: bool = True  # clip the value loss around the rollout's values, as the surrogate
-    ent_coef: float = 0.0  # weight of the entropy bonus
-    vf_coef: float = 0.5  # weight of the value loss
-    max_grad_norm: float = 0.5  # global norm the gradients are clipped to
-    reward_scale: float = 1.0  # the learner sees reward_scale · r (logs keep r)
-    hidden: tuple[int, ...] = (64, 64)  # widths of the actor's and the critic's tanh layers
     # DAgger first: for this many env steps the actor regresses onto a teacher's actions on the
     # states it visits ([run] teacher), then PPO fine-tunes it. [0, 2^31 - 1]; 0: none.
     distill_steps: int = 0
 
     def __post_init__(self) -> None:
-        # Ranges: num_steps [1, 2^16]; num_minibatches [1, 2^20]; update_epochs [1, 1000];
-        # learning_rate, max_grad_norm and reward_scale finite and > 0; gamma, gae_lambda [0, 1];
-        # clip_coef (0, 10]; ent_coef, vf_coef [0, 1000]; hidden as the other learners'.
-        if isinstance(self.hidden, list):
-            object.__setattr__(self, "hidden", tuple(self.hidden))
-        check_int(self.num_steps, "num_steps", 1, 2**16)
-        check_int(self.num_minibatches, "num_minibatches", 1, 2**20)
-        check_int(self.update_epochs, "update_epochs", 1, 1000)
-        for name in ("learning_rate", "max_grad_norm", "reward_scale"):
-            check_number(getattr(self, name), name, 0.0, math.inf, open_low=True)
-        check_number(self.gamma, "gamma", 0.0, 1.0)
-        check_number(self.gae_lambda, "gae_lambda", 0.0, 1.0)
-        check_number(self.clip_coef, "clip_coef", 0.0, 10.0, open_low=True)
-        check_number(self.ent_coef, "ent_coef", 0.0, 1000.0)
-        check_number(self.vf_coef, "vf_coef", 0.0, 1000.0)
-        check_bool(self.clip_vloss, "clip_vloss")
-        check_hidden(self.hidden)
+        super().__post_init__()
         check_int(self.distill_steps, "distill_steps", 0, 2**31 - 1)
 
 
@@ -136,7 +104,7 @@ class RunningStats(NamedTuple):
 
     mean: Array  # (obs_size,)
     var: Array  # (obs_size,)
-    count: Array  # () float32
+    count: Array  # type: ignore[assignment]  # why: a NamedTuple field may shadow tuple.count; () float32
 
 
 def init_stats(obs_size: int) -> RunningStats:
@@ -223,7 +191,7 @@ def entropy(log_std: Array) -> Array:
 # ---------------------------------------------------------------------------------------
 # Train state and acting
 # ---------------------------------------------------------------------------------------
-def optimizer(config: PPOConfig) -> optax.GradientTransformation:
+def optimizer(config: onpolicy.OnPolicyConfig) -> optax.GradientTransformation:
     """Global-norm gradient clipping, then Adam with ε = 1e−5 (CleanRL, PureJaxRL)."""
     return optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
                        optax.adam(config.learning_rate, eps=1e-5))
@@ -231,18 +199,18 @@ def optimizer(config: PPOConfig) -> optax.GradientTransformation:
 
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
-class TrainState:
+class TrainState(Generic[ConfigT]):
     """Everything an update changes; ``config`` is static (part of the tree structure)."""
 
     params: dict[str, Any]  # init_params' layout
     opt_state: optax.OptState
     obs_stats: RunningStats
     step: Array  # () int32: PPO iterations done
-    config: PPOConfig = field(metadata={"static": True})
+    config: ConfigT = field(metadata={"static": True})
 
 
 def init(key: Array, config: PPOConfig, obs_size: int, action_size: int,
-         privileged_size: int = 0) -> TrainState:
+         privileged_size: int = 0) -> TrainState[PPOConfig]:
     """Fresh networks (the critic reading ``privileged_size`` more values), optimiser state and
     observation statistics."""
     params = init_params(key, config, obs_size, action_size, privileged_size)
@@ -250,15 +218,12 @@ def init(key: Array, config: PPOConfig, obs_size: int, action_size: int,
                       step=jnp.zeros((), jnp.int32), config=config)
 
 
-def act(state: TrainState, obs: Array, key: Array | None, explore: bool, noise: Array | None = None) -> Array:
+def act(state: TrainState, obs: Array, key: Array | None, explore: bool) -> Array:
     """``clip(u, −1, 1)`` for ``u ~ N(μ(x), σ²)`` with ``explore`` (a static Python bool), else
-    ``clip(μ(x), −1, 1)``; ``x = normalize(obs)``. ``(..., obs_size) → (..., action_size)``.
-    ``noise`` (the off-policy learners' colored noise) is not used by PPO and must be None."""
-    if noise is not None:
-        raise ValueError("ppo draws its own exploration noise: noise must be None")
+    ``clip(μ(x), −1, 1)``; ``x = normalize(obs)``. ``(..., obs_size) → (..., action_size)``."""
     mean = policy_mean(state.params, normalize(state.obs_stats, obs))
     if explore:
-        mean = mean + jnp.exp(state.params["log_std"]) * jax.random.normal(key, mean.shape)
+        mean = mean + jnp.exp(state.params["log_std"]) * jax.random.normal(key, mean.shape)  # type: ignore[arg-type]  # why: explore comes with a key; normal rejects None
     return jnp.clip(mean, -1.0, 1.0)
 
 
@@ -326,7 +291,8 @@ class Batch(NamedTuple):
     target: Array
 
 
-def loss(params: dict[str, Any], mb: Batch, config: PPOConfig) -> tuple[Array, dict[str, Array]]:
+def loss(params: dict[str, Any], mb: Batch,
+         config: onpolicy.OnPolicyConfig) -> tuple[Array, dict[str, Array]]:
     """``policy_loss − ent_coef · entropy + vf_coef · value_loss`` on a minibatch, and its parts."""
     new_log_prob = log_prob(policy_mean(params, mb.x), params["log_std"], mb.u)
     adv = (mb.advantage - jnp.mean(mb.advantage)) / (jnp.std(mb.advantage) + 1e-8)
@@ -347,6 +313,7 @@ def dagger_loss(params: dict[str, Any], mb: Batch, config: PPOConfig,
                 teacher_log_std: Array) -> tuple[Array, dict[str, Array]]:
     """``distill_loss + vf_coef · value_loss`` on a minibatch, and the metrics of :func:`loss`
     (NaN for those of the surrogate)."""
+    assert mb.label is not None, "dagger_loss needs the teacher's labels (mb.label)"
     distill = distill_loss(params, mb.x, mb.label, teacher_log_std)
     vf = value_loss(value(params, critic_input(mb.x, mb.privileged)), mb.value, mb.target,
                     config.clip_coef if config.clip_vloss else None)
@@ -359,38 +326,10 @@ def dagger_loss(params: dict[str, Any], mb: Batch, config: PPOConfig,
 # ---------------------------------------------------------------------------------------
 # One PPO iteration
 # ---------------------------------------------------------------------------------------
-def iteration_keys(key: Array, axis_name: str | None) -> tuple[Array, Array, Array]:
-    """``(next carry key, rollout key, epochs key)`` split from a carry's ``key``; under
-    ``shard_map`` (``axis_name``) each device folds in its index, so that every device draws
-    its own environments' noise and its own shuffles."""
-    key, k_roll, k_epochs = jax.random.split(key, 3)
-    if axis_name is not None:
-        k_roll = jax.random.fold_in(k_roll, jax.lax.axis_index(axis_name))
-        k_epochs = jax.random.fold_in(k_epochs, jax.lax.axis_index(axis_name))
-    return key, k_roll, k_epochs
-
-
-def step_record(reward: Array, terminated: Array, truncated: Array, info: dict[str, Array],
-                info_keys: tuple[str, ...], episode_return: Array,
-                episode_length: Array) -> tuple[dict[str, Array], Array, Array]:
-    """One rollout step's records (:data:`STEP_RECORDS` and the ``info_keys`` entries, each
-    ``(N,)``; an episode's return and length only where it ended, else NaN and 0) and the
-    running return and length the next step starts from (zeros where an episode ended)."""
-    done = terminated | truncated
-    episode_return, episode_length = episode_return + reward, episode_length + 1
-    record = {
-        "reward": reward, "terminated": terminated, "truncated": truncated,
-        "episode_return": jnp.where(done, episode_return, jnp.nan),
-        "episode_length": jnp.where(done, episode_length, 0),
-        **{k: info[k] for k in info_keys},
-    }
-    return record, jnp.where(done, 0.0, episode_return), jnp.where(done, 0, episode_length)
-
-
 class Carry(NamedTuple):
     """The whole training run, ready to checkpoint; env-axis leaves are ``(n_envs, ...)``."""
 
-    agent: TrainState
+    agent: TrainState[PPOConfig]
     env_state: Any
     obs: Array  # (n_envs, obs_size) raw observations
     key: Array
@@ -399,21 +338,8 @@ class Carry(NamedTuple):
     episode_length: Array  # (n_envs,) int32
 
 
-class _Step(NamedTuple):
-    x: Array
-    privileged: Array | None
-    label: Array | None
-    u: Array
-    log_prob: Array
-    value: Array
-    value_next: Array
-    reward: Array  # scaled
-    terminated: Array
-    done: Array
-
-
-def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info_keys: tuple[str, ...] = (),
-           axis_name: str | None = None) -> tuple[Carry, dict[str, Array]]:
+def update(env: FunctionalEnv, c: Carry, teacher: TrainState[PPOConfig] | None = None,
+           info_keys: tuple[str, ...] = (), axis_name: str | None = None) -> tuple[Carry, dict[str, Array]]:
     """One PPO iteration (rollout, GAE, epochs) of the environments in ``c``; with a
     ``teacher``, a DAgger iteration instead while ``c.t < distill_steps``.
 
@@ -427,7 +353,7 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
     n_total = n_envs if axis_name is None else n_envs * jax.lax.psum(1, axis_name)
     env_step = env.batched_step()
     params = c.agent.params
-    key, k_roll, k_epochs = iteration_keys(c.key, axis_name)
+    key, k_roll, k_epochs = onpolicy.iteration_keys(c.key, axis_name)
 
     distilling = c.t < cfg.distill_steps  # this iteration is DAgger's (with a teacher)
 
@@ -449,10 +375,10 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
         label = None if teacher is None else jax.lax.cond(  # after distill_steps no loss reads labels
             distilling, lambda: act(teacher, jnp.concatenate([obs, priv], axis=-1), None, False),
             lambda: jnp.zeros_like(mean))
-        step = _Step(x, priv, label, u, log_prob(mean, params["log_std"], u), v[:n_envs], v[n_envs:],
-                     cfg.reward_scale * reward, terminated, done)
-        record, ep_return, ep_length = step_record(reward, terminated, truncated, info, info_keys,
-                                                   ep_return, ep_length)
+        step = onpolicy.Step(x, priv, label, u, log_prob(mean, params["log_std"], u), v[:n_envs],
+                             v[n_envs:], cfg.reward_scale * reward, terminated, done)
+        record, ep_return, ep_length = onpolicy.step_record(reward, terminated, truncated, info, info_keys,
+                                                            ep_return, ep_length)
         carry = (stats, obs2, env_state, ep_return, ep_length)
         return carry, (step, record)
 
@@ -466,33 +392,25 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
                               advantage, target))
     samples = cfg.num_steps * n_envs  # this device's; each device splits its own into minibatches
     mb_size = samples // cfg.num_minibatches
-    tx = optimizer(cfg)
 
-    def minibatch_step(state, mb):
-        params, opt_state = state
+    def grads_of(params, mb):
         if teacher is None:
-            grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
-        else:  # DAgger where the rollout began before distill_steps, else PPO
-            def ppo_grads(p):
-                grads, metrics = jax.grad(loss, has_aux=True)(p, mb, cfg)
-                return grads, {**metrics, "distill_loss": jnp.full((), jnp.nan)}
+            return jax.grad(loss, has_aux=True)(params, mb, cfg)
 
-            grads, metrics = jax.lax.cond(
-                distilling,
-                lambda p: jax.grad(dagger_loss, has_aux=True)(p, mb, cfg, teacher.params["log_std"]),
-                ppo_grads, params)
-        if axis_name is not None:
-            grads, metrics = jax.lax.pmean((grads, metrics), axis_name)
-        params, opt_state = networks.optimizer_step(tx, grads, opt_state, params)
-        return (params, opt_state), metrics
+        def ppo_grads(p):  # DAgger where the rollout began before distill_steps, else PPO
+            grads, metrics = jax.grad(loss, has_aux=True)(p, mb, cfg)
+            return grads, {**metrics, "distill_loss": jnp.full((), jnp.nan)}
 
-    def epoch(state, k):
+        return jax.lax.cond(
+            distilling, lambda p: jax.grad(dagger_loss, has_aux=True)(p, mb, cfg, teacher.params["log_std"]),
+            ppo_grads, params)
+
+    def minibatches(k):  # the samples shuffled, in num_minibatches equal parts
         order = jax.random.permutation(k, samples)
-        mbs = jax.tree.map(lambda a: a[order].reshape(-1, mb_size, *a.shape[1:]), flat)
-        return jax.lax.scan(minibatch_step, state, mbs)
+        return jax.tree.map(lambda a: a[order].reshape(-1, mb_size, *a.shape[1:]), flat)
 
-    (params, opt_state), metrics = jax.lax.scan(epoch, (params, c.agent.opt_state),
-                                                jax.random.split(k_epochs, cfg.update_epochs))
+    (params, opt_state), metrics = onpolicy.epochs(grads_of, minibatches, params, c.agent.opt_state,
+                                                   optimizer(cfg), k_epochs, cfg.update_epochs, axis_name)
     agent = dataclasses.replace(c.agent, params=params, opt_state=opt_state, obs_stats=stats,
                                 step=c.agent.step + 1)
     new = Carry(agent=agent, env_state=env_state, obs=obs, key=key, t=c.t + cfg.num_steps * n_total,
@@ -506,31 +424,14 @@ def update(env: FunctionalEnv, c: Carry, teacher: TrainState | None = None, info
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
 def init_carry(env: FunctionalEnv, config: PPOConfig, seed: int, n_envs: int = 1) -> Carry:
     """Fresh agent and ``n_envs`` freshly reset environments, in one jitted call."""
-    k_agent, fields = fresh_envs(env, seed, n_envs)
+    k_agent, fields = onpolicy.fresh_envs(env, seed, n_envs)
     return Carry(agent=init(k_agent, config, env.obs_size, env.action_size, env.privileged_size), **fields)
-
-
-def fresh_envs(env: FunctionalEnv, seed: int, n_envs: int) -> tuple[Array, dict[str, Any]]:
-    """The agent's init key and a fresh carry's other fields: ``n_envs`` freshly reset
-    environments (``env_state``, ``obs``), the loop's ``key``, ``t = 0`` and zero episode returns
-    and lengths. The keys are split from ``PRNGKey(seed)`` as ``(agent, envs, loop)``."""
-    k_agent, k_env, k_loop = jax.random.split(jax.random.PRNGKey(seed), 3)
-    obs, env_state = env.batched_reset()(jax.random.split(k_env, n_envs), env.params)
-    return k_agent, {"env_state": env_state, "obs": obs, "key": k_loop, "t": jnp.zeros((), jnp.int32),
-                     "episode_return": jnp.zeros(n_envs, jnp.float32),
-                     "episode_length": jnp.zeros(n_envs, jnp.int32)}
-
-
-def device_count(n_envs: int) -> int:
-    """How many devices a chunk of ``n_envs`` environments is split over: the most local
-    devices that divide ``n_envs`` evenly."""
-    return max(d for d in range(1, jax.local_device_count() + 1) if n_envs % d == 0)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
                 info_keys: tuple[str, ...] = (),
-                teacher: TrainState | None = None) -> tuple[Carry, dict[str, Array]]:
+                teacher: TrainState[PPOConfig] | None = None) -> tuple[Carry, dict[str, Array]]:
     """``steps / num_steps`` PPO iterations as one jitted ``lax.scan``, the environments split
     over the local devices (:func:`device_count`).
 
@@ -544,7 +445,7 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     env.privileged_size`` values) ``distill_loss``: NaN where an iteration was not DAgger's,
     as the surrogate's metrics are where it was.
     """
-    devices = check_chunk("ppo", config, steps, carry.obs.shape[0], batch_error)
+    devices = onpolicy.check_chunk("ppo", config, steps, carry.obs.shape[0], batch_error)
     if (teacher is None) != (config.distill_steps == 0):
         raise ValueError("distill_steps > 0 needs a teacher, and a teacher needs distill_steps > 0")
     reads = None if teacher is None else teacher.params["actor"][0]["w"].shape[0]
@@ -554,48 +455,11 @@ def train_chunk(env: FunctionalEnv, config: PPOConfig, carry: Carry, steps: int,
     extra = () if teacher is None else (teacher,)  # update's arguments after the carry
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = split_over_devices(one, carry, extra, info_keys, devices)
+        one = onpolicy.split_over_devices(one, carry, extra, info_keys, devices)
     carry, records = jax.lax.scan(lambda c, _: one(c, *extra), carry, length=steps // config.num_steps)
-    return carry, flatten_steps(records, info_keys)
+    return carry, onpolicy.flatten_steps(records, info_keys)
 
 
-def check_chunk(algo: str, config: PPOConfig, steps: int, n_envs: int, batch_error) -> int:
-    """How many devices a chunk of ``steps`` env steps of ``n_envs`` environments splits over
-    (:func:`device_count`), after checking that it is whole iterations and that ``batch_error``
-    (the learner's: ``(config, n) → reason or None``) accepts both ``n_envs`` and each device's
-    share; a ``ValueError`` that names ``algo`` otherwise."""
-    if steps % config.num_steps:
-        raise ValueError(f"a {algo} chunk is whole iterations: steps must be a multiple of num_steps "
-                         f"{config.num_steps}, got {steps}")
-    devices = device_count(n_envs)
-    for n, where in ((n_envs, ""), (n_envs // devices, f" (each of {devices} devices' share)")):
-        if (why := batch_error(config, n)) is not None:
-            raise ValueError(why + where)
-    return devices
-
-
-def flatten_steps(records: dict[str, Array], info_keys: tuple[str, ...]) -> dict[str, Array]:
-    """A chunk's records with the step records' (iterations, T, N) axes merged into (steps, N);
-    the per-iteration losses keep theirs."""
-    step_keys = (*STEP_RECORDS, *info_keys)
-    return {k: v.reshape(-1, *v.shape[2:]) if k in step_keys else v for k, v in records.items()}
-
-
-def split_over_devices(one, carry, extra: tuple, info_keys: tuple[str, ...], devices: int):
-    """``one(carry, *extra, axis_name=AXIS)`` over ``devices`` devices with ``shard_map``: the
-    carry's env-axis leaves and the step records split, the carry's ``agent``, ``key`` and ``t``
-    and every ``extra`` argument replicated. Shared by :mod:`ppo` and :mod:`ppo_gru`."""
-    env_axis, whole = PartitionSpec(AXIS), PartitionSpec()
-    carry_spec = type(carry)(*(
-        jax.tree.map(lambda _, s=whole if name in ("agent", "key", "t") else env_axis: s, leaf)
-        for name, leaf in zip(type(carry)._fields, carry, strict=True)))
-    records = jax.eval_shape(one, carry, *extra)[1]
-    step_keys = (*STEP_RECORDS, *info_keys)
-    record_spec = {k: PartitionSpec(None, AXIS) if k in step_keys else whole for k in records}
-    mesh = Mesh(np.asarray(jax.local_devices()[:devices]), (AXIS,))
-    extra_spec = tuple(jax.tree.map(lambda _: whole, e) for e in extra)
-    # check_vma off: the env's inner scans start from constant carries (see world.sharding).
-    return jax.shard_map(lambda c, *e: one(c, *e, axis_name=AXIS), mesh=mesh,
-                         in_specs=(carry_spec, *extra_spec), out_specs=(carry_spec, record_spec),
-                         check_vma=False)
-
+learners.register(learners.Learner(
+    "ppo", PPOConfig, sys.modules[__name__], init_carry, train_chunk, on_policy=True, distils=True,
+    teaches=True, privileged_critic=True, normalises_obs=True, presets={"ppo": PPOConfig()}))

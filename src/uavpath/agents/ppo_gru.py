@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -42,18 +43,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavpath.agents import networks, ppo
+from uavpath.agents import learners, networks, onpolicy, ppo
 from uavpath.agents.functional import FunctionalEnv
 from uavpath.agents.replay import MAX_WIDTH
-from uavpath.validate import ConfigError, check_int
+from uavpath.validate import check_int
 
 Array = jax.Array
 SQRT2 = float(np.sqrt(2.0))
 
 
 @dataclass(frozen=True)
-class PPOGRUConfig(ppo.PPOConfig):
-    """:class:`~uavpath.agents.ppo.PPOConfig`'s fields and ``gru_size``; ``hidden`` are the widths
+class PPOGRUConfig(onpolicy.OnPolicyConfig):
+    """:class:`~uavpath.agents.onpolicy.OnPolicyConfig`'s fields and ``gru_size``, ppo's sibling
+    (DAgger's ``distill_steps`` is feed-forward ppo's own); ``hidden`` are the widths
     of the shared encoder's tanh layers, before the GRU, whose state the linear actor and critic
     heads read. ``n_envs`` must divide into ``num_minibatches`` equal minibatches of whole
     sequences (checked where it is known)."""
@@ -61,12 +63,9 @@ class PPOGRUConfig(ppo.PPOConfig):
     gru_size: int = 128  # units of the GRU (its hidden state's size)
 
     def __post_init__(self) -> None:
-        # Ranges: ppo's; gru_size [1, 2^16]; distill_steps 0 (DAgger is feed-forward ppo's).
+        # Ranges: ppo's; gru_size [1, 2^16].
         super().__post_init__()
         check_int(self.gru_size, "gru_size", 1, MAX_WIDTH)
-        if self.distill_steps:
-            raise ConfigError("distill_steps", "DAgger distils into feed-forward ppo only: "
-                              f"use --algo ppo, or 0 for ppo-gru (got {self.distill_steps})")
 
 
 def batch_error(config: PPOGRUConfig, n_envs: int) -> str | None:
@@ -170,14 +169,14 @@ def init_hidden(config: PPOGRUConfig, n: int) -> Array:
     return jnp.zeros((n, config.gru_size))
 
 
-def init(key: Array, config: PPOGRUConfig, obs_size: int, action_size: int) -> ppo.TrainState:
+def init(key: Array, config: PPOGRUConfig, obs_size: int, action_size: int) -> ppo.TrainState[PPOGRUConfig]:
     """Fresh networks, optimiser state and observation statistics (ppo's train state)."""
     params = init_params(key, config, obs_size, action_size)
     return ppo.TrainState(params=params, opt_state=ppo.optimizer(config).init(params),
                           obs_stats=ppo.init_stats(obs_size), step=jnp.zeros((), jnp.int32), config=config)
 
 
-def act(state: ppo.TrainState, hidden: Array, obs: Array, key: Array | None,
+def act(state: ppo.TrainState[PPOGRUConfig], hidden: Array, obs: Array, key: Array | None,
         explore: bool) -> tuple[Array, Array]:
     """``(h', clip(u, −1, 1))``, ``h' = memory_step(h, normalize(obs))`` and ``u ~ N(μ(h'), σ²)``
     with ``explore`` (a static Python bool), else ``u = μ(h')``.
@@ -185,7 +184,7 @@ def act(state: ppo.TrainState, hidden: Array, obs: Array, key: Array | None,
     hidden = memory_step(state.params, hidden, ppo.normalize(state.obs_stats, obs))
     mean = ppo.policy_mean(state.params, hidden)
     if explore:
-        mean = mean + jnp.exp(state.params["log_std"]) * jax.random.normal(key, mean.shape)
+        mean = mean + jnp.exp(state.params["log_std"]) * jax.random.normal(key, mean.shape)  # type: ignore[arg-type]  # why: explore comes with a key; normal rejects None
     return hidden, jnp.clip(mean, -1.0, 1.0)
 
 
@@ -195,7 +194,7 @@ def act(state: ppo.TrainState, hidden: Array, obs: Array, key: Array | None,
 class Carry(NamedTuple):
     """The whole training run, ready to checkpoint; env-axis leaves are ``(n_envs, ...)``."""
 
-    agent: ppo.TrainState
+    agent: ppo.TrainState[PPOGRUConfig]
     env_state: Any
     obs: Array  # (n_envs, obs_size) raw observations
     hidden: Array  # (n_envs, gru_size): the state the next step starts from (zeros at an episode's start)
@@ -230,7 +229,7 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
     n_total = n_envs if axis_name is None else n_envs * jax.lax.psum(1, axis_name)
     env_step = env.batched_step()
     params = c.agent.params
-    key, k_roll, k_epochs = ppo.iteration_keys(c.key, axis_name)
+    key, k_roll, k_epochs = onpolicy.iteration_keys(c.key, axis_name)
 
     def env_step_fn(carry, k):
         stats, obs, env_state, h, ep_return, ep_length = carry
@@ -245,10 +244,10 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
         done = terminated | truncated
         h_final = memory_step(params, h, ppo.normalize(stats, info["final_obs"]))
         v = ppo.value(params, jnp.concatenate([h, h_final]))
-        step = ppo._Step(x, None, None, u, ppo.log_prob(mean, params["log_std"], u), v[:n_envs],
-                         v[n_envs:], cfg.reward_scale * reward, terminated, done)
-        record, ep_return, ep_length = ppo.step_record(reward, terminated, truncated, info, info_keys,
-                                                       ep_return, ep_length)
+        step = onpolicy.Step(x, None, None, u, ppo.log_prob(mean, params["log_std"], u), v[:n_envs],
+                             v[n_envs:], cfg.reward_scale * reward, terminated, done)
+        record, ep_return, ep_length = onpolicy.step_record(reward, terminated, truncated, info, info_keys,
+                                                            ep_return, ep_length)
         carry = (stats, obs2, env_state, jnp.where(done[:, None], 0.0, h), ep_return, ep_length)
         return carry, (step, record)
 
@@ -262,30 +261,21 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
     seqs = Sequences(c.hidden, first, ppo.Batch(traj.x, None, None, traj.u, traj.log_prob, traj.value,
                                                 advantage, target))
     mb_envs = n_envs // cfg.num_minibatches  # this device's environments per minibatch
-    tx = ppo.optimizer(cfg)
 
-    def minibatch_step(state, mb):
-        params, opt_state = state
-        grads, metrics = jax.grad(loss, has_aux=True)(params, mb, cfg)
-        if axis_name is not None:
-            grads, metrics = jax.lax.pmean((grads, metrics), axis_name)
-        params, opt_state = networks.optimizer_step(tx, grads, opt_state, params)
-        return (params, opt_state), metrics
-
-    def epoch(state, k):
+    def minibatches(k):  # whole environments' sequences, shuffled, in num_minibatches equal parts
         order = jax.random.permutation(k, n_envs)
 
-        def split(a, env_axis):  # (..., N, ...) → (M, ..., N / M, ...), environments shuffled
+        def split(a, env_axis):  # (..., N, ...) → (M, ..., N / M, ...)
             a = jnp.take(a, order, axis=env_axis)
             a = a.reshape(*a.shape[:env_axis], cfg.num_minibatches, mb_envs, *a.shape[env_axis + 1:])
             return jnp.moveaxis(a, env_axis, 0)
 
-        mbs = Sequences(split(seqs.h0, 0), split(seqs.first, 1),
-                        jax.tree.map(lambda a: split(a, 1), seqs.batch))
-        return jax.lax.scan(minibatch_step, state, mbs)
+        return Sequences(split(seqs.h0, 0), split(seqs.first, 1),
+                         jax.tree.map(lambda a: split(a, 1), seqs.batch))
 
-    (params, opt_state), metrics = jax.lax.scan(epoch, (params, c.agent.opt_state),
-                                                jax.random.split(k_epochs, cfg.update_epochs))
+    (params, opt_state), metrics = onpolicy.epochs(
+        lambda p, mb: jax.grad(loss, has_aux=True)(p, mb, cfg), minibatches, params, c.agent.opt_state,
+        ppo.optimizer(cfg), k_epochs, cfg.update_epochs, axis_name)
     agent = dataclasses.replace(c.agent, params=params, opt_state=opt_state, obs_stats=stats,
                                 step=c.agent.step + 1)
     new = Carry(agent=agent, env_state=env_state, obs=obs, hidden=hidden, key=key,
@@ -299,20 +289,27 @@ def update(env: FunctionalEnv, c: Carry, info_keys: tuple[str, ...] = (),
 @functools.partial(jax.jit, static_argnames=("config", "n_envs"))
 def init_carry(env: FunctionalEnv, config: PPOGRUConfig, seed: int, n_envs: int = 1) -> Carry:
     """Fresh agent, zero hidden states and ``n_envs`` freshly reset environments, in one jitted call."""
-    k_agent, fields = ppo.fresh_envs(env, seed, n_envs)
+    k_agent, fields = onpolicy.fresh_envs(env, seed, n_envs)
     return Carry(agent=init(k_agent, config, env.obs_size, env.action_size),
                  hidden=init_hidden(config, n_envs), **fields)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "steps", "info_keys"))
 def train_chunk(env: FunctionalEnv, config: PPOGRUConfig, carry: Carry, steps: int,
-                info_keys: tuple[str, ...] = ()) -> tuple[Carry, dict[str, Array]]:
+                info_keys: tuple[str, ...] = (), teacher: Any = None) -> tuple[Carry, dict[str, Array]]:
     """``steps / num_steps`` iterations as one jitted ``lax.scan``, the environments split over
-    the local devices (:func:`uavpath.agents.ppo.device_count`); the records of
-    :func:`uavpath.agents.ppo.train_chunk`."""
-    devices = ppo.check_chunk("ppo-gru", config, steps, carry.obs.shape[0], batch_error)
+    the local devices (:func:`uavpath.agents.onpolicy.device_count`); the records of
+    :func:`uavpath.agents.ppo.train_chunk`. A ``teacher`` is refused: DAgger is feed-forward ppo's."""
+    if teacher is not None:
+        raise ValueError("ppo-gru distils no teacher: DAgger is feed-forward ppo's (agent.distill_steps)")
+    devices = onpolicy.check_chunk("ppo-gru", config, steps, carry.obs.shape[0], batch_error)
     one = functools.partial(update, env, info_keys=info_keys)
     if devices > 1:
-        one = ppo.split_over_devices(one, carry, (), info_keys, devices)
+        one = onpolicy.split_over_devices(one, carry, (), info_keys, devices)
     carry, records = jax.lax.scan(lambda c, _: one(c), carry, length=steps // config.num_steps)
-    return carry, ppo.flatten_steps(records, info_keys)
+    return carry, onpolicy.flatten_steps(records, info_keys)
+
+
+learners.register(learners.Learner(
+    "ppo-gru", PPOGRUConfig, sys.modules[__name__], init_carry, train_chunk, on_policy=True,
+    recurrent=True, normalises_obs=True, ships=False, presets={"ppo-gru": PPOGRUConfig()}))

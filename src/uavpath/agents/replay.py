@@ -39,7 +39,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -120,7 +120,7 @@ class ReplayConfig:
 
 
 
-def normalize_learner_config(config: object, positive: tuple[str, ...]) -> None:
+def normalize_learner_config(config: Any, positive: tuple[str, ...]) -> None:
     """Coerce and check the fields TD3Config and SACConfig share (call from __post_init__).
 
     Turns ``replay="prioritized"`` into a :class:`ReplayConfig` and a ``hidden`` list into a

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -28,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from uavpath.agents import networks
+from uavpath.agents import learners, loop, networks
 from uavpath.agents.replay import ReplayConfig, Transition, bootstrap_discount, normalize_learner_config
 from uavpath.validate import check_number
 
@@ -229,3 +230,8 @@ def update(
         "entropy": -jnp.mean(log_prob),
     }
     return state, metrics, td_abs
+
+
+learners.register(learners.Learner(
+    "sac", SACConfig, sys.modules[__name__], loop.init_offpolicy, loop.train_offpolicy, q_value=True,
+    actor_heads=2, presets={"sac": SACConfig()}))

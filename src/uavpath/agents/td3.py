@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -36,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from uavpath.agents import networks
+from uavpath.agents import learners, loop, networks
 from uavpath.agents.replay import ReplayConfig, Transition, bootstrap_discount, normalize_learner_config
 from uavpath.validate import ConfigError, check_int, check_number, short_repr
 
@@ -82,11 +83,11 @@ class TD3Config:
 PRESETS: dict[str, TD3Config] = {
     "ddpg": TD3Config(n_critics=1, policy_noise=0.0, noise_clip=0.0, policy_delay=1),
     "td3": TD3Config(),
-    "itd3": TD3Config(target="mean", replay="prioritized"),
-    "td3-per": TD3Config(replay="prioritized"),
+    "itd3": TD3Config(target="mean", replay=ReplayConfig(kind="prioritized")),
+    "td3-per": TD3Config(replay=ReplayConfig(kind="prioritized")),
     "td3-mean": TD3Config(target="mean"),
     # Eq. 11 read literally: the paper names rank-based priorities, Algorithm 1 sets P_j ← |δ_j|.
-    "itd3-rank": TD3Config(target="mean", replay="rank"),
+    "itd3-rank": TD3Config(target="mean", replay=ReplayConfig(kind="rank")),
 }
 
 
@@ -231,3 +232,8 @@ def update(
     )
     metrics = {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_mean": q_mean}
     return state, metrics, td_abs
+
+
+learners.register(learners.Learner(
+    "td3", TD3Config, sys.modules[__name__], loop.init_offpolicy, loop.train_offpolicy, q_value=True,
+    presets=PRESETS))

@@ -172,7 +172,7 @@ def _from_numpy(array: np.ndarray, spec: dict[str, Any]) -> Any:
     if array.dtype != dtype:
         array = array.view(dtype)
     if spec["kind"] == "key":
-        return jax.random.wrap_key_data(array, impl=spec["impl"])
+        return jax.random.wrap_key_data(array, impl=spec["impl"])  # type: ignore[arg-type]  # why: numpy is fine; the stub says Array
     if spec["kind"] in ("bool", "int", "float"):
         return array.item()
     return array

@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from uavpath import baselines, files
-from uavpath.agents import loop
+from uavpath.agents import learners
+from uavpath.experiments.config import CHECKPOINTS, load_run, make_env, manifest_config  # noqa: F401
 
 # The rollout machinery, used from here by most callers.
 from uavpath.experiments.rollout import (  # noqa: F401
@@ -38,7 +39,6 @@ from uavpath.experiments.rollout import (  # noqa: F401
     summarize,
     summarize_q_bias,
 )
-from uavpath.experiments.train import CHECKPOINTS, load_run, make_env, manifest_config  # noqa: F401
 from uavpath.validate import UserError
 from uavpath.world import env as core
 
@@ -63,7 +63,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
         raise UserError(f"{run_dir}: --shield flies feed-forward policies only, not {cfg.algo}'s "
                         "recurrent one")
     # ppo's critic is V(s), not Q(s, a): it has no value bias of this kind to measure.
-    q_bias = q_bias and not shield and hasattr(loop.algorithm(agent_cfg), "q_value")
+    q_bias = q_bias and not shield and learners.of(agent_cfg).q_value
     base = (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET
     results: dict[str, Any] = {
         "run": str(run_dir), "algo": cfg.algo, "trained_on": cfg.scenario,
@@ -74,7 +74,7 @@ def evaluate_run(run_dir: str | Path, scenarios: list[str], episodes: int = 2000
     for name in scenarios:
         params = core.make_params(name, **cfg.env)
         with progress_bar(name, episodes, progress) as on_batch:
-            policy = Greedy(agent_cfg, agent)
+            policy: Greedy | baselines.Shielded = Greedy(agent_cfg, agent)
             if shield:
                 policy = baselines.shield(policy, params)
             acc = rollout_episodes(policy, params, scenario_key(base, name), episodes, q_bias, on_batch)

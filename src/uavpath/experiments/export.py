@@ -39,8 +39,8 @@ import jax
 import numpy as np
 
 from uavpath import files
-from uavpath.agents import loop
-from uavpath.experiments import checkpoint, evaluate, rollout, rundir, shipped, train
+from uavpath.agents import learners
+from uavpath.experiments import checkpoint, config, evaluate, rollout, rundir, shipped
 from uavpath.validate import UserError, extra_hint
 from uavpath.world import env as core
 from uavpath.world.observation import ObsLayout
@@ -86,7 +86,7 @@ def greedy_function(agent_cfg, agent):
             return action, hidden
 
         return step
-    algo = loop.algorithm(agent_cfg)
+    algo = learners.of(agent_cfg).module
     key = jax.random.PRNGKey(0)  # unused without exploration
 
     def greedy(obs: jax.Array) -> jax.Array:
@@ -159,8 +159,8 @@ def check_faithful(model_bytes: bytes, greedy, obs: np.ndarray, state_size: int 
     if state_size:
         obs = obs.reshape(CHECK_STEPS, -1, obs.shape[-1])
         zeros = np.zeros((obs.shape[1], state_size), np.float32)
-        got, want = run_onnx_steps(model_bytes, obs, zeros), jax_steps(greedy, obs, zeros)
-        got, want = (np.concatenate([a.reshape(-1) for a in pair]) for pair in (got, want))
+        steps = run_onnx_steps(model_bytes, obs, zeros), jax_steps(greedy, obs, zeros)  # ONNX's, JAX's
+        got, want = (np.concatenate([a.reshape(-1) for a in pair]) for pair in steps)
     else:
         got = run_onnx(model_bytes, obs)
         want = np.asarray(jax.jit(greedy)(obs))
@@ -239,11 +239,11 @@ def export_run(run_dir: str | Path, onnx_path: str | Path) -> dict[str, Any]:
              "scenario_trained_on": cfg.scenario, "env_steps_trained": env_steps,
              "checkpoint": meta["checkpoint"], "hidden": list(agent_cfg.hidden),
              "env": {k: v for k, v in cfg.env.items() if k not in shipped.TRAINING_ONLY}}
-    state_size = getattr(agent_cfg, "gru_size", 0)
+    state_size = agent_cfg.gru_size if learners.of(agent_cfg).recurrent else 0
     if state_size:
         about["gru_size"] = state_size
     doc = f"uavpath {cfg.algo} greedy policy of {run_dir} ({env_steps} env steps)"
-    return _export(greedy_function(agent_cfg, agent), train.first_params(cfg), onnx_path, doc, about,
+    return _export(greedy_function(agent_cfg, agent), config.first_params(cfg), onnx_path, doc, about,
                    state_size)
 
 

@@ -101,8 +101,9 @@ def _truncate_lines(path: Path, keep: int) -> None:
 
 
 def _tensorboard(path: Path, resume_step: int | None):
-    """A TensorBoard writer; on resume, events at or after ``resume_step`` (written after the
-    checkpoint and replayed now) are purged so that TensorBoard shows each step once."""
+    """A TensorBoard writer (None without the ``tensorboard`` extra, tensorboardX); on resume,
+    events at or after ``resume_step`` (written after the checkpoint and replayed now) are
+    purged so that TensorBoard shows each step once."""
     try:
         from tensorboardX import SummaryWriter
     except ImportError:

@@ -80,6 +80,7 @@ def load(source: str | Path) -> Policy:
     if isinstance(source, str) and not source:
         raise PolicyError('load_policy: source is empty; give a run folder or "best" (the current '
                           'folder is ".")')
+    act: Any  # a rollout policy: the shipped Actor or a run's Greedy (recurrent ones have init_state)
     if isinstance(source, str) and source == "best":
         best = shipped.load()
         act, env, size = best.actor, dict(best.env), int(best.manifest["obs_size"])

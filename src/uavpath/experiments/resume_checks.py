@@ -72,7 +72,7 @@ def check_checkpoint(
             f"{path}: its metadata holds no run config; it was not written by uavpath train"
         )
     refuse_foreign(path, stored, config, "; it cannot continue this run")
-    counts = [meta.get(k) for k in ("env_step", "episodes_logged", "metrics_logged")]
+    counts: list[Any] = [meta.get(k) for k in ("env_step", "episodes_logged", "metrics_logged")]
     recent = meta.get("recent_outcomes")
     if not (all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts)
             and isinstance(recent, list) and all(isinstance(x, bool) for x in recent)):

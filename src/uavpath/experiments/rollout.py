@@ -30,14 +30,14 @@ from __future__ import annotations
 import functools
 import zlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from uavpath import baselines
-from uavpath.agents import loop
+from uavpath.agents import learners
 from uavpath.baselines import seen
 from uavpath.world import env as core
 from uavpath.world import lidar
@@ -69,28 +69,28 @@ class Greedy:
     @property
     def recurrent(self) -> bool:
         """Whether the policy carries a hidden state from step to step."""
-        return hasattr(loop.algorithm(self.config), "init_hidden")
+        return learners.of(self.config).recurrent
 
     def __call__(self, obs: jax.Array) -> jax.Array:
         """``obs (E, 36) -> action (E, 4)``; greedy acting draws no noise, so needs no key."""
         if self.recurrent:
             raise TypeError("a recurrent policy acts by step(state, obs), from init_state(n)")
-        return loop.algorithm(self.config).act(self.agent, obs, None, explore=False)
+        return learners.of(self.config).module.act(self.agent, obs, None, explore=False)
 
     def init_state(self, n: int) -> jax.Array:
         """The state of ``n`` episodes at their first step: ``(n, gru_size)`` zeros, ``(n, 0)``
         without memory."""
-        algo = loop.algorithm(self.config)
+        algo = learners.of(self.config).module
         return algo.init_hidden(self.config, n) if self.recurrent else jnp.zeros((n, 0))
 
     def step(self, state: jax.Array, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(state (E, S), obs (E, 36)) -> (state', action (E, 4))``."""
         if self.recurrent:
-            return loop.algorithm(self.config).act(self.agent, state, obs, None, explore=False)
+            return learners.of(self.config).module.act(self.agent, state, obs, None, explore=False)
         return state, self(obs)
 
     def q_value(self, obs: jax.Array, action: jax.Array) -> jax.Array:
-        return loop.algorithm(self.config).q_value(self.agent, obs, action)
+        return learners.of(self.config).module.q_value(self.agent, obs, action)
 
 
 def _totals(n_episodes: int, q_bias: bool) -> dict[str, jax.Array]:
@@ -259,7 +259,22 @@ def oracle_episodes(params: core.EnvParams, key: jax.Array, n_episodes: int,
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def summarize(acc: dict[str, np.ndarray]) -> dict[str, float]:
+class Summary(TypedDict):
+    """What :func:`summarize` returns: rates in percent; ``None`` where no episode measures it."""
+
+    episodes: int
+    AR: float
+    LR: float
+    CR: float
+    SR: float
+    collision_rate: float
+    out_of_bounds_rate: float
+    mean_path_length: float | None
+    mean_steps_to_goal: float | None
+    mean_min_clearance: float | None
+
+
+def summarize(acc: dict[str, np.ndarray]) -> Summary:
     """Table 2–3 figures (percentages) and the extra measures from per-episode totals."""
     success = np.asarray(acc["success"])
     crashed = np.asarray(acc["collision"]) | np.asarray(acc["out_of_bounds"])

@@ -33,7 +33,7 @@ from uavpath.validate import UserError, short_repr
 try:
     import fcntl
 except ImportError:  # pragma: no cover - not on POSIX: no locking
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]  # why: no fcntl off POSIX; its one use checks for None
 
 # The layout of a run folder, run.json's "schema" (none: 1). 2: the settings pruned in 0.2 are
 # gone and the model-selected weights are selected.npz (best.npz before); older folders load

@@ -37,7 +37,7 @@ import jax
 import numpy as np
 
 from uavpath import baselines, files
-from uavpath.agents import networks, ppo
+from uavpath.agents import PRESETS, learners, networks, ppo
 from uavpath.experiments import evaluate, rundir
 from uavpath.validate import UserError
 from uavpath.world import env as core
@@ -80,9 +80,13 @@ class Actor:
         return jax.numpy.tanh(networks.mlp_apply(self.params, obs)[..., : core.ACTION_SIZE])
 
 
-def _outputs(algo: str) -> int:
-    """Width of the actor's last layer: SAC's gives μ and log σ, the TD3 family's the action."""
-    return 2 * core.ACTION_SIZE if algo == "sac" else core.ACTION_SIZE
+def _learner(algo: Any, source: Path) -> learners.Learner:
+    """The learner of learner preset ``algo`` (``uavpath.agents.PRESETS``); a
+    :class:`ShippedError` naming ``source`` for another name."""
+    if not isinstance(algo, str) or algo not in PRESETS:
+        raise ShippedError(f"{source}: field 'algo' must name a learner preset ({', '.join(PRESETS)}), "
+                           f"got {algo!r}")
+    return learners.of(PRESETS[algo])
 
 
 @dataclass(frozen=True)
@@ -107,7 +111,7 @@ def _weights_bytes(params: Any, obs_stats: ppo.RunningStats | None = None) -> by
         arrays["obs_mean"] = np.asarray(obs_stats.mean, np.float32)
         arrays["obs_var"] = np.asarray(obs_stats.var, np.float32)
     buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]  # why: no key is allow_pickle; mypy can't tell
     return buffer.getvalue()
 
 
@@ -129,7 +133,7 @@ def _read_weights(data: bytes, obs_size: int, outputs: int, source: Path,
                                    f"({obs_size},) ({got})")
         if np.any(found["obs_var"] < 0):
             raise ShippedError(f"{source}: obs_var holds negative variances")
-        obs_stats = ppo.RunningStats(found["obs_mean"], found["obs_var"], np.zeros((), np.float32))
+        obs_stats = ppo.RunningStats(found["obs_mean"], found["obs_var"], np.zeros((), np.float32))  # type: ignore[arg-type]  # why: numpy leaves, as mean and var
     n = len(arrays) // 2
     if n < 1 or sorted(arrays) != sorted(f"layer{i}.{p}" for i in range(n) for p in "wb"):
         raise ShippedError(f"{source}: expected arrays layer0.w, layer0.b, ..., got {sorted(arrays)}")
@@ -158,15 +162,16 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
     manifest.
     """
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
-    if cfg.algo == "ppo-gru":
-        raise ShippedError(f"{run_dir}: a recurrent policy (ppo-gru) carries a memory, which the shipped "
+    learner = learners.of(agent_cfg)
+    if not learner.ships:
+        raise ShippedError(f"{run_dir}: a recurrent policy ({cfg.algo}) carries a memory, which the shipped "
                            "format has no place for; export it with `uavpath export RUN --onnx` instead")
     if evaluation.get("env_steps_trained") != meta.get("env_step") or evaluation.get("algo") != cfg.algo:
         raise ShippedError(f"the evaluation is of {evaluation.get('algo')} at "
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
                            f"{meta.get('env_step')}")
     run = rundir.read_manifest(run_dir)
-    if cfg.algo == "ppo":
+    if learner.normalises_obs:
         data = _weights_bytes(agent.params["actor"], agent.obs_stats)
     else:
         data = _weights_bytes(agent.actor)
@@ -261,11 +266,12 @@ def load(directory: str | Path = DIR) -> Shipped:
     if manifest.get("obs_size") != obs_size:
         raise ShippedError(f"{directory / MANIFEST}: obs_size {manifest.get('obs_size')}, but its env "
                            f"options {env} give {obs_size}")
-    is_ppo = manifest["algo"] == "ppo"
-    if is_ppo and manifest["version"] < 3:
-        raise ShippedError(f"{directory / MANIFEST}: a ppo actor needs format version 3, "
-                           f"got {manifest['version']}")
-    layers, obs_stats = _read_weights(data, obs_size, _outputs(manifest["algo"]), directory / WEIGHTS, is_ppo)
+    learner = _learner(manifest["algo"], directory / MANIFEST)
+    if learner.normalises_obs and manifest["version"] < 3:
+        raise ShippedError(f"{directory / MANIFEST}: a {learner.name} actor (with observation statistics) "
+                           f"needs format version 3, got {manifest['version']}")
+    layers, obs_stats = _read_weights(data, obs_size, learner.actor_heads * core.ACTION_SIZE,
+                                      directory / WEIGHTS, learner.normalises_obs)
     return Shipped(Actor(*jax.tree.map(jax.numpy.asarray, (layers, obs_stats))), env, manifest)
 
 

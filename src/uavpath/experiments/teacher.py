@@ -16,14 +16,13 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from uavpath import files
-from uavpath.agents import ppo
-from uavpath.experiments import checkpoint, rundir, validation
+from uavpath.agents import learners, ppo
+from uavpath.experiments import checkpoint, config, rundir, validation
 from uavpath.validate import ConfigError, UserError
 from uavpath.world.config import EnvConfig
 
@@ -38,15 +37,16 @@ class Teacher:
     record: dict[str, Any]  # what teacher.json holds: run_dir, file, sha256, env_step, obs_obstacles
 
 
-def check(student: Any, teacher: Any, source: str) -> int:
+def check(student: config.RunConfig, teacher: config.RunConfig, source: str) -> int:
     """The teacher's ``obs_obstacles`` K if the teacher's RunConfig fits the student's, else a
     :class:`ConfigError` on ``teacher`` naming ``source`` (the teacher's folder)."""
 
     def fail(message: str) -> None:
         raise ConfigError("teacher", f"{source}: {message}")
 
-    if teacher.algo != "ppo" or not isinstance(teacher.agent_config(), ppo.PPOConfig):
-        fail(f"is a {teacher.algo} run; a teacher must be a ppo run")
+    if not learners.of(teacher.agent_config()).teaches:
+        teachers = ", ".join(learner.name for learner in learners.registered() if learner.teaches)
+        fail(f"is a {teacher.algo} run; a teacher must be a run of {teachers}")
     k = int(teacher.env.get("obs_obstacles", 0))
     if not k:
         fail("was trained without [env] obs_obstacles; a teacher must read the K nearest obstacles")
@@ -57,22 +57,22 @@ def check(student: Any, teacher: Any, source: str) -> int:
     if student.env.get("critic_obstacles", 0) != k:
         fail(f"reads {k} obstacle rows: the student needs [env] critic_obstacles = {k} to hand them over "
              f"(it has {student.env.get('critic_obstacles', 0)})")
-    mine = EnvConfig.from_dict(student.env).replace(obs_obstacles=k, critic_obstacles=0)
-    theirs = EnvConfig.from_dict(teacher.env).replace(critic_obstacles=0)
+    mine = student.env_config.replace(obs_obstacles=k, critic_obstacles=0)
+    theirs = teacher.env_config.replace(critic_obstacles=0)
     if mine != theirs:
         differ = [f for f in EnvConfig.__dataclass_fields__ if getattr(mine, f) != getattr(theirs, f)]
         fail(f"flies another world: its [env] differs from the student's in {', '.join(differ)}")
     return k
 
 
-def load(student: Any, load_run: Callable) -> Teacher:
+def load(student: config.RunConfig) -> Teacher:
     """The teacher of the student RunConfig ``student`` (its ``teacher`` folder), read by
-    ``load_run`` (:func:`uavpath.experiments.train.load_run`, passed in because training imports
-    this module) and checked by :func:`check`; a :class:`ConfigError` on ``teacher`` if it
-    cannot be read."""
+    :func:`uavpath.experiments.config.load_run` and checked by :func:`check`; a
+    :class:`ConfigError` on ``teacher`` if it cannot be read."""
+    assert student.teacher is not None, "teacher.load needs a student RunConfig with a teacher folder"
     path = Path(student.teacher)
     try:
-        cfg, _, agent, meta = load_run(path)
+        cfg, _, agent, meta = config.load_run(path)
     except (UserError, OSError) as exc:
         raise ConfigError("teacher", f"{path}: cannot load a teacher run: {exc}") from None
     k = check(student, cfg, str(path))
@@ -92,7 +92,7 @@ WEAK_SR = 50.0  # %: below this mean validation SR a teacher is named in a warni
 def _warn_if_weak(path: Path, row: dict[str, Any]) -> None:
     """Warn on standard error if the teacher's selected weights flew their validation worlds
     below :data:`WEAK_SR` (a student imitates them: a teacher at 0 % teaches it to crash)."""
-    rates = row.get("SR") if isinstance(row.get("SR"), dict) else {}
+    rates = row["SR"] if isinstance(row.get("SR"), dict) else {}
     rates = {name: sr for name, sr in rates.items() if isinstance(sr, (int, float))}
     if rates and (mean := sum(rates.values()) / len(rates)) < WEAK_SR:
         each = ", ".join(f"{name} {sr:.1f}" for name, sr in rates.items())

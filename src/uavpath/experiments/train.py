@@ -25,265 +25,54 @@ The run folder holds ``run.json`` (resolved config, seed, command, versions), th
 ``checkpoint.npz`` and, with ``--snapshot-every K``, a 3-D picture of one greedy episode every
 K episodes in ``snapshots/``.
 
-This file reads in the order a run happens: its config (:class:`RunConfig`, the budget checks),
-the environment it builds, :func:`run` as its steps (start or restore, then per chunk: train,
-log, snapshots, validate, save), those steps, and the summary of a finished run folder.
+Its config (:class:`~uavpath.experiments.config.RunConfig`, the environment it builds, and the
+reader of a run folder: ``load_run``) is :mod:`uavpath.experiments.config`'s, re-exported here.
+This file reads in the order a run happens: the resume's budget check, :func:`run` as its
+steps (start or restore, then per chunk: train, log, snapshots, validate, save), those steps,
+and the summary of a finished run folder.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import functools
 import sys
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from uavpath.agents import PRESETS, functional, loop, ppo, ppo_gru
-from uavpath.agents.replay import ReplayConfig
+from uavpath.agents import functional, learners, loop
 from uavpath.experiments import checkpoint, episodes, resume_checks, rollout, rundir, validation
 from uavpath.experiments import teacher as teachers
+from uavpath.experiments.config import (  # noqa: F401  (re-exported: the run's config and its reader)
+    CHECKPOINTS,
+    MAX_COUNT,
+    MAX_SEED,
+    RunConfig,
+    first_params,
+    load_run,
+    make_env,
+    manifest_config,
+    planned_steps,
+)
 from uavpath.experiments.episodes import EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.logs import INFO_KEYS, Logs, episode_rows
-from uavpath.experiments.memory import memory_estimate
+from uavpath.experiments.memory import memory_estimate  # noqa: F401  (re-exported)
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
-from uavpath.validate import (
-    ConfigError,
-    check_bool,
-    check_int,
-    check_memory,
-    check_table,
-    format_bytes,
-    read_toml,
-    short_repr,
-)
-from uavpath.world.config import EnvConfig
-from uavpath.world.env import make_params, obs_size
 
-__all__ = ["MAX_COUNT", "MAX_SEED", "RunConfig", "TrainingDiverged", "check_resume_budget", "first_params",
-           "greedy_action", "greedy_policy", "make_env", "manifest_config", "memory_estimate",
-           "planned_steps", "run", "summary"]
-
-MAX_SEED = 2**31 - 1  # evaluation adds 1 000 000; JAX's PRNGKey folds seeds >= 2^32 onto others
-MAX_COUNT = 2**31 - 1  # env steps and episodes: the step counters are int32
+__all__ = ["CHECKPOINTS", "MAX_COUNT", "MAX_SEED", "RunConfig", "TrainingDiverged", "check_resume_budget",
+           "first_params", "greedy_action", "greedy_policy", "load_run", "make_env", "manifest_config",
+           "memory_estimate", "planned_steps", "run", "summary"]
 
 
 class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite."""
-
-
-# ---------------------------------------------------------------------------------------
-# The config
-# ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RunConfig:
-    """What one run trains, on what, for how long. ``agent`` and ``env`` override the
-    algorithm preset's and the scenario's defaults field by field.
-
-    Ranges: ``seed`` [0, 2^31 - 1]; ``episodes`` and ``steps`` [1, 2^31 - 1] or ``None``;
-    ``n_envs`` [1, 2^16]; ``chunk`` [1, 10^7] vectorised steps; ``checkpoint_every`` [1, 10^6]
-    chunks; ``snapshot_every`` [0, 2^31 - 1] episodes; ``validate_every`` [0, 10^6] chunks;
-    ``validate_episodes`` [1, 10^5] per training scenario. The replay buffer, networks, batches and
-    chunk records together must fit in this machine's memory (:func:`memory_estimate`).
-    """
-
-    algo: str = "itd3"
-    scenario: str = "E1"
-    seed: int = 0
-    episodes: int | None = 2000  # stop after this many finished episodes ...
-    steps: int | None = None  # ... or after this many environment steps (whichever comes first)
-    n_envs: int = 1
-    chunk: int = 1000  # vectorised environment steps per jitted chunk
-    checkpoint_every: int = 10  # chunks
-    snapshot_every: int = 0  # episodes; 0: none
-    # Every K chunks (and at the end) fly the greedy policy on held-out validation worlds and
-    # keep the best actor in selected.npz (uavpath.experiments.validation); 0: none.
-    validate_every: int = 0
-    validate_episodes: int = 200  # per training scenario
-    # DAgger's teacher (with agent.distill_steps): a ppo run folder trained with [env]
-    # obs_obstacles = K on the same scenarios (uavpath.experiments.teacher); None: none.
-    teacher: str | None = None
-    progress: bool = True
-    agent: dict[str, Any] = field(default_factory=dict)
-    env: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.algo, str) or self.algo not in PRESETS:
-            raise ConfigError("algo", f"must be one of {', '.join(PRESETS)}, got {short_repr(self.algo)}")
-        if not isinstance(self.scenario, str) or not self.scenario:
-            raise ConfigError(
-                "scenario", f"must be a preset name or a scenario file, got {short_repr(self.scenario)}"
-            )
-        check_int(self.seed, "seed", 0, MAX_SEED)
-        check_int(self.n_envs, "n_envs", 1, 2**16)
-        names = self.scenarios
-        if not all(names):
-            raise ConfigError("scenario", f"has an empty name in its comma-separated list: "
-                              f"{short_repr(self.scenario)}")
-        if len(names) > 1 and self.n_envs % len(names):
-            raise ConfigError("n_envs", f"a mixture of {len(names)} scenarios ({self.scenario}) steps the "
-                              f"same number of environments of each: n_envs must be a multiple of "
-                              f"{len(names)}, got {self.n_envs}")
-        check_int(self.chunk, "chunk", 1, 10**7)
-        check_int(self.checkpoint_every, "checkpoint_every", 1, 10**6)
-        check_int(self.snapshot_every, "snapshot_every", 0, MAX_COUNT)
-        check_int(self.validate_every, "validate_every", 0, 10**6)
-        check_int(self.validate_episodes, "validate_episodes", 1, 10**5)
-        self._check_ppo()
-        if self.episodes is None and self.steps is None:
-            raise ConfigError("episodes", "set episodes or steps")
-        if self.episodes is not None:
-            check_int(self.episodes, "episodes", 1, MAX_COUNT)
-        if self.steps is not None:
-            check_int(self.steps, "steps", 1, MAX_COUNT)
-        check_bool(self.progress, "progress")
-        check_table(self.agent, "agent")
-        check_table(self.env, "env")
-        agent = self.agent_config()  # validates the overrides
-        EnvConfig.from_dict(self.env)
-        if self.env.get("critic_obstacles") and (not isinstance(agent, ppo.PPOConfig)
-                                                 or isinstance(agent, ppo_gru.PPOGRUConfig)):
-            raise ConfigError("env.critic_obstacles", f"is ppo's asymmetric critic; {self.algo}'s critics "
-                              "do not read privileged state: set it to 0 or use --algo ppo")
-        if len(set(names)) > 1:
-            self._check_mixture()
-        parts = memory_estimate(self, agent)
-        field = max(parts, key=lambda name: parts[name][1])
-        detail = ", ".join(f"{w} {format_bytes(n)}" for w, n in parts.values())
-        check_memory(sum(n for _, n in parts.values()), field, f"training ({detail})")
-
-    def _check_ppo(self) -> None:
-        """A ppo (or ppo-gru) chunk is whole iterations of whole minibatches; a teacher comes
-        with distill_steps."""
-        agent = self.agent_config()
-        if self.teacher is not None and (not isinstance(self.teacher, str) or not self.teacher):
-            raise ConfigError("teacher", f"must be a run folder, got {short_repr(self.teacher)}")
-        distill = getattr(agent, "distill_steps", 0)
-        if (self.teacher is None) != (distill == 0):
-            raise ConfigError("teacher", "a teacher (--teacher RUN_DIR, e.g. a run of `uavpath train "
-                              "--preset ppo-teacher`) and agent.distill_steps > 0 (ppo only) go "
-                              f"together: got teacher {short_repr(self.teacher)}, distill_steps {distill}")
-        if not isinstance(agent, ppo.PPOConfig):
-            return
-        if self.chunk % agent.num_steps:
-            raise ConfigError("chunk", f"a ppo chunk is whole iterations: it must be a multiple of "
-                              f"agent.num_steps = {agent.num_steps}, got {self.chunk}")
-        if (why := loop.algorithm(agent).batch_error(agent, self.n_envs)) is not None:
-            raise ConfigError("n_envs", why)
-
-    def _check_mixture(self) -> None:
-        """The scenarios of a mixture must give observations of one size (one network sees them all)."""
-        sizes = {}
-        for name in dict.fromkeys(self.scenarios):
-            try:
-                sizes[name] = obs_size(make_params(name, **self.env))
-            except ValueError as exc:  # ConfigError is one too: an unknown or invalid scenario
-                # the whole message: it names the scenario's file and key, which the field alone would lose
-                raise ConfigError("scenario", f"in the mixture {self.scenario}: {exc}") from None
-        if len(set(sizes.values())) > 1:
-            detail = ", ".join(f"{name} {size}" for name, size in sizes.items())
-            raise ConfigError("scenario", f"a mixture's scenarios must give observations of one size "
-                              f"(their [env] tables set different observation options): {detail} values")
-
-    @property
-    def scenarios(self) -> list[str]:
-        """The training scenarios: one, or a comma-separated mixture (``"E1,E4,E8"``)."""
-        return [s.strip() for s in self.scenario.split(",")]
-
-    def agent_config(self) -> loop.Config:
-        base = PRESETS[self.algo]
-        known = {f.name for f in dataclasses.fields(base)}
-        for key in self.agent:
-            if key not in known:
-                raise ConfigError(f"agent.{key}", f"unknown key (known: {', '.join(sorted(known))})")
-        changes = dict(self.agent)
-        try:
-            if isinstance(changes.get("replay"), dict):
-                replay_known = {f.name for f in dataclasses.fields(ReplayConfig)}
-                for key in changes["replay"]:
-                    if key not in replay_known:
-                        raise ConfigError(
-                            f"replay.{key}", f"unknown key (known: {', '.join(sorted(replay_known))})"
-                        )
-                changes["replay"] = dataclasses.replace(base.replay, **changes["replay"])
-            return dataclasses.replace(base, **changes)
-        except ConfigError as exc:
-            raise ConfigError(f"agent.{exc.field}", exc.message) from None
-        except TypeError as exc:
-            raise ConfigError("agent", str(exc)) from None
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Any, source: str | None = None, **overrides: Any) -> RunConfig:
-        """Build from plain data (``run.json``'s config); unknown keys and every invalid value
-        are a :class:`ConfigError` naming ``source``; keyword ``overrides`` win."""
-        check_table(data, "config", source)
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in data:
-            if key not in known:
-                raise ConfigError(str(key), f"unknown key (known: {', '.join(sorted(known))})", source)
-        try:
-            return cls(**{**data, **overrides})
-        except ConfigError as exc:
-            raise ConfigError(exc.field, exc.message, source) from None
-
-    @classmethod
-    def from_toml(cls, path: str | Path, **overrides: Any) -> RunConfig:
-        """Read ``[run]``, ``[agent]`` and ``[env]`` tables (and ignore a preset's ``[preset]``,
-        :mod:`uavpath.experiments.presets`); keyword ``overrides`` win. A ``[run]`` table that
-        sets ``steps`` and not ``episodes`` runs for those steps (no episode limit)."""
-        source = str(path)
-        data = read_toml(path)
-        unknown = set(data) - {"run", "agent", "env", "preset"}
-        if unknown:
-            raise ConfigError(sorted(unknown)[0], "unknown table (allowed: run, agent, env, preset)", source)
-        for table in ("run", "agent", "env"):
-            check_table(data.get(table, {}), table, source)
-        for table in ("agent", "env"):
-            if table in data.get("run", {}):
-                raise ConfigError(f"run.{table}", f"is a table of its own: write its keys under [{table}], "
-                                  f"not {table} = ... in [run]", source)
-        kwargs = dict(data.get("run", {}), agent=data.get("agent", {}), env=data.get("env", {}))
-        if "steps" in kwargs and "episodes" not in kwargs:
-            kwargs["episodes"] = None  # as `--steps` does: the default episode count would cut the run short
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in kwargs:
-            if key not in known:
-                raise ConfigError(f"run.{key}", "unknown key", source)
-        kwargs.update(overrides)
-        try:
-            return cls(**kwargs)
-        except ConfigError as exc:
-            raise ConfigError(exc.field, exc.message, source) from None
-
-
-def planned_steps(cfg: RunConfig) -> int | None:
-    """The env steps a budget of ``cfg.steps`` trains (``None`` without one): the whole chunks of
-    ``chunk × n_envs`` env steps that reach it. A :class:`ConfigError` if it is less than one
-    chunk, which would train a whole chunk (``--steps 100`` with 1000 envs: 1 000 000 steps).
-
-    Training stops only between jitted chunks. A shorter last chunk is not run instead: it
-    would compile a second loop (most of a minute, cold) and move the chunk boundaries, where
-    checkpoints and validation happen, so that N steps, stop, N more would no
-    longer equal 2N straight.
-    """
-    if cfg.steps is None:
-        return None
-    per_chunk = cfg.chunk * cfg.n_envs
-    if cfg.steps < per_chunk:
-        raise ConfigError("steps", f"{cfg.steps} env steps is less than one chunk of {per_chunk} env steps "
-                          f"(chunk {cfg.chunk} x n_envs {cfg.n_envs}), and training stops only between "
-                          f"chunks: give at least {per_chunk}, or a smaller chunk")
-    return -(-cfg.steps // per_chunk) * per_chunk
 
 
 def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None = None,
@@ -313,23 +102,6 @@ def check_resume_budget(cfg: RunConfig, run_dir: str | Path, taken: int | None =
 # ---------------------------------------------------------------------------------------
 # What a run builds
 # ---------------------------------------------------------------------------------------
-def make_env(cfg: RunConfig) -> functional.FunctionalEnv:
-    """The training environment: the scenario, or a :func:`functional.mixture` of several with
-    ``n_envs / len(scenarios)`` environments per entry of the list. A name listed k times weights
-    the mixture: its k shares become one group of k times as many environments."""
-    names = cfg.scenarios
-    counts = {name: names.count(name) * (cfg.n_envs // len(names)) for name in dict.fromkeys(names)}
-    envs = [functional.uavpath_env(name, **cfg.env) for name in counts]
-    if len(envs) == 1:
-        return envs[0]
-    return functional.mixture(envs, list(counts.values()))
-
-
-def first_params(cfg: RunConfig):
-    """The env params of the (first) training scenario: for pictures, export and observation bounds."""
-    return make_params(cfg.scenarios[0], **cfg.env)
-
-
 @dataclass
 class _Run:
     """A run between chunks: what it trains and where, and what it carries from chunk to chunk."""
@@ -377,6 +149,7 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
     is raised then (its ``exit_status`` 130 or 143 is the CLI's).
     """
     with checkpoint.GracefulInterrupt() as interrupt, contextlib.ExitStack() as held:
+        cfg.check_memory()
         if resume is None:
             r = _start(cfg, out, command, interrupt, held, preset)
         else:
@@ -404,6 +177,7 @@ def run(cfg: RunConfig, out: str | Path | None = None, resume: str | Path | None
             if interrupt.requested:
                 print(f"\ninterrupted: checkpoint written at env step {int(r.carry.t)}; "
                       f"continue with: uavpath train --resume {r.run_dir}")
+                assert interrupt.signum is not None, "a requested interrupt has its signal number"
                 raise checkpoint.Interrupted(f"{interrupt.signal_name}: checkpoint written at env step "
                                              f"{int(r.carry.t)} in {r.run_dir}", interrupt.signum)
             episodes.compress_log(r.run_dir)  # finished: kept as episodes.csv.gz (a resume unpacks it)
@@ -422,6 +196,7 @@ def _start(cfg: RunConfig, out: str | Path | None, command: list[str] | None,
     teacher = _teacher(cfg)
     env = make_env(cfg)
     if interrupt.requested:  # before the run folder exists: nothing written
+        assert interrupt.signum is not None, "a requested interrupt has its signal number"
         raise checkpoint.Interrupted(f"{interrupt.signal_name}: stopped before the run "
                                      "folder was made", interrupt.signum)
     run_dir = rundir.create(out, f"{cfg.algo}-{cfg.scenario.replace(',', '+')}")
@@ -480,7 +255,7 @@ def _restore(cfg: RunConfig, resume: str | Path, command: list[str] | None,
 
 def _teacher(cfg: RunConfig):
     """DAgger's teacher of ``cfg`` (loaded and checked: :mod:`uavpath.experiments.teacher`), or None."""
-    return None if cfg.teacher is None else teachers.load(cfg, load_run)
+    return None if cfg.teacher is None else teachers.load(cfg)
 
 
 def _progress(cfg: RunConfig, episodes: int, steps: int):
@@ -571,7 +346,7 @@ def _snapshots(r: _Run, rows: list[tuple]) -> None:
 @functools.partial(jax.jit, static_argnames="config")
 def greedy_action(config, agent, obs: jax.Array) -> jax.Array:
     """The deterministic policy's action for one observation (36,)."""
-    return loop.algorithm(config).act(agent, obs[None], jax.random.PRNGKey(0), explore=False)[0]
+    return learners.of(config).module.act(agent, obs[None], jax.random.PRNGKey(0), explore=False)[0]
 
 
 def greedy_policy(agent_cfg, agent):
@@ -653,42 +428,3 @@ def summary(run_dir: str | Path) -> dict[str, Any]:
         **{f"{o}_last_100": float(np.mean(last == o)) if len(last) else 0.0 for o in OUTCOMES},
     }
 
-
-def manifest_config(run_dir: str | Path) -> RunConfig:
-    """The RunConfig a run folder was started with; a :class:`ConfigError` naming its
-    ``run.json`` if that config is not a valid one (an unknown key, a bad value)."""
-    source = str(Path(run_dir) / rundir.MANIFEST)
-    data = resume_checks.migrate(rundir.read_manifest(run_dir)["config"], source)
-    return RunConfig.from_dict(data, source=source)
-
-
-CHECKPOINTS = ("auto", "selected", "last")
-
-
-def load_run(run_dir: str | Path, which: str = "auto"):
-    """``(RunConfig, agent config, agent, metadata)`` of a run folder.
-
-    ``which``: ``"last"`` the agent of ``checkpoint.npz`` (the last weights), ``"selected"`` the
-    one a validating run kept in ``selected.npz`` (:mod:`uavpath.experiments.validation`),
-    ``"auto"`` selected where the run has one, else last. The metadata's ``env_step`` is the
-    agent's; ``"checkpoint"`` says which was loaded, ``"validation"`` (selected only) its row.
-    """
-    if which not in CHECKPOINTS:
-        raise ValueError(f"unknown checkpoint {which!r}: use one of {', '.join(CHECKPOINTS)}")
-    run_dir = Path(run_dir)
-    cfg = manifest_config(run_dir)
-    agent_cfg = cfg.agent_config()
-    # Only shapes and dtypes: a concrete carry would allocate the replay buffer and reset envs.
-    template = jax.eval_shape(lambda: loop.init_carry(make_env(cfg), agent_cfg, cfg.seed, cfg.n_envs))
-    if which == "selected" or (which == "auto" and validation.has_selected(run_dir)):
-        if not validation.has_selected(run_dir):
-            raise checkpoint.CheckpointError(
-                f"{run_dir}: no {validation.SELECTED_FILE} (the run does not validate, or has not yet)")
-        agent, meta = validation.load_selected(run_dir, like=template.agent, config=cfg.to_dict())
-        return cfg, agent_cfg, agent, {"env_step": meta["validation"]["env_step"], "checkpoint": "selected",
-                                       "validation": meta["validation"]}
-    path = checkpoint.latest(run_dir)
-    if path is None:
-        raise checkpoint.CheckpointError(f"{run_dir}: no checkpoint to evaluate")
-    carry, meta = checkpoint.load(path, like=template)
-    return cfg, agent_cfg, carry.agent, {**meta, "checkpoint": "last"}

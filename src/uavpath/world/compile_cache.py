@@ -50,7 +50,7 @@ def enable() -> Path | None:
     mine = folder()
     if mine is None:
         return None
-    chosen = jax.config.jax_compilation_cache_dir
+    chosen = jax.config.jax_compilation_cache_dir  # type: ignore[attr-defined]  # why: a flag JAX's stubs omit
     if chosen:
         return Path(chosen)
     try:

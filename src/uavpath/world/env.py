@@ -266,7 +266,7 @@ def _integrate(state: EnvState, a: Array, params: EnvParams) -> tuple[Array, Arr
         axis=-1,
     )  # (K, 3)
     v, z = state.vel, state.pos[2]
-    vels = []
+    per_substep: list[Array] = []
     for k in range(n_sub):  # sequential because of the speed clip
         v = v + (force[k] - params.drag * v) / params.mass * dt
         v = v * jnp.minimum(1.0, params.max_speed / jnp.maximum(jnp.linalg.norm(v), 1e-12))
@@ -274,8 +274,8 @@ def _integrate(state: EnvState, a: Array, params: EnvParams) -> tuple[Array, Arr
             z_next = jnp.clip(z + v[2] * dt, params.band[0], params.band[1])
             v = v.at[2].set(jnp.where(z_next == z + v[2] * dt, v[2], (z_next - z) / dt))
             z = z_next
-        vels.append(v)
-    vels = jnp.stack(vels)
+        per_substep.append(v)
+    vels = jnp.stack(per_substep)
     pos = jnp.concatenate([state.pos[None], state.pos + jnp.cumsum(vels * dt, axis=0)])
     if params.band_exit == "clamp":  # the cumulative sum must not round past the edge
         pos = pos.at[:, 2].set(jnp.clip(pos[:, 2], params.band[0], params.band[1]))

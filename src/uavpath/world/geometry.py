@@ -130,7 +130,7 @@ def sphere_entry(p0: Array, p1: Array, center: Array, radius: Array) -> Array:
 
 
 def footprint_gap(
-    center_a: Array, half_a: Array, radius_a: Array, center_b: Array, half_b: Array, radius_b: Array
+    center_a: Array, half_a: Array, radius_a: Array, center_b: Array, half_b: Array, radius_b: Array | float
 ) -> Array:
     """Horizontal clearance between two rounded rectangles (negative when they overlap).
 
@@ -153,7 +153,9 @@ def point_box_distance(p: Array, lo: Array, hi: Array) -> Array:
     return jnp.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
 
 
-def point_cylinder_distance(p: Array, center_xy: Array, radius: Array, z_lo: Array, z_hi: Array) -> Array:
+def point_cylinder_distance(
+    p: Array, center_xy: Array, radius: Array, z_lo: Array | float, z_hi: Array
+) -> Array:
     """Euclidean distance from ``p`` to a vertical solid cylinder (0 inside)."""
     rx, ry = p[..., 0] - center_xy[..., 0], p[..., 1] - center_xy[..., 1]
     radial = jnp.maximum(jnp.sqrt(rx * rx + ry * ry) - radius, 0.0)

@@ -233,7 +233,7 @@ class UAVPathVectorEnv(gymnasium.vector.VectorEnv):
         self._reset_all = jax.jit(lambda keys: reset_some(keys, params))
         self._step_all = jax.jit(step_all)
         self._key: jax.Array | None = None
-        self._states = None
+        self._states: core.EnvState | None = None  # batched: (num_envs, ...) leaves
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None or self._key is None:

@@ -181,7 +181,8 @@ def _cast_full(
 
 
 _cast_batched = {
-    g: geometry.batch_last(lambda *a, g=g, **kw: _cast_full(*a, sees_ground=g, **kw)) for g in (False, True)
+    g: geometry.batch_last(lambda *a, g=g, **kw: _cast_full(*a, sees_ground=g, **kw))  # type: ignore[misc]  # why: mypy can't tell *a stops before sees_ground
+    for g in (False, True)
 }
 
 

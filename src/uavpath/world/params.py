@@ -110,8 +110,8 @@ class EnvState:
         ``params``: a template that costs no tracing or compilation."""
         n, nb = params.n_obstacles, params.n_boxes
         f = lambda *shape: np.zeros(shape, np.float32)  # noqa: E731
-        return cls(pos=f(3), vel=f(3), yaw=f(), goal=f(3), obstacle_xy=f(n, 2), obstacle_vel=f(n, 2),
-                   box_base=f(nb), time=np.zeros((), np.int32), layout_ok=np.zeros((), bool))
+        return cls(pos=f(3), vel=f(3), yaw=f(), goal=f(3), obstacle_xy=f(n, 2), obstacle_vel=f(n, 2),  # type: ignore[arg-type]  # why: numpy template leaves
+                   box_base=f(nb), time=np.zeros((), np.int32), layout_ok=np.zeros((), bool))  # type: ignore[arg-type]  # why: as above
 
 
 def from_scenario(sc: Scenario) -> EnvParams:

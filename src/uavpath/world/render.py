@@ -72,7 +72,7 @@ class Rollout(NamedTuple):
 # ---------------------------------------------------------------------------------------
 # Geometry as polygons
 # ---------------------------------------------------------------------------------------
-def _box_faces(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+def _box_faces(lo: np.ndarray | jax.Array, hi: np.ndarray | jax.Array) -> list[np.ndarray]:
     """The six (4, 3) faces of the axis-aligned box ``[lo, hi]``."""
     x0, y0, z0 = lo
     x1, y1, z1 = hi
@@ -97,7 +97,7 @@ def _cylinder_faces(x: float, y: float, radius: float, height: float) -> list[np
     return faces
 
 
-def _sphere_faces(centre: np.ndarray, radius: float, n: int = 12) -> list[np.ndarray]:
+def _sphere_faces(centre: np.ndarray | jax.Array, radius: float, n: int = 12) -> list[np.ndarray]:
     """Latitude-longitude quads of a sphere."""
     th = np.linspace(0.0, np.pi, n + 1)
     ph = np.linspace(0.0, 2 * np.pi, 2 * n + 1)
@@ -276,7 +276,7 @@ def _set_limits(ax, params: env.EnvParams) -> None:
 
 def _add_legend(ax, static: bool, moving: bool, trail: bool, lidar: bool) -> None:
     """A legend of what is in the picture."""
-    handles = [
+    handles: list[Patch | Line2D] = [
         Patch(color=START_COLOUR, alpha=0.45, label="start"),
         Patch(color=GOAL_COLOUR, alpha=0.7, label="goal"),
     ]
@@ -311,7 +311,7 @@ def render_frame(
     canvas = FigureCanvasAgg(fig)
     # Nudged left: the right-hand z labels otherwise touch the edge of small frames.
     ax = fig.add_axes((-0.025, 0.0, 1.0, 0.95 if title else 1.0), projection="3d")
-    ax.view_init(elev=elev, azim=azim)
+    ax.view_init(elev=elev, azim=azim)  # type: ignore[attr-defined]  # why: a 3d projection's Axes3D; stub says Axes
     draw(ax, params, state, trail=trail, lidar=lidar, title=title)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
@@ -441,9 +441,9 @@ def rollout(params: env.EnvParams, key: jax.Array, policy: Policy | Recurrent, m
     memory = policy.start() if isinstance(policy, Recurrent) else None
     for _ in range(max_steps):
         if memory is None:
-            action = policy(np.asarray(obs), rng)
+            action = policy(np.asarray(obs), rng)  # type: ignore[operator]  # why: memory is None: not Recurrent
         else:
-            memory, action = policy.step(memory, np.asarray(obs), rng)
+            memory, action = policy.step(memory, np.asarray(obs), rng)  # type: ignore[union-attr]  # why: as above
         obs, state, reward, terminated, truncated, info = _step(k_step, state, action, params)
         states.append(jax.device_get(state))
         infos.append(dict(jax.device_get(info), reward=float(reward)))

@@ -32,8 +32,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 from uavpath.validate import ConfigError, check_int, check_number, check_table, short_repr
 from uavpath.world.config import EnvConfig
@@ -107,7 +108,7 @@ class Scenario:
 
     # -- validation -----------------------------------------------------------------------
     def validate(self, source: str | None = None) -> None:
-        def fail(fieldname: str, message: str) -> None:
+        def fail(fieldname: str, message: str) -> NoReturn:
             raise ConfigError(fieldname, message, source)
 
         if not self.name:
@@ -222,6 +223,9 @@ PRESETS: dict[str, Scenario] = {
 # A world without obstacles, for smoke tests and learning checks.
 PRESETS["E0"] = Scenario("E0", (), description="no obstacles")
 
+# reports a field's problem and raises ConfigError
+_Fail = Callable[[str, str], NoReturn]
+
 _TOP_KEYS = {"name", "description", "obstacles", "motion", "env", "layout_seed"}
 _CYLINDER_KEYS = {"kind", "count", "radius", "height"}
 _BOX_KEYS = {"kind", "count", "size"}
@@ -229,7 +233,7 @@ _MOTION_KEYS = {"fraction", "speed", "direction"}
 
 
 def from_dict(data: dict[str, Any], source: str | None = None, default_name: str = "custom") -> Scenario:
-    def fail(fieldname: str, message: str) -> None:
+    def fail(fieldname: str, message: str) -> NoReturn:
         raise ConfigError(fieldname, message, source)
 
     check_table(data, "<file>", source)
@@ -257,8 +261,8 @@ def from_dict(data: dict[str, Any], source: str | None = None, default_name: str
             for key in ("radius", "height"):
                 if key not in g:
                     fail(f"{where}.{key}", "is required for a cylinder")
-            size = (_number(g["radius"], f"{where}.radius", fail),
-                    _number(g["height"], f"{where}.height", fail))
+            size: tuple[float, ...] = (_number(g["radius"], f"{where}.radius", fail),
+                                       _number(g["height"], f"{where}.height", fail))
         else:
             raw = g.get("size")
             if not isinstance(raw, list) or len(raw) != 3:
@@ -320,7 +324,7 @@ def _listify(value: Any) -> Any:
     return [_listify(v) for v in value] if isinstance(value, tuple) else value
 
 
-def _number(value: Any, fieldname: str, fail) -> float:
+def _number(value: Any, fieldname: str, fail: _Fail) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         fail(fieldname, f"must be a number, got {short_repr(value)}")
     try:
@@ -330,13 +334,13 @@ def _number(value: Any, fieldname: str, fail) -> float:
         fail(fieldname, f"must be a finite number, got {short_repr(value)}")
 
 
-def _string(value: Any, fieldname: str, fail) -> str:
+def _string(value: Any, fieldname: str, fail: _Fail) -> str:
     if not isinstance(value, str):
         fail(fieldname, f"must be a string, got {short_repr(value)}")
     return value
 
 
-def _reject_unknown(table: dict[str, Any], allowed: set[str], prefix: str, fail) -> None:
+def _reject_unknown(table: dict[str, Any], allowed: set[str], prefix: str, fail: _Fail) -> None:
     for key in table:
         if key not in allowed:
             fail(f"{prefix}{key}", f"unknown key (allowed: {', '.join(sorted(allowed))})")

@@ -257,7 +257,7 @@ def claim_bias_order(res: Results, high: str, low: str, reps: int, absolute: boo
     what = f"{bar}bias({algo_name(high)}){bar} − {bar}bias({algo_name(low)}){bar}"
     out = Tested(f"bias(Q − discounted return, mean over evaluation scenarios) per seed: {what} > 0",
                  digits=2)
-    measure = (lambda t: None if trial_bias(t) is None else abs(trial_bias(t))) if absolute else trial_bias
+    measure = (lambda t: None if trial_bias(t) is None else abs(trial_bias(t))) if absolute else trial_bias  # type: ignore[arg-type]  # why: trial_bias(t) is pure, checked for None first
     return _score_above(out, res, high, low, measure, reps,
                         f"{bar}bias {algo_name(high)}{bar} − {bar}bias {algo_name(low)}{bar}",
                         "no Q-value bias recorded")
@@ -272,7 +272,7 @@ def _all_of(first: Tested, second: Tested) -> Tested:
 def mean_sr(res: Results) -> Callable[[Trial], float | None]:
     """Per trial, SR averaged over the scenarios every finished trial evaluated."""
     tasks, _ = sr_matrices(res)
-    return lambda t: float(np.mean([t.eval_value(s, "SR") for s in tasks])) if tasks else None
+    return lambda t: float(np.mean([t.eval_value(s, "SR") for s in tasks])) if tasks else None  # type: ignore[arg-type]  # why: every task has a value (no None); numpy's stubs fall to timedelta64
 
 
 def claim_ablation(res: Results, variant: str, base: str, reps: int) -> Tested:

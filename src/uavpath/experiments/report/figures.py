@@ -150,8 +150,9 @@ def q_bias_bars(ivs: dict[str, tuple[stats.Interval | None, stats.Interval | Non
     labels = ("bias (return units)", "normalized bias")
     for ax, j, label in zip(fig.subplots(1, 2), (0, 1), labels, strict=True):
         names = [a for a in ivs if ivs[a][j] is not None]
-        points = np.array([ivs[a][j].point for a in names])
-        err = np.array([[ivs[a][j].point - ivs[a][j].low, ivs[a][j].high - ivs[a][j].point] for a in names]).T
+        shown = [iv for a in names if (iv := ivs[a][j]) is not None]  # the intervals of names
+        points = np.array([iv.point for iv in shown])
+        err = np.array([[iv.point - iv.low, iv.high - iv.point] for iv in shown]).T
         ax.bar(range(len(names)), points, yerr=err if len(names) else None, capsize=4,
                color=[colour[a] for a in names])
         ax.set_xticks(range(len(names)), [algo_name(a) for a in names], rotation=20)

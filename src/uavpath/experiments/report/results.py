@@ -88,7 +88,7 @@ class Results:
     @property
     def scenarios(self) -> list[str]:
         """Evaluation scenarios some finished trial has results for, configured order first."""
-        seen = {s for t in self.trials if t.status == "done" for s in (t.result.get("eval") or {})}
+        seen = {s for t in self.trials if t.status == "done" for s in (t.result.get("eval") or {})}  # type: ignore[union-attr]  # why: a done trial has its result
         listed = [s for s in (self.config.get("eval_scenarios") or []) if s in seen]
         return listed + sorted(seen - set(listed), key=scenario_key)
 

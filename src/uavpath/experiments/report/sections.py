@@ -171,7 +171,7 @@ def _best(points: dict[str, float], key: str) -> str | None:
     if len(points) < 2:
         return None
     pick = max if HIGHER_IS_BETTER[key] else min
-    return pick(points, key=points.get)
+    return pick(points, key=points.__getitem__)
 
 
 def _bold(text: str, on: bool) -> str:
