@@ -52,6 +52,7 @@ def test_the_example_is_a_learner_of_the_table(example):
         learners.register(learners.Learner("other", dict, example, None, None, presets={"linear-ddpg": {}}))
 
 
+@pytest.mark.slow
 def test_the_example_trains_resumes_evaluates_and_exports(example, tmp_path):
     straight = train.run(config.RunConfig(**TINY), out=tmp_path / "straight")
     half = train.run(config.RunConfig(**{**TINY, "steps": 300}), out=tmp_path / "half")

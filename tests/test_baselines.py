@@ -32,6 +32,7 @@ def observations(n=200):
     return np.concatenate([uniform, np.asarray(real)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", baselines.JITTABLE)
 def test_policies_return_valid_actions_in_batch(name):
     policy = baselines.make(name, E4)
@@ -114,6 +115,7 @@ def _facing_a_pillar(surface_ahead: float, speed: float):
     return params, core.observe(state, params)[0]
 
 
+@pytest.mark.slow
 def test_shield_hands_over_only_when_contact_is_close_ahead():
     # At 15 m/s the shield acts within 15 · 1.5 + 8 = 30.5 m of free reach.
     for ahead, acts in ((20.0, True), (29.0, True), (33.0, False), (45.0, False)):
@@ -146,6 +148,7 @@ def flown_points(plan, params, dt=0.05):
     return t, np.stack([np.interp(t, plan.times, plan.points[:, k]) for k in range(3)], axis=-1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, seed", [("E4", 0), ("E4", 1), ("E8", 0), ("E8", 1)])
 def test_oracle_plan_keeps_its_margin_from_every_obstacle(scenario, seed):
     params = core.make_params(scenario)

@@ -35,6 +35,7 @@ def smoke(tmp_path_factory):
     return bench, out, states, seen
 
 
+@pytest.mark.slow
 def test_smoke_benchmark_runs_every_trial(smoke):
     bench, out, states, seen = smoke
     ids = [t.id for t in bench.trials()]
@@ -141,6 +142,7 @@ def _small_smoke(tmp_path) -> Path:
     return small
 
 
+@pytest.mark.slow
 def test_local_workers_run_each_trial_in_a_child_process(tmp_path):
     bench = benchmark.BenchmarkConfig.from_toml(_small_smoke(tmp_path))
     out = tmp_path / "results"
@@ -197,6 +199,7 @@ def _wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 120.0) ->
     raise TimeoutError(f"Ray did not open port {port} in {timeout} s")
 
 
+@pytest.mark.slow
 def test_smoke_benchmark_on_a_local_ray_cluster(tmp_path, monkeypatch):
     pytest.importorskip("ray")
     port = _free_port()

@@ -51,6 +51,7 @@ def test_xdg_cache_home_is_respected(monkeypatch, tmp_path):
     assert compile_cache.folder() == tmp_path / "xdg" / "uavpath" / "jax"
 
 
+@pytest.mark.slow
 def test_cold_then_warm_start_in_a_fresh_home(tmp_path):
     cache = tmp_path / ".cache" / "uavpath" / "jax"
     folder, cold = run_fresh(tmp_path)

@@ -234,6 +234,7 @@ def prepared(tmp_path_factory):
     return prepare
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("snippet", all_snippets(), ids=lambda s: s.where)
 def test_snippet_runs(snippet, tmp_path, prepared):
     if snippet.not_run is not None:

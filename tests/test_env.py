@@ -79,6 +79,7 @@ def random_rollout(params, n_envs: int, n_steps: int, seed: int = 0):
 
 
 # --- observations ------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("name, frame, rate, position, near", [
     ("E0", "body", False, False, 0), ("E4", "world", False, True, 3),
     ("E6", "body", True, True, 0), ("E8", "world", True, False, 0),
@@ -98,6 +99,7 @@ def test_observations_stay_in_declared_space(name, frame, rate, position, near):
     assert np.all(np.isfinite(np.asarray(reward)))
 
 
+@pytest.mark.slow
 def test_lidar_rate_is_each_rays_change_over_the_last_period():
     # A pillar 20 m ahead (surface) of a UAV flying at it at 8 m/s; a second world has the pillar
     # coming at a hovering UAV at 8 m/s. Either way the forward ray shortens by 8 m · 0.5 s.
@@ -144,6 +146,7 @@ def test_obs_position_is_the_offset_from_the_worlds_centre_in_the_observation_fr
         np.testing.assert_allclose(obs[50:], want, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, frame, k", [("E6", "body", 4), ("E4", "world", 5), ("E1", "body", 7)])
 def test_obs_obstacles_are_the_nearest_obstacles_recomputed_in_float64(name, frame, k):
     """The privileged rows against numpy: each obstacle's nearest surface point (whose distance
@@ -229,6 +232,7 @@ def test_same_key_same_trajectory():
     assert not np.array_equal(np.asarray(a[1][0]), np.asarray(c[1][0]))
 
 
+@pytest.mark.slow
 def test_layout_resampled_each_episode_unless_pinned():
     params = env.make_params("E4")
     _, s1 = env.reset(jax.random.PRNGKey(1), params)
@@ -242,6 +246,7 @@ def test_layout_resampled_each_episode_unless_pinned():
     assert not np.allclose(p1.pos, p2.pos)  # start and goal are still sampled
 
 
+@pytest.mark.slow
 def test_vmap_equals_single_runs():
     params = env.make_params("E6", max_steps=15)
     n = 5
@@ -277,6 +282,7 @@ def test_first_tries_give_the_same_layout():
     assert np.asarray(full[2]).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name, first_try, step_block", [("E5", 16, 1024), ("E5", 1, 1024), ("E5", 16, 16), ("E1", 16, 8)]
 )
@@ -317,6 +323,7 @@ def test_zero_state_has_the_shapes_and_dtypes_of_reset(name):
         assert (z.shape, z.dtype) == (s.shape, s.dtype)
 
 
+@pytest.mark.slow
 def test_jit_does_not_retrace_across_steps():
     params = env.make_params("E5")
     traces = []

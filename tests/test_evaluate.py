@@ -13,6 +13,7 @@ from uavpath.world import env as core
 _step = jax.jit(core.step)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["itd3", "ddpg"])
 def test_q_bias_matches_brute_force_discounted_returns(algo):
     cfg = dataclasses.replace(PRESETS[algo], hidden=(16, 16), gamma=0.9)

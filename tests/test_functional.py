@@ -13,6 +13,7 @@ def _batched(env, keys, actions):
     return obs, out
 
 
+@pytest.mark.slow
 def test_a_mixture_steps_each_group_exactly_as_alone():
     e1, e8 = functional.uavpath_env("E1"), functional.uavpath_env("E8")
     mix = functional.mixture([e1, e8], [3, 2])

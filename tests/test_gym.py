@@ -35,6 +35,7 @@ def test_make_with_module_prefix_and_overrides():
     assert env.observation_space.shape == (36,) and env.action_space.shape == (4,)
 
 
+@pytest.mark.slow
 def test_gymnasium_env_checker(e5):
     check_env(e5.unwrapped, skip_render_check=False)
 
@@ -135,6 +136,7 @@ def test_make_vec_uses_one_vmapped_env():
         envs.step(np.zeros((15, 4), np.float32))
 
 
+@pytest.mark.slow
 def test_vector_env_matches_single_env_on_first_episode():
     """Row i of the vector env follows the same dynamics as a single env from the same state."""
     envs = UAVPathVectorEnv(num_envs=3, scenario="E5")
@@ -166,6 +168,7 @@ def _largest_buffer(compiled_text: str) -> tuple[int, str]:
     return best
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["E1", "E4", "E5", "E8"])  # static, the most, half and all moving
 def test_one_step_keeps_buffers_small(scenario):
     # XLA:CPU runs a program's kernels on the calling thread only while every buffer is at

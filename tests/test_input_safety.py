@@ -332,6 +332,7 @@ def test_a_second_writer_is_refused_naming_the_holder(copy, tmp_path, capsys):
 # --------------------------------------------------------------------------- start-up
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("signum", "status", "delay"),
                          [(signal.SIGINT, 130, 0.2), (signal.SIGINT, 130, 0.8), (signal.SIGTERM, 143, 0.8)],
                          ids=["sigint-0.2", "sigint-0.8", "sigterm-0.8"])
@@ -457,6 +458,7 @@ BENCH_TOML = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_sigterm_ends_a_benchmark_as_it_ends_train(tmp_path):
     """143 after SIGTERM, with the running trial checkpointed (it exited 130, SIGINT's status)."""
     bench = tmp_path / "long.toml"

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import pytest
 
 from uavpath.experiments import checkpoint, episodes, train
 
@@ -80,6 +81,7 @@ def assert_same_run(resumed: Path, straight: Path) -> None:
     assert metrics(resumed) == metrics(straight)
 
 
+@pytest.mark.slow
 def test_a_killed_ppo_gru_run_resumes_bit_for_bit(tmp_path):
     config = write_config(tmp_path / "gru.toml", "ppo-gru", agent="gru_size = 8\n")
     killed = tmp_path / "killed"
@@ -89,6 +91,7 @@ def test_a_killed_ppo_gru_run_resumes_bit_for_bit(tmp_path):
     assert_same_run(killed, straight)
 
 
+@pytest.mark.slow
 def test_a_dagger_student_killed_while_distilling_resumes_bit_for_bit(tmp_path):
     teacher_config = write_config(tmp_path / "teacher.toml", "ppo", env="obs_obstacles = 2\n")
     teacher = train.run(train.RunConfig.from_toml(teacher_config, steps=2 * CHUNK * N_ENVS, progress=False),

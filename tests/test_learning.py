@@ -18,6 +18,7 @@ def small(preset, capacity, learning_starts):
     return dataclasses.replace(config, hidden=(64, 64), learning_starts=learning_starts, replay=replay)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["td3", "itd3", "sac"])
 def test_pendulum_learns(preset):
     """10k steps, run as 4000 and a resumed 6000 (the carry is the whole training state)."""

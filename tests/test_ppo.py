@@ -142,6 +142,7 @@ def pendulum_runs(seeds, config=PENDULUM):
     return carry, records, np.stack(means, axis=1)
 
 
+@pytest.mark.slow
 def test_pendulum_learns():
     """Five seeds, 100k steps each: a random policy scores about −1200 per episode, a good one
     above −200. Asserted: every seed's first chunk is bad, the median seed's last is good.
@@ -162,6 +163,7 @@ def test_pendulum_learns():
     assert np.median(means[:, -1]) > -400, table
 
 
+@pytest.mark.slow
 def test_vmapped_seeds_follow_their_single_runs():
     # the loop's seed axis takes a ppo carry too: shared counters unbatched, no replay
     from uavpath.agents import loop

@@ -8,6 +8,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 SCRIPT = """
 import json
 from uavpath.world import cpu
@@ -37,6 +39,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_ppo_dagger_and_ppo_gru_train_split_over_two_devices():
     done = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600,
                           check=True)

@@ -88,6 +88,7 @@ def test_only_ppo_takes_the_option():
         loop.init_carry(functional.uavpath_env("E0", critic_obstacles=2), sac.SACConfig(), 0, 1)
 
 
+@pytest.mark.slow
 def test_a_mixture_concatenates_its_groups_privileged_rows():
     e1, e8 = (functional.uavpath_env(n, critic_obstacles=6) for n in ("E1", "E8"))
     mix = functional.mixture([e1, e8], [3, 2])

@@ -87,6 +87,7 @@ def test_a_resume_never_shrinks_an_episode_budget(run, tmp_path, capsys):
     assert snapshot(copy) == before
 
 
+@pytest.mark.slow
 def test_an_option_that_overrides_a_preset_is_said_and_the_preset_recorded(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main(["train", "--preset", "td3", "--algo", "sac", "--steps", "300", "--chunk", "300",

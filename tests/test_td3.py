@@ -199,6 +199,7 @@ def test_loop_stores_final_obs_and_terminated_only():
     assert np.all(np.isnan(np.asarray(rec["critic_loss"])))  # before learning_starts
 
 
+@pytest.mark.slow
 def test_vmapped_seeds_follow_their_single_runs_and_keep_real_branches():
     cfg = dataclasses.replace(
         PRESETS["itd3"], learning_starts=32, hidden=(16, 16), replay=ReplayConfig("prioritized", 256)
@@ -260,6 +261,7 @@ def act_and_store(env, cfg, warm):
     return replay_lib.make(cfg.replay).add(warm.replay, transition), k_learn
 
 
+@pytest.mark.slow
 def test_gradient_steps_make_that_many_updates_per_vector_step():
     """With ``gradient_steps = 2`` a vector step adds its transitions, then samples, updates and
     writes priorities back twice in turn; restated here by hand from the replay and learner."""
@@ -288,6 +290,7 @@ def test_gradient_steps_make_that_many_updates_per_vector_step():
     assert int(more.agent.step) == 12
 
 
+@pytest.mark.slow
 def test_n_step_updates_learn_from_the_returns_of_the_rows_after_each_sample():
     """With ``n_step = 3`` a vector step samples, extends each sample to its 3-step return from
     the rows of the same environment ``n_envs`` slots apart, and updates on that; restated here

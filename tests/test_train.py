@@ -224,6 +224,7 @@ def test_evaluate_run_and_cli(straight, tmp_path, capsys):
     assert json.loads(out.read_text())["scenarios"]["E1"]["episodes"] == 8
 
 
+@pytest.mark.slow
 def test_killed_training_resumes_from_its_last_checkpoint(tmp_path):
     """SIGKILL mid-run loses at most the chunks since the last checkpoint; resume completes."""
     import signal
@@ -280,6 +281,7 @@ def test_show_and_render_a_trained_policy(straight, tmp_path, capsys):
     assert cli.main(["show", "E1", "--scenario", "E2"]) == 2  # --scenario needs a run folder
 
 
+@pytest.mark.slow
 def test_a_repeated_scenario_weights_the_mixture():
     """``E0,E5,E5`` with 6 environments: one group of 2 E0 and one of 4 E5, in list order, so a
     name's share of the environments (and of the replay buffer) is its share of the list."""

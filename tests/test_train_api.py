@@ -22,6 +22,7 @@ def leaves(run_dir):
     return [np.asarray(x) for x in jax.tree.leaves(tree)]
 
 
+@pytest.mark.slow
 def test_a_preset_with_overrides_is_the_commands_run(tmp_path):
     run = uavpath.train("td3", out=tmp_path / "api", seed=3, **TINY)
     manifest = json.loads((run / "run.json").read_text())

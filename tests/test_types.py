@@ -17,6 +17,7 @@ def _mypy(args: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> t
                     "--cache-dir", str(tmp_path / "mypy-cache"), *args])
 
 
+@pytest.mark.slow
 def test_the_package_type_checks(tmp_path, monkeypatch):
     stdout, stderr, status = _mypy([], tmp_path, monkeypatch)
     assert status == 0, f"mypy found errors:\n{stdout}{stderr}"
