@@ -184,13 +184,13 @@ def add_picture_arguments(parser: argparse.ArgumentParser, size: str) -> None:
 def run_episode(args: argparse.Namespace, max_steps: int):
     """Scenario, params and the rollout the arguments ask for."""
     if Path(args.scenario).is_dir():
-        from uavpath.experiments import evaluate, train
+        from uavpath.experiments import evaluate, rollout
 
         run_dir(args.scenario, "scenario")
         cfg, agent_cfg, agent, _ = evaluate.load_run(args.scenario)
         scenario = load_scenario(args.run_scenario or cfg.scenarios[0])
         params = env.make_params(scenario, **cfg.env)
-        policy = train.greedy_policy(agent_cfg, agent)
+        policy = rollout.greedy_policy(agent_cfg, agent)
         args.policy = f"{cfg.algo} ({args.scenario})"
     else:
         if args.run_scenario:

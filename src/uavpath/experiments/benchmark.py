@@ -198,11 +198,11 @@ def _trajectories(trial: Trial, run_dir: Path, out: Path, tries: int = 20) -> di
     """A picture of the first successful greedy episode (of ``tries``) per trajectory scenario."""
     import jax
 
-    from uavpath.experiments import evaluate, train
+    from uavpath.experiments import evaluate, rollout
     from uavpath.world import env, render
 
     cfg, agent_cfg, agent, _ = evaluate.load_run(run_dir, "last")
-    policy = train.greedy_policy(agent_cfg, agent)
+    policy = rollout.greedy_policy(agent_cfg, agent)
     figures = {}
     for name in trial.bench.trajectory_scenarios:
         params = env.make_params(name, **cfg.env)

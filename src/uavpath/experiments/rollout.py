@@ -93,6 +93,23 @@ class Greedy:
         return learners.of(self.config).module.q_value(self.agent, obs, action)
 
 
+@functools.partial(jax.jit, static_argnames="config")
+def greedy_action(config, agent, obs: jax.Array) -> jax.Array:
+    """The deterministic policy's action for one observation (36,)."""
+    return learners.of(config).module.act(agent, obs[None], jax.random.PRNGKey(0), explore=False)[0]
+
+
+def greedy_policy(agent_cfg, agent):
+    """A ``render.rollout`` policy ``(obs, rng) -> action`` flying the trained agent; a
+    ``render.Recurrent`` one for a recurrent agent (its memory reset at each episode's start)."""
+    greedy = Greedy(agent_cfg, agent)
+    if greedy.recurrent:
+        from uavpath.world import render
+
+        return render.jitted(greedy)
+    return lambda obs, rng: np.asarray(greedy_action(agent_cfg, agent, obs))
+
+
 def _totals(n_episodes: int, q_bias: bool) -> dict[str, jax.Array]:
     """The per-episode totals of :func:`rollout` before the first step, each (E,)."""
     zeros = jnp.zeros(n_episodes)

@@ -35,7 +35,6 @@ and the summary of a finished run folder.
 from __future__ import annotations
 
 import contextlib
-import functools
 import sys
 import time
 from collections import deque
@@ -47,7 +46,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavpath.agents import functional, learners, loop
+from uavpath.agents import functional, loop
 from uavpath.experiments import checkpoint, episodes, resume_checks, rollout, rundir, validation
 from uavpath.experiments import teacher as teachers
 from uavpath.experiments.config import (  # noqa: F401  (re-exported: the run's config and its reader)
@@ -65,6 +64,7 @@ from uavpath.experiments.episodes import EPISODES_FILE, OUTCOMES, read_episodes
 from uavpath.experiments.logs import INFO_KEYS, Logs, episode_rows
 from uavpath.experiments.memory import memory_estimate  # noqa: F401  (re-exported)
 from uavpath.experiments.resume_checks import METRICS_FILE, RESUMABLE
+from uavpath.experiments.rollout import greedy_action, greedy_policy  # noqa: F401  (re-exported)
 
 __all__ = ["CHECKPOINTS", "MAX_COUNT", "MAX_SEED", "RunConfig", "TrainingDiverged", "check_resume_budget",
            "first_params", "greedy_action", "greedy_policy", "load_run", "make_env", "manifest_config",
@@ -334,7 +334,7 @@ def _snapshots(r: _Run, rows: list[tuple]) -> None:
         if (ep + 1) % cfg.snapshot_every:
             continue
         key = jax.random.PRNGKey(cfg.seed * 1_000_003 + ep)
-        policy = greedy_policy(r.agent_cfg, r.carry.agent)
+        policy = rollout.greedy_policy(r.agent_cfg, r.carry.agent)
         params = first_params(cfg)
         episode = render.rollout(params, key, policy, int(params.max_steps))
         path = r.run_dir / rundir.RunFile.SNAPSHOTS / f"episode_{ep + 1:06d}.png"
@@ -343,21 +343,6 @@ def _snapshots(r: _Run, rows: list[tuple]) -> None:
                                   f"{render.outcome(episode).replace('_', ' ')}")
 
 
-@functools.partial(jax.jit, static_argnames="config")
-def greedy_action(config, agent, obs: jax.Array) -> jax.Array:
-    """The deterministic policy's action for one observation (36,)."""
-    return learners.of(config).module.act(agent, obs[None], jax.random.PRNGKey(0), explore=False)[0]
-
-
-def greedy_policy(agent_cfg, agent):
-    """A ``render.rollout`` policy ``(obs, rng) -> action`` flying the trained agent; a
-    ``render.Recurrent`` one for a recurrent agent (its memory reset at each episode's start)."""
-    greedy = rollout.Greedy(agent_cfg, agent)
-    if greedy.recurrent:
-        from uavpath.world import render
-
-        return render.jitted(greedy)
-    return lambda obs, rng: np.asarray(greedy_action(agent_cfg, agent, obs))
 
 
 def _validate(r: _Run, final: bool) -> bool:
