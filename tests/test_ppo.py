@@ -181,6 +181,18 @@ def test_vmapped_seeds_follow_their_single_runs():
         np.testing.assert_allclose(alone_records["reward"], records["reward"][:, i], rtol=1e-4, atol=1e-4)
 
 
+def test_the_loops_python_driver_trains_ppo_too():
+    # loop.train (chunks, finished episodes, per-chunk metric means) asks the learner table
+    from uavpath.agents import loop
+
+    env = pendulum_env()
+    config = ppo.PPOConfig(num_steps=50, num_minibatches=2, update_epochs=1, hidden=(8,))
+    carry, history = loop.train(env, config, total_steps=800, chunk=100, n_envs=4)
+    assert int(carry.t) == 800 and int(carry.agent.step) == 4
+    assert len(history["episode_return"]) == 4 and np.all(history["episode_length"] == 200)
+    assert history["metrics_step"].tolist() == [400, 800] and np.isfinite(history["policy_loss"]).all()
+
+
 def two_step_env(end: str) -> functional.FunctionalEnv:
     """Episodes of two steps with reward 0, ended by ``end`` ("truncated" or "terminated")."""
 

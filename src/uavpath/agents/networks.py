@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from uavpath.validate import ConfigError, short_repr
+
 Array = jax.Array
 Params = Any  # list[dict[str, Array]] for one MLP; leaves with a leading (n,) axis for critics
 
@@ -43,6 +45,8 @@ def mlp_init(key: Array, sizes: Sequence[int]) -> Params:
 
 
 LAYER_NORM_EPS = 1e-5  # PyTorch's nn.LayerNorm default
+MAX_LAYERS = 16  # of a learner config's hidden widths (check_hidden)
+MAX_WIDTH = 2**16
 
 
 def layer_norm(x: Array) -> Array:
@@ -119,3 +123,14 @@ def soft_update(target: Params, online: Params, tau: float) -> Params:
     """Polyak averaging θ' ← τ θ + (1 − τ) θ' (eq. 8)."""
     return optax.incremental_update(online, target, tau)
 
+
+def check_hidden(hidden: object) -> None:
+    """Raise :class:`ConfigError` unless ``hidden`` is a tuple of 1 to 16 layer widths, each an
+    integer in [1, 2^16]."""
+    if not (isinstance(hidden, tuple) and 1 <= len(hidden) <= MAX_LAYERS and all(
+        isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= MAX_WIDTH for h in hidden
+    )):
+        raise ConfigError(
+            "hidden", f"must be 1 to {MAX_LAYERS} layer widths, each an integer in [1, {MAX_WIDTH}], "
+            f"got {short_repr(hidden)}",
+        )

@@ -20,7 +20,7 @@ from jax.sharding import Mesh, PartitionSpec
 from uavpath.agents import networks
 from uavpath.agents.functional import FunctionalEnv
 from uavpath.agents.loop import STEP_RECORDS
-from uavpath.agents.replay import check_hidden
+from uavpath.agents.networks import check_hidden
 from uavpath.validate import check_bool, check_int, check_number
 
 Array = jax.Array

@@ -45,7 +45,7 @@ import numpy as np
 
 from uavpath.agents import learners, networks, onpolicy, ppo
 from uavpath.agents.functional import FunctionalEnv
-from uavpath.agents.replay import MAX_WIDTH
+from uavpath.agents.networks import MAX_WIDTH
 from uavpath.validate import check_int
 
 Array = jax.Array

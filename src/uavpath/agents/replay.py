@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from uavpath.agents.networks import check_hidden
 from uavpath.validate import ConfigError, check_bool, check_int, check_number, short_repr
 
 Array = jax.Array
@@ -53,8 +54,6 @@ MAX_INT32 = 2**31 - 1  # buffer positions, sizes and counters are int32
 MAX_BATCH = 2**20
 MAX_GRADIENT_STEPS = 64
 MAX_N_STEP = 64
-MAX_LAYERS = 16
-MAX_WIDTH = 2**16
 
 
 class Transition(NamedTuple):
@@ -149,18 +148,6 @@ def normalize_learner_config(config: Any, positive: tuple[str, ...]) -> None:
     check_hidden(config.hidden)
     if not isinstance(config.replay, ReplayConfig):
         raise ConfigError("replay", f"must be a ReplayConfig or a kind, got {short_repr(config.replay)}")
-
-
-def check_hidden(hidden: object) -> None:
-    """Raise :class:`ConfigError` unless ``hidden`` is a tuple of 1 to 16 layer widths, each an
-    integer in [1, 2^16]."""
-    if not (isinstance(hidden, tuple) and 1 <= len(hidden) <= MAX_LAYERS and all(
-        isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= MAX_WIDTH for h in hidden
-    )):
-        raise ConfigError(
-            "hidden", f"must be 1 to {MAX_LAYERS} layer widths, each an integer in [1, {MAX_WIDTH}], "
-            f"got {short_repr(hidden)}",
-        )
 
 
 def make(config: ReplayConfig) -> Replay:
