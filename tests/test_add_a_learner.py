@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from uavpath.agents import PRESETS, learners
-from uavpath.experiments import checkpoint, config, evaluate, train
+from uavpath.experiments import checkpoint, config, evaluate, shipped, train
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "linear_ddpg.py"
 TINY = dict(algo="linear-ddpg", scenario="E0", steps=600, episodes=None, chunk=150, checkpoint_every=1,
@@ -65,6 +65,9 @@ def test_the_example_trains_resumes_evaluates_and_exports(example, tmp_path):
     results = evaluate.evaluate_run(straight, ["E0"], episodes=4, q_bias=True)
     assert results["algo"] == "linear-ddpg" and 0 <= results["scenarios"]["E0"]["SR"] <= 100
     assert results["q_bias"]["E0"]["states"] > 0 and np.isfinite(results["q_bias"]["E0"]["bias"])
+
+    with pytest.raises(shipped.ShippedError, match="linear-ddpg: the shipped format holds MLP actors only"):
+        shipped.ship(straight, {}, "linear-ddpg", tmp_path / "shipped")  # ships=False, said why
 
     pytest.importorskip("onnxruntime")
     pytest.importorskip("jax2onnx")

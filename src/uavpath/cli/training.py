@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
+import typing
 from pathlib import Path
 
 from uavpath.cli import common
@@ -35,10 +37,7 @@ def _run_option(parser, name: str) -> None:
     """``--name`` for the RunConfig field ``name``: an integer field takes a positive integer
     (a seed its range, a count that may be 0 a non-negative one), and the help ends with the
     field's default."""
-    import dataclasses
-    import typing
-
-    from uavpath.experiments.config import RunConfig
+    from uavpath.experiments.config import RunConfig  # here: `uavpath -h` builds every parser
 
     field = next(f for f in dataclasses.fields(RunConfig) if f.name == name)
     kind = typing.get_type_hints(RunConfig)[name]

@@ -164,8 +164,10 @@ def ship(run_dir: str | Path, evaluation: dict[str, Any], preset: str, out_dir: 
     cfg, agent_cfg, agent, meta = evaluate.load_run(run_dir)
     learner = learners.of(agent_cfg)
     if not learner.ships:
-        raise ShippedError(f"{run_dir}: a recurrent policy ({cfg.algo}) carries a memory, which the shipped "
-                           "format has no place for; export it with `uavpath export RUN --onnx` instead")
+        why = ("a recurrent policy carries a memory, which the shipped format has no place for"
+               if learner.recurrent else "the shipped format holds MLP actors only")
+        raise ShippedError(f"{run_dir}: {cfg.algo}: {why}; export it with `uavpath export RUN --onnx` "
+                           "instead")
     if evaluation.get("env_steps_trained") != meta.get("env_step") or evaluation.get("algo") != cfg.algo:
         raise ShippedError(f"the evaluation is of {evaluation.get('algo')} at "
                            f"{evaluation.get('env_steps_trained')} env steps, the run is {cfg.algo} at "
